@@ -1,0 +1,48 @@
+# The two commands of the README: `make demo` (the headless demo) and `make test` (the suite).
+# Each sets up what it needs first: a venv with the pinned wheels, then a colcon build.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+VENV_STAMP := $(VENV)/.installed
+BUILD_STAMP := install/.built
+BUILD_INPUTS := setup.py setup.cfg package.xml resource/ipc_lmi $(wildcard config/*.yaml urdf/*)
+ENV := source ./env.sh >/dev/null &&
+
+.PHONY: setup venv build test demo bench lint report clean
+
+setup: build
+
+venv: $(VENV_STAMP)
+
+$(VENV_STAMP): requirements.txt
+	$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is required"'
+	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	touch $(VENV)/COLCON_IGNORE $@
+
+build: $(BUILD_STAMP)
+
+# --symlink-install: the installed package points at this tree, so edits to Python code are
+# live without a rebuild; a change of entry points, data files or metadata rebuilds.
+$(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
+	source $(VENV)/bin/activate && colcon --log-base log build --symlink-install \
+	    --paths . --build-base build --install-base install --event-handlers console_direct-
+	touch build/COLCON_IGNORE install/COLCON_IGNORE log/COLCON_IGNORE $@
+
+test: $(BUILD_STAMP)
+	$(ENV) python -m pytest test
+
+demo: $(BUILD_STAMP)
+	$(ENV) python -m ipc_control.demo
+
+bench: $(BUILD_STAMP)
+	$(ENV) python -m bench.run_all
+
+report: $(BUILD_STAMP)
+	$(ENV) python -m ipc_control.report
+
+lint: $(BUILD_STAMP)
+	$(ENV) python -m pytest test/test_flake8.py test/test_pep257.py
+
+clean:
+	rm -rf build install log

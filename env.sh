@@ -1,0 +1,17 @@
+# Source me from bash: `source env.sh` puts this shell into the ipc_lmi environment
+# (the venv with the pinned ROS 2 Jazzy wheels, then the colcon install overlay).
+# Run `make test` or `make demo` once first: they create the venv and the build.
+_ipc_root="$(cd "$(dirname "${BASH_SOURCE[0]:-$0}")" && pwd)"
+if [ ! -f "$_ipc_root/.venv/bin/activate" ] || [ ! -f "$_ipc_root/install/setup.bash" ]; then
+    echo "env.sh: no venv or build under $_ipc_root; run 'make build' there first" >&2
+    unset _ipc_root
+    return 1 2>/dev/null || exit 1
+fi
+# shellcheck disable=SC1091
+source "$_ipc_root/.venv/bin/activate"
+# shellcheck disable=SC1091
+source "$_ipc_root/install/setup.bash"
+# No DDS discovery traffic leaves the machine unless the user asks for it.
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+export IPC_LMI_ROOT="$_ipc_root"
+unset _ipc_root
