@@ -1,41 +1,24 @@
 """Test-run wide set-up: a ROS domain of our own, LOCALHOST discovery, node process fixtures."""
 from __future__ import annotations
 
-import fcntl
 import os
 from pathlib import Path
 import time
 from typing import Callable, Iterator
 
-from node_process import NodeProcess
+from ipc_control.processes import claim_domain, DomainClaim, NodeProcess
 import pytest
 
-# Domains 1..100 for tests (the acceptance checks use 120..219). A lock file per domain keeps
-# two test runs on the same machine apart.
-_DOMAIN_RANGE = range(1, 101)
-_domain_lock = None
-
-
-def _claim_domain() -> int:
-    global _domain_lock
-    start = os.getpid() % len(_DOMAIN_RANGE)
-    for offset in range(len(_DOMAIN_RANGE)):
-        domain = _DOMAIN_RANGE[(start + offset) % len(_DOMAIN_RANGE)]
-        handle = open(f'/tmp/ipc_lmi_test_domain_{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        _domain_lock = handle
-        return domain
-    raise RuntimeError('no free ROS domain for the tests')
+# Domains 1..100 for tests (the acceptance checks use 120..219, the demo 220..232).
+TEST_DOMAINS = range(1, 101)
+_claims: list[DomainClaim] = []
 
 
 def pytest_configure(config: pytest.Config) -> None:
     """Set the domain before anything initialises rclpy, in this process and its children."""
-    if 'ROS_DOMAIN_ID' not in os.environ or 'IPC_LMI_KEEP_DOMAIN' not in os.environ:
-        os.environ['ROS_DOMAIN_ID'] = str(_claim_domain())
+    claim = claim_domain(TEST_DOMAINS, purpose='pytest')
+    _claims.append(claim)
+    os.environ['ROS_DOMAIN_ID'] = str(claim.domain)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
