@@ -9,8 +9,12 @@ if [ ! -f "$_ipc_root/.venv/bin/activate" ] || [ ! -f "$_ipc_root/install/setup.
 fi
 # shellcheck disable=SC1091
 source "$_ipc_root/.venv/bin/activate"
+# colcon's setup script reads unset variables: lift `set -u` around it if the caller has it.
+case $- in *u*) _ipc_nounset=1; set +u ;; *) _ipc_nounset= ;; esac
 # shellcheck disable=SC1091
 source "$_ipc_root/install/setup.bash"
+[ -n "$_ipc_nounset" ] && set -u
+unset _ipc_nounset
 # No DDS discovery traffic leaves the machine unless the user asks for it.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export IPC_LMI_ROOT="$_ipc_root"

@@ -1,0 +1,119 @@
+"""
+Closed-loop runs of the nonlinear pybullet robot under a sampled state-feedback gain, no ROS.
+
+The loop is the one the nodes run in lockstep: every control period the state is sampled, the
+voltage ``V = K (x - x_ref)`` is saturated to the controller's ``v_max`` and then to the
+supply, and held (zero-order hold) while the physics advances one period, the motor force
+``F = alpha V - beta xdot`` being recomputed at every physics step. Used by the reproduction
+report to compare designs on the nonlinear plant.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Sequence
+
+from ipc_control.errors import ConfigError
+from ipc_control.model import PhysicalParams
+from ipc_sim.motor import Motor
+from ipc_sim.robot import Robot
+import numpy as np
+
+FALLEN_ANGLE = math.pi / 2.0      # rad: the rod is on its side; the run is lost
+RECOVERED_THETA = math.radians(0.5)
+RECOVERED_X = 0.02                # m
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Samples at the control rate: time, state ``[x, xdot, theta, thetadot]``, voltage."""
+
+    t: np.ndarray
+    states: np.ndarray
+    voltage: np.ndarray
+    fell: bool
+
+    def recovered(self, x_ref: float = 0.0) -> bool:
+        """Balanced at the end: upright within 0.5 degree and within 2 cm of ``x_ref``."""
+        final = self.states[-1]
+        return (not self.fell and abs(final[2]) < RECOVERED_THETA
+                and abs(final[0] - x_ref) < RECOVERED_X)
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """Rates and limits of the simulated loop (the plant's and controller's defaults)."""
+
+    control_rate_hz: float = 200.0
+    physics_rate_hz: float = 1000.0
+    supply_voltage: float = 12.0
+    v_max: float = 12.0
+
+    def substeps(self) -> int:
+        ratio = self.physics_rate_hz / self.control_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError(f'physics rate {self.physics_rate_hz:g} Hz is not a whole '
+                              f'multiple of the control rate {self.control_rate_hz:g} Hz')
+        return int(round(ratio))
+
+
+class ClosedLoopSimulator:
+    """One pybullet robot reused across runs (building it is the slow part)."""
+
+    def __init__(self, params: PhysicalParams, settings: LoopSettings = LoopSettings()) -> None:
+        self.params = params
+        self.settings = settings
+        self._substeps = settings.substeps()
+        self._motor = Motor.from_params(params, settings.supply_voltage)
+        self._robot = Robot(params, settings.physics_rate_hz)
+
+    def close(self) -> None:
+        self._robot.close()
+
+    def __enter__(self) -> ClosedLoopSimulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def run(self, gain: Sequence[float], initial_state: Sequence[float], duration: float,
+            x_ref: float = 0.0) -> Trajectory:
+        """Simulate ``duration`` seconds from ``initial_state`` with ``V = K (x - x_ref)``."""
+        k = np.asarray(gain, dtype=float).reshape(4)
+        reference = np.array([x_ref, 0.0, 0.0, 0.0])
+        n = int(round(duration * self.settings.control_rate_hz)) + 1
+        states = np.empty((n, 4))
+        voltage = np.empty(n)
+        self._robot.reset(initial_state)
+        fell = False
+        for i in range(n):
+            state = self._robot.state()
+            states[i] = state
+            command = float(np.clip(k @ (state - reference), -self.settings.v_max,
+                                    self.settings.v_max))
+            applied = self._motor.clip(command).voltage
+            voltage[i] = applied
+            if abs(state[2]) > FALLEN_ANGLE or abs(state[0]) >= self._robot.travel_limit:
+                fell = True
+                states, voltage = states[:i + 1], voltage[:i + 1]
+                break
+            for _ in range(self._substeps):
+                self._robot.step(self._motor.force(applied, self._robot.cart_velocity()))
+        t = np.arange(len(voltage)) / self.settings.control_rate_hz
+        return Trajectory(t, states, voltage, fell)
+
+    def largest_recoverable_tilt(self, gain: Sequence[float], duration: float = 10.0,
+                                 upper: float = 1.4, tolerance: float = 1e-3) -> float:
+        """Bisect the largest initial tilt (rad, from rest) after which the robot recovers."""
+        def recovers(tilt: float) -> bool:
+            return self.run(gain, [0.0, 0.0, tilt, 0.0], duration).recovered()
+
+        if not recovers(tolerance):
+            return 0.0
+        low, high = tolerance, upper
+        if recovers(high):
+            return high
+        while high - low > tolerance:
+            middle = 0.5 * (low + high)
+            low, high = (middle, high) if recovers(middle) else (low, middle)
+        return low

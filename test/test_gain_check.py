@@ -1,0 +1,74 @@
+"""Gain checks against known answers: ZOH of a double integrator, a delayed integrator loop."""
+from __future__ import annotations
+
+from ipc_control.errors import GainRejectedError
+from ipc_control.gain_check import (
+    as_gain_row, check_gain, discretise_zoh, sampled_loop_with_delay)
+from ipc_control.model import PAPER_A, PAPER_B, PAPER_K
+import numpy as np
+import pytest
+
+RATE_HZ = 200.0
+PERIOD = 1.0 / RATE_HZ
+INTEGRATOR_A = np.zeros((1, 1))
+INTEGRATOR_B = np.ones((1, 1))
+
+
+def test_paper_gain_passes() -> None:
+    check = check_gain(PAPER_K, PAPER_A, PAPER_B, RATE_HZ)
+    assert np.max(check.continuous_eigenvalues.real) < 0.0
+    assert 0.0 < check.sampled_spectral_radius < 1.0
+    assert check.rate_hz == RATE_HZ
+
+
+def test_zoh_of_double_integrator_is_exact() -> None:
+    a = np.array([[0.0, 1.0], [0.0, 0.0]])
+    b = np.array([[0.0], [1.0]])
+    ad, bd = discretise_zoh(a, b, RATE_HZ)
+    np.testing.assert_allclose(ad, [[1.0, PERIOD], [0.0, 1.0]], atol=1e-14)
+    np.testing.assert_allclose(bd, [[PERIOD ** 2 / 2.0], [PERIOD]], atol=1e-14)
+
+
+def test_sampled_loop_structure() -> None:
+    gain = np.array([-3.0])
+    loop = sampled_loop_with_delay(INTEGRATOR_A, INTEGRATOR_B, gain, RATE_HZ)
+    # x_{k+1} = x_k + T u_{k-1};  u_k = K x_k
+    np.testing.assert_allclose(loop, [[1.0, PERIOD], [-3.0, 0.0]], atol=1e-14)
+
+
+@pytest.mark.parametrize('k_times_period, stable', [(-0.5, True), (-1.5, False)])
+def test_delay_destabilises_a_gain_the_continuous_loop_accepts(k_times_period: float,
+                                                               stable: bool) -> None:
+    """For xdot = u, u = k x with one sample of delay: z^2 - z - k T = 0, |z|^2 = -k T."""
+    gain = np.array([k_times_period / PERIOD])
+    expected_radius = np.sqrt(-k_times_period)
+    if stable:
+        check = check_gain(gain, INTEGRATOR_A, INTEGRATOR_B, RATE_HZ)
+        assert check.sampled_spectral_radius == pytest.approx(expected_radius, rel=1e-9)
+    else:
+        with pytest.raises(GainRejectedError, match='one sample of delay is unstable'):
+            check_gain(gain, INTEGRATOR_A, INTEGRATOR_B, RATE_HZ)
+
+
+@pytest.mark.parametrize('gain, reason', [
+    (np.zeros(4), 'not Hurwitz'),                   # open loop: the pendulum falls
+    (-PAPER_K, 'not Hurwitz'),                      # the sign convention flipped
+    ([np.nan, 1.0, 1.0, 1.0], 'non-finite'),
+    ([1.0, 2.0, 3.0], 'must have 4 entries'),
+    ('fast', 'not numeric'),
+    (PAPER_K * 1e4, 'exceeds the limit'),
+])
+def test_bad_gains_are_rejected(gain: object, reason: str) -> None:
+    with pytest.raises(GainRejectedError, match=reason):
+        check_gain(gain, PAPER_A, PAPER_B, RATE_HZ)
+
+
+@pytest.mark.parametrize('rate_hz', [0.0, -200.0, float('nan')])
+def test_bad_rate_is_rejected(rate_hz: float) -> None:
+    with pytest.raises(GainRejectedError, match='control rate'):
+        check_gain(PAPER_K, PAPER_A, PAPER_B, rate_hz)
+
+
+def test_as_gain_row_accepts_column_and_nested_forms() -> None:
+    for form in (PAPER_K.tolist(), PAPER_K.reshape(1, 4), PAPER_K.reshape(4, 1)):
+        np.testing.assert_array_equal(as_gain_row(form), PAPER_K)
