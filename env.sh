@@ -17,5 +17,7 @@ source "$_ipc_root/install/setup.bash"
 unset _ipc_nounset
 # No DDS discovery traffic leaves the machine unless the user asks for it.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# The matrices here are tiny (4x4, 5x5): BLAS threads only add contention on a busy machine.
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 export IPC_LMI_ROOT="$_ipc_root"
 unset _ipc_root

@@ -31,6 +31,7 @@ setup(
             'design = ipc_control.design_cli:main',
             'record = ipc_control.record_node:main',
             'analyze = ipc_control.analyze_cli:main',
+            'report = ipc_control.report_cli:main',
         ],
     },
 )
