@@ -1,0 +1,162 @@
+"""
+Bags written in tests with rosbags' own Writer: a simulated run of the paper's linear model.
+
+The run is the paper's A, B sampled at 200 Hz with a zero-order hold and the controller law
+``V = K (x - [x_ref, 0, 0, 0])`` applied to each state without delay (what the lockstep mode
+does). Receive times are the stamps plus fixed transport delays on a wall-clock epoch.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+from ipc_control.bag_recorder import qos_from_values
+from ipc_control.gain_check import discretise_zoh
+from ipc_control.model import PAPER_A, PAPER_B, PAPER_K
+import numpy as np
+from rosbags.interfaces import Qos
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+RATE_HZ = 200.0
+EPOCH_NS = 1_700_000_000_000_000_000
+STATE_DELAY_NS = 300_000
+COMMAND_DELAY_NS = 800_000
+JOINTS = ('cart_joint', 'pendulum_joint')
+STORAGE = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+
+_T = TYPESTORE.types
+
+
+# What a Jazzy publisher's endpoint reports and ros2 bag stores: depth and history unknown.
+INFINITE_NS = 2**63 - 1
+JAZZY_QOS = (qos_from_values(3, 0, 1, 2, INFINITE_NS, INFINITE_NS, 1, INFINITE_NS, False),)
+
+
+def joint_state_cdr(stamp_ns: int, state: Sequence[float], effort: float = 0.0, *,
+                    names: Sequence[str] = JOINTS, frame_id: str = '',
+                    little_endian: bool = True) -> bytes:
+    """Serialise a JointState of the cart and pendulum joints (state order x, xdot, th, thd)."""
+    values = {'cart_joint': (state[0], state[1], effort),
+              'pendulum_joint': (state[2], state[3], 0.0)}
+    rows = [values.get(name, (0.0, 0.0, 0.0)) for name in names]
+    msg = _T['sensor_msgs/msg/JointState'](
+        header=_T['std_msgs/msg/Header'](
+            stamp=_T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
+                                                    nanosec=stamp_ns % 10**9),
+            frame_id=frame_id),
+        name=list(names), position=np.array([r[0] for r in rows]),
+        velocity=np.array([r[1] for r in rows]), effort=np.array([r[2] for r in rows]))
+    return bytes(TYPESTORE.serialize_cdr(msg, 'sensor_msgs/msg/JointState',
+                                         little_endian=little_endian))
+
+
+def float64_cdr(value: float) -> bytes:
+    return bytes(TYPESTORE.serialize_cdr(_T['std_msgs/msg/Float64'](data=float(value)),
+                                         'std_msgs/msg/Float64'))
+
+
+def gain_cdr(gain: Sequence[float]) -> bytes:
+    """Serialise a Float64MultiArray (the gain topic's type)."""
+    layout = _T['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0)
+    msg = _T['std_msgs/msg/Float64MultiArray'](layout=layout, data=np.asarray(gain, float))
+    return bytes(TYPESTORE.serialize_cdr(msg, 'std_msgs/msg/Float64MultiArray'))
+
+
+def diagnostics_cdr(stamp_ns: int, x_ref: float, level: int = 0, message: str = 'ok') -> bytes:
+    status = _T['diagnostic_msgs/msg/DiagnosticStatus'](
+        level=level, name='controller', message=message, hardware_id='sim',
+        values=[_T['diagnostic_msgs/msg/KeyValue'](key='x_ref', value=repr(x_ref))])
+    msg = _T['diagnostic_msgs/msg/DiagnosticArray'](
+        header=_T['std_msgs/msg/Header'](
+            stamp=_T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
+                                                    nanosec=stamp_ns % 10**9),
+            frame_id=''),
+        status=[status])
+    return bytes(TYPESTORE.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
+
+
+@dataclass
+class SimulatedRun:
+    """A simulated closed-loop run: states, commands and the events that happened."""
+
+    theta0: float = 0.1
+    duration_s: float = 6.0
+    hold_s: float = 0.5
+    gain: Sequence[float] = tuple(PAPER_K)
+    # (time after control start in s, new K) and (time, new x_ref)
+    gain_changes: list[tuple[float, Sequence[float]]] = field(default_factory=list)
+    x_ref_changes: list[tuple[float, float]] = field(default_factory=list)
+    diagnostics_period_s: float = 0.5
+
+    def simulate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Return stamps (ns), states (n x 4), commands (V, nan while holding) and x_ref."""
+        ad, bd = discretise_zoh(PAPER_A, PAPER_B, RATE_HZ)
+        n_hold = int(round(self.hold_s * RATE_HZ))
+        n = n_hold + int(round(self.duration_s * RATE_HZ))
+        stamps = (np.arange(n) * 1e9 / RATE_HZ).astype(np.int64)
+        states = np.zeros((n, 4))
+        voltage = np.full(n, np.nan)
+        x_ref = np.zeros(n)
+        x = np.array([0.0, 0.0, self.theta0, 0.0])
+        gain, ref = np.asarray(self.gain, float), 0.0
+        for k in range(n):
+            t = (k - n_hold) / RATE_HZ
+            for t_change, new_gain in self.gain_changes:
+                if abs(t - t_change) < 0.5 / RATE_HZ:
+                    gain = np.asarray(new_gain, float)
+            for t_change, new_ref in self.x_ref_changes:
+                if abs(t - t_change) < 0.5 / RATE_HZ:
+                    ref = new_ref
+            states[k], x_ref[k] = x, ref
+            if k >= n_hold:
+                voltage[k] = float(gain @ (x - np.array([ref, 0.0, 0.0, 0.0])))
+                x = ad @ x + bd[:, 0] * voltage[k]
+        return stamps, states, voltage, x_ref
+
+    def write(self, path: Path, storage: str = 'mcap', qos: Sequence[Qos] = (),
+              drop_first_commands: int = 0, command_info: bool = False) -> Path:
+        """Write the run as a bag, like the recorder would see it (minus some first commands)."""
+        stamps, states, voltage, x_ref = self.simulate()
+        n_hold = int(round(self.hold_s * RATE_HZ))
+        with Writer(path, version=9, storage_plugin=STORAGE[storage]) as writer:
+            def add(topic: str, msgtype: str) -> object:
+                return writer.add_connection(topic, msgtype, typestore=TYPESTORE,
+                                             offered_qos_profiles=qos)
+
+            c_js = add('/joint_states', 'sensor_msgs/msg/JointState')
+            c_v = add('/motor_voltage', 'std_msgs/msg/Float64')
+            c_k = add('/gain', 'std_msgs/msg/Float64MultiArray')
+            c_d = add('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
+            c_i = add('/controller/command_info', 'std_msgs/msg/Float64MultiArray')
+            messages = [(EPOCH_NS - 10**9, c_k, gain_cdr(self.gain))]
+            start_ns = int(stamps[n_hold])
+            for t, k in self.gain_changes:
+                messages.append((EPOCH_NS + start_ns + int(t * 1e9) + COMMAND_DELAY_NS // 2,
+                                 c_k, gain_cdr(k)))
+            period = int(self.diagnostics_period_s * RATE_HZ)
+            for i, (stamp, state, v) in enumerate(zip(stamps, states, voltage)):
+                effort = 0.0 if np.isnan(v) else 1.8862 * v
+                recv = EPOCH_NS + int(stamp)
+                messages.append((recv + STATE_DELAY_NS, c_js,
+                                 joint_state_cdr(int(stamp), state, effort)))
+                if not np.isnan(v) and i - n_hold >= drop_first_commands:
+                    messages.append((recv + COMMAND_DELAY_NS, c_v, float64_cdr(v)))
+                    if command_info:  # gain_version, voltage, x_ref, state (controller layout)
+                        messages.append((recv + COMMAND_DELAY_NS + 1, c_i,
+                                         gain_cdr([0.0, v, x_ref[i], *state])))
+                if i % period == 0 or (i and x_ref[i] != x_ref[i - 1]):
+                    messages.append((recv + (STATE_DELAY_NS + COMMAND_DELAY_NS) // 2, c_d,
+                                     diagnostics_cdr(int(stamp), float(x_ref[i]))))
+            for recv, conn, raw in sorted(messages, key=lambda m: m[0]):
+                writer.write(conn, recv, raw)
+        return path
+
+
+def simulated_theta_settling(run: SimulatedRun) -> tuple[np.ndarray, np.ndarray]:
+    """Time since control start and theta of the simulated run (for expected answers)."""
+    stamps, states, _, _ = run.simulate()
+    n_hold = int(round(run.hold_s * RATE_HZ))
+    return (stamps[n_hold:] - stamps[n_hold]) / 1e9, states[n_hold:, 2]

@@ -1,0 +1,155 @@
+"""The analyze command: reports of simulated runs, segments, and one clear line per bad input."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+import shutil
+
+from bag_fixtures import float64_cdr, joint_state_cdr, simulated_theta_settling, SimulatedRun
+from ipc_control import analyze_cli, metrics
+from ipc_control.bag_recorder import BagRecorder
+from ipc_control.model import PAPER_K
+from node_process import run_executable
+import numpy as np
+import pytest
+
+SAMPLE_S = 0.005
+
+
+def analyse(bag: Path, out: Path, *extra: str) -> dict:
+    assert analyze_cli.main([str(bag), '--out', str(out), *extra]) == 0
+    return json.loads((out / 'report.json').read_text())
+
+
+def test_tilt_recovery_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = SimulatedRun(theta0=0.1, duration_s=6.0)
+    report = analyse(run.write(tmp_path / 'run'), tmp_path / 'out')
+    assert {p.name for p in (tmp_path / 'out').iterdir()} == {
+        'report.json', 'report.md', 'response.png', 'timing.png'}
+    (seg,) = report['segments']
+    assert seg['kind'] == 'tilt_recovery' and seg['cause'] == 'control start'
+    assert seg['t_start_s'] == pytest.approx(run.hold_s)
+    t, theta = simulated_theta_settling(run)
+    expected = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0)
+    m = seg['metrics']
+    assert m['settling_time_s'] == pytest.approx(expected['settling_time_s'], abs=1e-9)
+    assert m['overshoot_deg'] == pytest.approx(expected['overshoot_deg'], abs=1e-9)
+    # design.md erratum 6: with the paper's K, from 0.1 rad: about 2.4 s, 1.26 deg, 6.5 V.
+    assert 2.2 < m['settling_time_s'] < 2.6
+    assert 1.1 < m['overshoot_deg'] < 1.4
+    assert m['peak_abs_voltage_v'] == pytest.approx(float(PAPER_K[2]) * 0.1, rel=1e-6)
+    assert [row['result'] for row in seg['spec_table']] == ['pass', 'pass', 'pass']
+    timing = report['loop_timing']
+    assert timing['commands']['rate_hz'] == pytest.approx(200.0, rel=1e-6)
+    assert timing['commands']['gaps']['count'] == 0
+    assert timing['state_to_command']['latency']['p50_ms'] == pytest.approx(0.5, abs=1e-6)
+    assert timing['state_to_command']['states_without_command'] == 0
+    printed = capsys.readouterr().out
+    assert 'settling time' in printed and 'pass' in printed
+    text = (tmp_path / 'out' / 'report.md').read_text()
+    assert 'max(2% |theta0|, 1 mrad)' in text and '![response](response.png)' in text
+
+
+def test_segments_per_gain_and_set_point_change(tmp_path: Path) -> None:
+    stiffer = [1.5 * k for k in PAPER_K]
+    run = SimulatedRun(duration_s=12.0, gain_changes=[(6.0, stiffer)],
+                       x_ref_changes=[(8.0, 0.1)])
+    report = analyse(run.write(tmp_path / 'run', 'sqlite3'), tmp_path / 'out')
+    causes = [(s['cause'], s['kind']) for s in report['segments']]
+    assert causes == [('control start', 'tilt_recovery'), ('gain change', 'tilt_recovery'),
+                      ('x_ref change', 'cart_step')]
+    starts = [s['t_start_s'] - run.hold_s for s in report['segments']]
+    assert starts == pytest.approx([0.0, 6.0, 8.0], abs=SAMPLE_S / 2)
+    gain_seg, step_seg = report['segments'][1:]
+    assert gain_seg['gain'] == pytest.approx(stiffer)
+    assert gain_seg['verdict'] == 'not excited'
+    assert step_seg['x_ref_m'] == 0.1 and step_seg['x_ref_before_m'] == 0.0
+    step = step_seg['metrics']
+    assert step['step_m'] == pytest.approx(0.1, abs=1e-3)
+    assert step['cart_undershoot_m'] > 0.0
+    assert {r['metric']: r['result'] for r in step_seg['spec_table']}['rise time'] == 'fail'
+
+
+def test_set_point_from_command_info_is_exact(tmp_path: Path) -> None:
+    # command_info (the set-point of every command) is preferred over /diagnostics.
+    run = SimulatedRun(duration_s=8.0, x_ref_changes=[(3.3, 0.1)], diagnostics_period_s=2.0)
+    report = analyse(run.write(tmp_path / 'run', command_info=True), tmp_path / 'out')
+    assert report['x_ref_source'] == '/controller/command_info (every command)'
+    step = report['segments'][1]
+    assert step['kind'] == 'cart_step'
+    assert step['t_start_s'] - run.hold_s == pytest.approx(3.3, abs=SAMPLE_S / 2)
+
+
+def test_lost_first_commands_start_the_segment_at_the_end_of_the_hold(tmp_path: Path) -> None:
+    run = SimulatedRun(duration_s=6.0)
+    full = analyse(run.write(tmp_path / 'full'), tmp_path / 'o_full')['segments'][0]
+    late = analyse(run.write(tmp_path / 'late', drop_first_commands=14),
+                   tmp_path / 'o_late')['segments'][0]
+    assert late['unrecorded_commands'] == 14 and 'not in the bag' in late['note']
+    assert late['t_start_s'] == pytest.approx(full['t_start_s'])
+    assert late['metrics']['settling_time_s'] == pytest.approx(
+        full['metrics']['settling_time_s'])
+    assert late['metrics']['peak_abs_voltage_v'] < full['metrics']['peak_abs_voltage_v']
+
+
+def test_executable_writes_the_report(tmp_path: Path) -> None:
+    bag = SimulatedRun(duration_s=3.0).write(tmp_path / 'run')
+    result = run_executable('analyze', [str(bag)], timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert 'Traceback' not in result.stderr
+    assert (tmp_path / 'run_analysis' / 'report.json').exists()
+    assert 'state-to-command latency' in result.stdout
+
+
+def bad_bags(tmp: Path) -> dict[str, Path]:
+    good = SimulatedRun(duration_s=10.0).write(tmp / 'good')
+    corrupt = tmp / 'corrupt'
+    corrupt.mkdir()
+    (corrupt / 'metadata.yaml').write_text('rosbag2_bagfile_information:\n  version: [\n')
+    (corrupt / 'corrupt_0.mcap').write_bytes(np.random.default_rng(3).bytes(4096))
+    truncated = tmp / 'truncated'
+    shutil.copytree(good, truncated)
+    data = (good / 'good.mcap').read_bytes()
+    (truncated / 'good.mcap').write_bytes(data[:len(data) // 2])
+    unfinished = tmp / 'unfinished'
+    shutil.copytree(good, unfinished)
+    (unfinished / 'metadata.yaml').unlink()
+    return {'missing': tmp / 'missing', 'corrupt': corrupt, 'truncated': truncated,
+            'unfinished': unfinished}
+
+
+def test_bad_inputs_get_one_line_and_exit_1(tmp_path: Path) -> None:
+    for name, bag in bad_bags(tmp_path).items():
+        result = run_executable('analyze', [str(bag), '--out', str(tmp_path / f'out_{name}')],
+                                timeout=120)
+        assert result.returncode == 1, name
+        assert 'Traceback' not in result.stderr + result.stdout, name
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith('analyze: error: '), (name, lines)
+
+
+def test_unwritable_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = SimulatedRun(duration_s=2.0).write(tmp_path / 'run')
+    blocker = tmp_path / 'file'
+    blocker.write_text('not a folder')
+    assert analyze_cli.main([str(bag), '--out', str(blocker)]) == 1
+    assert 'cannot write the report' in capsys.readouterr().err
+
+
+def test_recover_option_reads_a_killed_recording(tmp_path: Path) -> None:
+    recorder = BagRecorder(tmp_path / 'live', 'mcap')
+    recorder.create()
+    recorder.add_topic('/joint_states', 'sensor_msgs/msg/JointState', [])
+    recorder.add_topic('/motor_voltage', 'std_msgs/msg/Float64', [])
+    n = 400
+    for k in range(n):
+        stamp = k * 5_000_000
+        recorder.write('/joint_states', stamp + 1000, joint_state_cdr(stamp, [0, 0, 0.1, 0]))
+        recorder.write('/motor_voltage', stamp + 2000, float64_cdr(0.5))
+    recorder.flush()
+    # What a SIGKILL leaves: the flushed file, no footer, no metadata.yaml.
+    shutil.copytree(tmp_path / 'live', tmp_path / 'killed')
+    recorder.close()
+    assert analyze_cli.main([str(tmp_path / 'killed'), '--out', str(tmp_path / 'o1')]) == 1
+    report = analyse(tmp_path / 'killed', tmp_path / 'o2', '--recover')
+    assert report['bag']['topics']['/joint_states']['count'] == n
