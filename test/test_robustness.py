@@ -9,7 +9,8 @@ from ipc_control.robustness import (
 import numpy as np
 import pytest
 
-PARAMS = load_physical_params(Path(__file__).resolve().parent.parent / 'config' / 'physical.yaml')
+CONFIG = Path(__file__).resolve().parent.parent / 'config'
+PARAMS = load_physical_params(CONFIG / 'physical.yaml')
 
 
 def test_zero_gain_never_stabilises_the_unstable_pendulum() -> None:
