@@ -16,10 +16,10 @@ from typing import Sequence
 from ipc_control.errors import ConfigError
 from ipc_control.model import PhysicalParams
 from ipc_sim.motor import Motor
+from ipc_sim.plant_core import FALLEN_ANGLE, LIMIT_TOLERANCE
 from ipc_sim.robot import Robot
 import numpy as np
 
-FALLEN_ANGLE = math.pi / 2.0      # rad: the rod is on its side; the run is lost
 RECOVERED_THETA = math.radians(0.5)
 RECOVERED_X = 0.02                # m
 
@@ -93,7 +93,9 @@ class ClosedLoopSimulator:
                                     self.settings.v_max))
             applied = self._motor.clip(command).voltage
             voltage[i] = applied
-            if abs(state[2]) > FALLEN_ANGLE or abs(state[0]) >= self._robot.travel_limit:
+            # The same stops as the plant reports: rod on its rest stop, cart at the rail's end.
+            if (abs(state[2]) >= FALLEN_ANGLE
+                    or abs(state[0]) >= self._robot.travel_limit - LIMIT_TOLERANCE):
                 fell = True
                 states, voltage = states[:i + 1], voltage[:i + 1]
                 break

@@ -1,0 +1,190 @@
+"""
+Benchmark of the ``plant`` node: real-time-factor capacity and CPU use, each in its own process.
+
+``python -m bench.bench_plant [--seconds 5] [--output FILE]`` (after ``source env.sh``).
+Starts a fresh ``plant`` per case, as a user would, on a domain of its own, lets it settle,
+then measures over ``--seconds`` of wall time:
+
+- ``free_running``: ``real_time_factor:=0.0`` (as fast as possible), 0 V (no command,
+  ``wait_for_command:=false``), nobody subscribed to ``joint_states``;
+- ``free_running_subscribed``: the same with this process subscribed to ``joint_states``
+  (DDS delivers every state; counts what arrived);
+- ``lockstep``: ``lockstep:=true``, this process answering every state with one 0 V
+  ``motor_voltage`` (a trivial responder, the cheapest possible controller);
+- ``real_time``: the defaults (``real_time_factor:=1.0``, 1 kHz physics, 200 Hz publish), this
+  process answering every state with 0 V: CPU use at the default rates.
+
+The achieved real-time factor and publish rate come from the plant's own ``/diagnostics``
+(sim seconds and states per wall second over its 1 s windows, median of the windows); CPU is
+the plant process's user + system time from ``/proc/<pid>/stat`` over the span, as a fraction
+of one core (all its threads). Target (issue 3): free-running >= 20x real time at 1 kHz physics
+and 200 Hz publish. Saves ``bench/results/plant.json``.
+"""
+from __future__ import annotations
+
+import argparse
+from datetime import datetime, timezone
+import json
+import os
+from pathlib import Path
+import platform
+import statistics
+import tempfile
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from ipc_control.processes import claim_domain, NodeProcess
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+RESULTS = Path(__file__).resolve().parent / 'results'
+DEFAULT_OUTPUT = RESULTS / 'plant.json'
+BENCH_DOMAINS = range(101, 120)  # tests 1..100, acceptance 120..219, demo 220..232
+PHYSICAL = Path(__file__).resolve().parent.parent / 'config' / 'physical.yaml'
+TARGET_FREE_RUNNING = 20.0
+DEFAULT_SECONDS = 5.0
+SETTLE_S = 2.0
+START_TIMEOUT_S = 60.0
+CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
+QUEUE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+CASES = {
+    'free_running': (['real_time_factor:=0.0', 'wait_for_command:=false'], False, False),
+    'free_running_subscribed': (['real_time_factor:=0.0', 'wait_for_command:=false'],
+                                True, False),
+    'lockstep': (['lockstep:=true'], True, True),
+    'real_time': (['real_time_factor:=1.0'], True, True),
+}
+
+
+def cpu_seconds(pid: int) -> float:
+    """Return user + system CPU seconds of a process (all its threads)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+class Bench(Node):
+    """Reads the plant's diagnostics; optionally subscribes to states and answers them."""
+
+    def __init__(self, subscribe: bool, answer: bool) -> None:
+        super().__init__('bench_plant')
+        self.reports: list[dict[str, str]] = []
+        self.states = 0
+        self._answer = answer
+        self._voltage = self.create_publisher(Float64, 'motor_voltage', QUEUE)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        if subscribe:
+            self.create_subscription(JointState, 'joint_states', self._on_state, QUEUE)
+
+    def _on_state(self, msg: JointState) -> None:
+        self.states += 1
+        if self._answer:
+            self._voltage.publish(Float64(data=0.0))
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.startswith('plant'):
+                self.reports.append({kv.key: kv.value for kv in status.values})
+
+    def spin_for(self, seconds: float, until: object = None) -> bool:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            rclpy.spin_once(self, timeout_sec=0.01)
+            if until is not None and until():
+                return True
+        return until is None
+
+
+def run_case(name: str, seconds: float, log_dir: Path) -> dict[str, object]:
+    """Start a plant for one case, measure, stop it; return the figures."""
+    params, subscribe, answer = CASES[name]
+    args = ['--ros-args', '-p', f'physical_params_file:={PHYSICAL}']
+    for param in params:
+        args += ['-p', param]
+    plant = NodeProcess('plant', args, log_dir)
+    node = Bench(subscribe, answer)
+    try:
+        if answer:  # wake a plant that waits for its first command
+            node.spin_for(START_TIMEOUT_S, until=lambda: node.states > 0)
+            node._voltage.publish(Float64(data=0.0))
+        if not node.spin_for(START_TIMEOUT_S, until=lambda: len(node.reports) > 0):
+            raise RuntimeError(f'{name}: no diagnostics from the plant: {plant.output()[-500:]}')
+        node.spin_for(SETTLE_S)
+        first_report = len(node.reports)
+        states0, cpu0, wall0 = node.states, cpu_seconds(plant.pid), time.monotonic()
+        node.spin_for(seconds)
+        cpu1, wall1, states1 = cpu_seconds(plant.pid), time.monotonic(), node.states
+        windows = node.reports[first_report:]
+        if not windows:
+            raise RuntimeError(f'{name}: no diagnostics during the measurement')
+        last = windows[-1]
+        span = wall1 - wall0
+        return {
+            'plant_parameters': params,
+            'real_time_factor': statistics.median(
+                float(w['real_time_factor_achieved']) for w in windows),
+            'publish_rate_hz': statistics.median(
+                float(w['publish_rate_hz_achieved']) for w in windows),
+            'cpu_cores': (cpu1 - cpu0) / span,
+            'states_received_per_s': (states1 - states0) / span if subscribe else None,
+            'windows': len(windows),
+            'deadline_misses': int(last['deadline_misses']),
+            'lockstep_misses': int(last['lockstep_misses']),
+            'command_timeouts': int(last['timeouts']),
+        }
+    finally:
+        node.destroy_node()
+        plant.stop()
+
+
+def main() -> int:
+    """Run every case and save the figures."""
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=DEFAULT_SECONDS,
+                        help='wall seconds measured per case (default 5)')
+    parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
+    parser.add_argument('--cases', nargs='+', choices=list(CASES), default=list(CASES),
+                        help='cases to run (default: all)')
+    args = parser.parse_args()
+    claim = claim_domain(BENCH_DOMAINS, purpose='bench_plant')
+    os.environ['ROS_DOMAIN_ID'] = str(claim.domain)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    load_before = os.getloadavg()
+    rclpy.init()
+    results = {}
+    try:
+        with tempfile.TemporaryDirectory(prefix='bench_plant_') as logs:
+            for name in args.cases:
+                results[name] = run_case(name, args.seconds, Path(logs))
+                print(f'{name:>24}: x{results[name]["real_time_factor"]:7.2f} real time, '
+                      f'{results[name]["publish_rate_hz"]:8.0f} states/s, '
+                      f'CPU {100.0 * results[name]["cpu_cores"]:5.1f}% of a core')
+    finally:
+        rclpy.shutdown()
+        claim.release()
+    free = results.get('free_running', {}).get('real_time_factor', float('nan'))
+    summary = {
+        'benchmark': 'plant',
+        'command': (f'python -m bench.bench_plant --seconds {args.seconds:g} --cases '
+                    + ' '.join(args.cases)),
+        'date': datetime.now(timezone.utc).isoformat(timespec='seconds'),
+        'machine': {'cpus': os.cpu_count(), 'platform': platform.platform(),
+                    'python': platform.python_version(), 'load_average_before': load_before},
+        'rates': {'physics_hz': 1000.0, 'publish_hz': 200.0},
+        'seconds_per_case': args.seconds,
+        'cases': results,
+        'target': {'free_running_real_time_factor_min': TARGET_FREE_RUNNING,
+                   'met': free >= TARGET_FREE_RUNNING},
+    }
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(json.dumps(summary, indent=2) + '\n')
+    print(f'free-running x{free:.1f} real time (target >= x{TARGET_FREE_RUNNING:g}): '
+          f'{"met" if free >= TARGET_FREE_RUNNING else "NOT met"}; saved {args.output}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,18 @@
+# ROS parameters of the `plant` node (the simulated robot), with their defaults:
+#   ros2 run ipc_lmi plant --ros-args --params-file config/plant.yaml
+# Units: m, m/s, rad, rad/s, s (sim time unless said), Hz, V. See docs/plant.md.
+plant:
+  ros__parameters:
+    initial_state: [0.0, 0.0, 0.0, 0.0]  # [x, xdot, theta, thetadot]; theta > 0 tilts toward +x
+    real_time_factor: 1.0      # 1.0 = wall clock, larger = faster, <= 0 = as fast as possible
+    wait_for_command: true     # hold initial_state until the first motor_voltage (and after reset)
+    lockstep: false            # deterministic: one publish period per command received
+    lockstep_timeout: 1.0      # wall s lockstep waits for a command before counting a miss
+    publish_rate_hz: 200.0     # joint_states and /clock rate; must divide physics_rate_hz
+    physics_rate_hz: 1000.0    # pybullet steps per sim second (read-only)
+    supply_voltage: 12.0       # commands beyond +-supply_voltage are clipped and counted
+    command_timeout: 0.05      # no good motor_voltage for this long -> 0 V (counted)
+    disturbance_duration: 0.1  # a disturbance force acts this long
+    travel_limit: 1.0          # cart stops at +-travel_limit (read-only)
+    physical_params_file: ''   # '' = share/ipc_lmi/config/physical.yaml (read-only)
+    gui: false                 # pybullet GUI window (read-only; needs a display)
