@@ -1,0 +1,208 @@
+"""
+Benchmark: the controller's loop in real time (wall clock) against the plant for 60 s.
+
+``python -m bench.bench_controller [--seconds 60] [--controller-args "-p name:=value ..."]``
+
+Starts ``plant`` (real_time_factor 1.0, tilted 0.1 rad) and ``controller`` (defaults, loop
+thread on the monotonic clock) as processes, as a user would, on a domain of its own. Figures:
+
+- from the controller's own /diagnostics (its statistics window is set to the measured
+  span): achieved rate, lateness of each cycle's start behind its deadline (p50/p99/max),
+  missed cycles (deadlines that passed without a cycle), compute time per cycle;
+- CPU per cycle: the controller process's user + system CPU time (``/proc/<pid>/stat``) over
+  the span, divided by the cycles done (includes its executor thread and DDS threads);
+- as a subscriber in this process sees it: the rate and interval spread of ``motor_voltage``
+  (adds DDS delivery and this process's own scheduling);
+- the machine's floor, measured first: the same ``PeriodicLoop`` and statistics with an empty
+  step, at the controller's default SCHED_FIFO priority, in this process with no ROS running.
+  On this shared VM the whole guest stalls for up to ~100 ms when it is saturated, whatever
+  the priority; the floor shows how much of the controller's figures is the machine.
+
+Targets (issue 4): rate within 0.5% of 200 Hz, p99 lateness < 1 ms, max < 10 ms, missed
+< 0.1%. Saves ``bench/results/controller.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import platform
+import shlex
+import tempfile
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from ipc_control.loop_stats import LoopStats
+from ipc_control.periodic_loop import PeriodicLoop
+from ipc_control.processes import claim_domain, NodeProcess
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import Float64
+
+RESULTS = Path(__file__).resolve().parent / 'results'
+BENCH_DOMAINS = range(101, 120)  # tests 1..100, acceptance 120..219, demo 220..232
+RATE_HZ = 200.0
+TARGET_RATE_ERROR = 0.005
+TARGET_P99_MS = 1.0
+TARGET_MAX_MS = 10.0
+TARGET_MISSED = 0.001
+START_TIMEOUT_S = 60.0
+SETTLE_S = 3.0
+DIAGNOSTICS_WAIT_S = 5.0
+CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
+FLOOR_SECONDS = 10.0
+FLOOR_PRIORITY = 50  # the controller's default realtime_priority
+
+
+def cpu_seconds(pid: int) -> float:
+    """Return user + system CPU seconds of a process (all its threads)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+class Observer(Node):
+    """Collect motor_voltage arrival times and the controller's diagnostics."""
+
+    def __init__(self) -> None:
+        super().__init__('bench_controller_observer')
+        self.command_times: list[float] = []
+        self.diagnostics: list[tuple[float, dict[str, str]]] = []
+        self.create_subscription(Float64, 'motor_voltage', self._on_command, 100)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+
+    def _on_command(self, msg: Float64) -> None:
+        self.command_times.append(time.monotonic())
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.startswith('controller'):
+                values = {kv.key: kv.value for kv in status.values}
+                self.diagnostics.append((time.monotonic(), values))
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            rclpy.spin_once(self, timeout_sec=0.05)
+
+
+def machine_floor(seconds: float) -> dict[str, float]:
+    """Time an empty 200 Hz PeriodicLoop at the controller's priority (no ROS)."""
+    stats = LoopStats(1.0 / RATE_HZ, window=int(seconds * RATE_HZ))
+    loop = PeriodicLoop(1.0 / RATE_HZ, lambda now: None, stats,
+                        realtime_priority=FLOOR_PRIORITY)
+    scheduling = loop.start()
+    time.sleep(seconds)
+    loop.stop()
+    summary = stats.summary()
+    return {'scheduling': scheduling, 'rate_hz': summary.rate_hz,
+            'lateness_p50_ms': summary.lateness.p50 * 1e3,
+            'lateness_p99_ms': summary.lateness.p99 * 1e3,
+            'lateness_max_ms': summary.lateness.peak * 1e3,
+            'missed_fraction': summary.missed_fraction}
+
+
+def run(seconds: float, controller_args: list[str]) -> dict[str, object]:
+    load_start = os.getloadavg()[0]
+    floor = machine_floor(FLOOR_SECONDS)
+    claim = claim_domain(BENCH_DOMAINS, purpose='bench_controller')
+    os.environ['ROS_DOMAIN_ID'] = str(claim.domain)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    window = int(seconds * RATE_HZ)
+    logs = Path(tempfile.mkdtemp(prefix='bench_controller_'))
+    rclpy.init()
+    observer = Observer()
+    plant = NodeProcess('plant', ['--ros-args', '-p', 'real_time_factor:=1.0',
+                                  '-p', 'initial_state:=[0.0, 0.0, 0.1, 0.0]'], logs)
+    controller = NodeProcess('controller', ['--ros-args', '-p', f'stats_window:={window}',
+                                            *controller_args], logs)
+    try:
+        end = time.monotonic() + START_TIMEOUT_S
+        while not observer.command_times and time.monotonic() < end:
+            observer.spin_for(0.1)
+        if not observer.command_times:
+            raise RuntimeError(f'no motor_voltage within {START_TIMEOUT_S} s; logs in {logs}')
+        observer.spin_for(SETTLE_S)
+        observer.command_times.clear()
+        cpu0, t0 = cpu_seconds(controller.pid), time.monotonic()
+        observer.spin_for(seconds)
+        cpu1, t1 = cpu_seconds(controller.pid), time.monotonic()
+        observer.diagnostics.clear()
+        observer.spin_for(DIAGNOSTICS_WAIT_S)
+        if not observer.diagnostics:
+            raise RuntimeError('no diagnostics from the controller')
+        # The first report after the span: its window (seconds * rate cycles) is the span.
+        diag = observer.diagnostics[0][1]
+        times = np.array(observer.command_times)
+        times = times[times <= t1]
+    finally:
+        controller.stop()
+        plant.stop()
+        observer.destroy_node()
+        rclpy.try_shutdown()
+        claim.release()
+    # Over the statistics window (the last `window` cycles), like the other figures.
+    cycles = min(window, int(diag['cycles']))
+    missed = int(diag['missed_cycles_window'])
+    intervals_ms = np.diff(times) * 1e3
+    result = {
+        'command': f'python -m bench.bench_controller --seconds {seconds:g}' + (
+            f' --controller-args "{shlex.join(controller_args)}"' if controller_args else ''),
+        'machine': f'{platform.node()} ({os.cpu_count()} CPUs)',
+        'load_average_1min': {'start': load_start, 'end': os.getloadavg()[0]},
+        'span_s': t1 - t0,
+        'controller': {
+            'mode': diag['mode'],
+            'rate_hz': float(diag['rate_hz']),
+            'lateness_p50_ms': float(diag['lateness_p50_ms']),
+            'lateness_p99_ms': float(diag['lateness_p99_ms']),
+            'lateness_max_ms': float(diag['lateness_max_ms']),
+            'period_jitter_p99_ms': float(diag['period_jitter_p99_ms']),
+            'missed_cycles': missed,
+            'missed_fraction': missed / max(1, cycles + missed),
+            'cycles': cycles,
+            'missed_cycles_whole_run': int(diag['missed_cycles']),
+            'compute_p50_us': float(diag['compute_p50_us']),
+            'compute_p99_us': float(diag['compute_p99_us']),
+            'compute_max_us': float(diag['compute_max_us']),
+            'cpu_per_cycle_us': (cpu1 - cpu0) / ((t1 - t0) * RATE_HZ) * 1e6,
+            'cpu_fraction': (cpu1 - cpu0) / (t1 - t0),
+            'fault': diag['fault'],
+        },
+        'subscriber_view': {
+            'commands': int(times.size),
+            'rate_hz': float((times.size - 1) / (times[-1] - times[0])),
+            'interval_p50_ms': float(np.percentile(intervals_ms, 50)),
+            'interval_p99_ms': float(np.percentile(intervals_ms, 99)),
+            'interval_max_ms': float(np.max(intervals_ms)),
+        },
+    }
+    c = result['controller']
+    result['machine_floor_empty_loop'] = floor
+    result['targets_met'] = {
+        'rate_within_0.5%': abs(c['rate_hz'] - RATE_HZ) <= TARGET_RATE_ERROR * RATE_HZ,
+        'p99_lateness_below_1ms': c['lateness_p99_ms'] < TARGET_P99_MS,
+        'max_lateness_below_10ms': c['lateness_max_ms'] < TARGET_MAX_MS,
+        'missed_below_0.1%': c['missed_fraction'] < TARGET_MISSED,
+    }
+    return result
+
+
+def main() -> None:
+    """Run the benchmark, print the figures and save them."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[1])
+    parser.add_argument('--seconds', type=float, default=60.0, help='measured span (s)')
+    parser.add_argument('--controller-args', default='',
+                        help='extra ROS arguments for the controller, e.g. "-p v_max:=8.0"')
+    parser.add_argument('--output', type=Path, default=RESULTS / 'controller.json')
+    options = parser.parse_args()
+    result = run(options.seconds, shlex.split(options.controller_args))
+    print(json.dumps(result, indent=2))
+    options.output.parent.mkdir(parents=True, exist_ok=True)
+    options.output.write_text(json.dumps(result, indent=2) + '\n')
+    print(f'saved {options.output}')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,76 @@
+"""
+Small ROS helpers shared by the nodes: QoS, parameter descriptors, diagnostics, signals.
+
+Nodes stay thin: this module holds the few lines of rclpy boiler-plate they would repeat.
+"""
+from __future__ import annotations
+
+import math
+import signal
+from typing import Mapping
+
+from diagnostic_msgs.msg import KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# The gain topic: the last gain stays available to a subscriber that joins later.
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# State and command: only the newest sample matters to a control loop.
+CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+# Per-command debug records: a reader that wants every record must not lose any.
+INFO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+
+
+def descriptor(description: str, read_only: bool = False,
+               float_range: tuple[float, float] | None = None,
+               integer_range: tuple[int, int] | None = None,
+               dynamic_typing: bool = False) -> ParameterDescriptor:
+    """Return a ParameterDescriptor with a description (units!), range and read-only flag."""
+    desc = ParameterDescriptor(description=description, read_only=read_only,
+                               dynamic_typing=dynamic_typing)
+    if float_range is not None:
+        desc.floating_point_range = [FloatingPointRange(
+            from_value=float(float_range[0]), to_value=float(float_range[1]), step=0.0)]
+    if integer_range is not None:
+        desc.integer_range = [IntegerRange(
+            from_value=int(integer_range[0]), to_value=int(integer_range[1]), step=0)]
+    return desc
+
+
+def format_value(value: object) -> str:
+    """Format a diagnostics value: floats to 6 significant digits, sequences element-wise."""
+    if isinstance(value, float):
+        return 'nan' if math.isnan(value) else f'{value:.6g}'
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(format_value(item) for item in value) + ']'
+    return str(value)
+
+
+def key_values(values: Mapping[str, object]) -> list[KeyValue]:
+    """Return diagnostics KeyValue pairs for a mapping of names to values."""
+    return [KeyValue(key=key, value=format_value(value)) for key, value in values.items()]
+
+
+def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def install_shutdown_signals() -> None:
+    """
+    Make SIGINT and SIGTERM raise KeyboardInterrupt in the main thread.
+
+    The nodes initialise rclpy without its signal handlers and end through KeyboardInterrupt,
+    so they can stop their own threads before the context goes away. Installing the handler
+    explicitly also covers a shell that starts a node in the background with SIGINT ignored.
+    """
+    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
