@@ -41,7 +41,11 @@ START_TIMEOUT = 60.0      # s wall: nodes up, first state and gain
 RUN_TIMEOUT = 90.0        # s wall: the scripted run itself
 PARAM_TIMEOUT = 20.0      # s wall: one SetParameters call
 STOP_TIMEOUT = 15.0       # s wall: a node ending after SIGINT
-PUSH_DURATION = 0.1       # s of sim time; matches the plant's disturbance_duration
+PROGRESS_INTERVAL = 0.5   # s wall between progress bar updates
+# The contract's default topics, plus the set-point of every command (accurate cart-step
+# segments) and the pushes (disturbance segments).
+RECORDED_TOPICS = ('joint_states', 'motor_voltage', 'gain', '/diagnostics',
+                   '/controller/command_info', 'disturbance')
 
 
 class DemoDriver(Node):
@@ -101,16 +105,17 @@ class DemoDriver(Node):
 def start_system(run_dir: Path, scenario: Scenario, config: Path) -> list[NodeProcess]:
     """Start the four nodes as processes, recorder first so it sees the whole run."""
     logs = run_dir / 'logs'
-    state = '[' + ', '.join(f'{v:.6g}' for v in scenario.initial_state) + ']'
-    record = NodeProcess('record', ['--output', str(run_dir / 'bag'), '--ros-args',
-                                    '-p', 'use_sim_time:=true'], logs)
+    state = '[' + ', '.join(repr(float(v)) for v in scenario.initial_state) + ']'
+    record = NodeProcess('record', ['--output', str(run_dir / 'bag'), *RECORDED_TOPICS,
+                                    '--ros-args', '-p', 'use_sim_time:=true'], logs)
     plant = NodeProcess('plant', ['--ros-args', '--params-file', str(config / 'plant.yaml'),
                                   '-p', 'lockstep:=true', '-p', f'initial_state:={state}'], logs)
     gain = NodeProcess('gain_service', ['--ros-args', '--params-file',
                                         str(config / 'gain_service.yaml')], logs)
     controller = NodeProcess('controller', [
         '--ros-args', '--params-file', str(config / 'controller.yaml'),
-        '-p', 'lockstep:=true', '-p', 'use_sim_time:=true'], logs)
+        '-p', 'lockstep:=true', '-p', 'use_sim_time:=true',
+        '-p', 'publish_command_info:=true'], logs)
     return [controller, gain, plant, record]
 
 
@@ -147,6 +152,7 @@ def play(driver: DemoDriver, scenario: Scenario, log: ScenarioLog) -> bool:
     checks = sorted(scenario.checks, key=lambda c: c.time)
     deadline = time.monotonic() + RUN_TIMEOUT
     with tqdm(total=scenario.duration, unit='sim s', desc='demo', leave=True,
+              mininterval=PROGRESS_INTERVAL,
               bar_format='{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}]') as bar:
         while driver.sim_time() < scenario.duration:
             if time.monotonic() > deadline:

@@ -12,13 +12,15 @@ import math
 import os
 from pathlib import Path
 import tempfile
-from typing import Any, Mapping
+from typing import Any, Mapping, TYPE_CHECKING
 
 from ipc_control.errors import ConfigError
-from ipc_control.lmi import DesignResult
 from ipc_control.model import STATE_NAMES
 import numpy as np
 import yaml
+
+if TYPE_CHECKING:  # the controller reads gain files: keep cvxpy out of its start-up
+    from ipc_control.lmi import DesignResult
 
 HEADER = ('# State-feedback gain u = K x, state [x, xdot, theta, thetadot] (m, m/s, rad, rad/s),\n'
           '# u in volts. Written by `ros2 run ipc_lmi design`; read by the controller.\n')

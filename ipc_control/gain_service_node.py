@@ -5,9 +5,11 @@ At start-up it solves once and publishes ``K`` on ``gain`` (latched). A set of a
 parameter is validated and re-solved inside the on-set callback, so the set succeeds only if
 the new design is valid, feasible and passes the controller's gain check; the post-set callback
 then publishes the new gain. A rejected set changes nothing: parameters, the published gain and
-the controller stay as they were, and the reason says what was wrong and what was kept. The DPP
-problem is re-used while only ``q``, ``q_full``, ``r``, ``x0`` change and rebuilt when an
-option (``decay_rate``, ``v_max_bound``, ``robust_*``) changes. See ``docs/controller.md``.
+the controller stay as they were, and the reason says what was wrong and what was kept.
+Several parameters in one SetParameters call are applied all-or-nothing
+(``AtomicParameterService``). The DPP problem is re-used while only ``q``, ``q_full``, ``r``,
+``x0`` change and rebuilt when an option (``decay_rate``, ``v_max_bound``, ``robust_*``)
+changes. See ``docs/controller.md``.
 """
 from __future__ import annotations
 
@@ -22,7 +24,8 @@ from ipc_control.lmi import DesignResult, LmiDesigner
 from ipc_control.model import (
     default_config_dir, linearise, load_physical_params, PAPER_Q, PAPER_R, PhysicalParams)
 from ipc_control.ros_common import (
-    descriptor, DIAGNOSTICS_QOS, format_value, install_shutdown_signals, key_values, LATCHED_QOS)
+    AtomicParameterService, descriptor, DIAGNOSTICS_QOS, format_value, install_shutdown_signals,
+    key_values, LATCHED_QOS)
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -53,7 +56,9 @@ class GainServiceNode(Node):
     """Own the LMI designer; turn parameter sets into checked, published gains."""
 
     def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+        # Several parameters in one SetParameters call form one design: all or nothing.
+        super().__init__(NODE_NAME, start_parameter_services=False)
+        self._parameter_service = AtomicParameterService(self)
         self._declare_parameters()
         self._rate_hz = self.get_parameter('rate_hz').value
         physical_path = self.get_parameter('physical_params_file').value or str(

@@ -10,7 +10,11 @@ import signal
 from typing import Mapping
 
 from diagnostic_msgs.msg import KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
+from rclpy.exceptions import ParameterNotDeclaredException
+from rclpy.parameter import Parameter
+from rclpy.parameter_service import ParameterService
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # The gain topic: the last gain stays available to a subscriber that joins later.
@@ -74,3 +78,26 @@ def install_shutdown_signals() -> None:
     """
     signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+
+class AtomicParameterService(ParameterService):
+    """
+    The standard parameter services, with SetParameters applied all-or-nothing.
+
+    rclpy's SetParameters (what ``ros2 param set`` and ``ros2 param load`` call) sets the
+    parameters of one request one by one, so a request with a valid ``q`` and an invalid ``r``
+    would apply ``q``. For a node whose parameters only make sense together (the gain service:
+    one design from all of them) this service applies the whole request in one
+    ``set_parameters_atomically`` call and gives every parameter the same result. Create the
+    node with ``start_parameter_services=False`` and then ``AtomicParameterService(node)``.
+    """
+
+    def _set_parameters_callback(self, request, response):  # noqa: D102 (rclpy's signature)
+        node = self._get_node()
+        try:
+            result = node.set_parameters_atomically(
+                [Parameter.from_parameter_msg(p) for p in request.parameters])
+        except ParameterNotDeclaredException as err:
+            result = SetParametersResult(successful=False, reason=str(err))
+        response.results = [result] * len(request.parameters)
+        return response

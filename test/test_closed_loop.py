@@ -249,9 +249,12 @@ def test_bad_inputs_are_rejected_with_a_reason_and_change_nothing(start_node, ro
         assert expected in result.reason, (values, result.reason)
         if 'Type.' not in result.reason:  # rclpy's own type check says only what was wrong
             assert 'kept' in result.reason and 'K=[' in result.reason, result.reason
-    # Several parameters in one atomic call: all or nothing.
+    # Several parameters in one call, atomic or plain SetParameters: all or nothing.
     result = probe.set_atomically('gain_service', q=[400.0, 1.0, 2000.0, 1.0], r=0.0)
     assert not result.successful and 'r must be > 0' in result.reason
+    results = probe.set_params('gain_service', q=[400.0, 1.0, 2000.0, 1.0], r=0.0)
+    assert len(results) == 2 and not any(r.successful for r in results), results
+    assert all('r must be > 0' in r.reason for r in results)
     probe.run_sim(0.5)
     assert probe.get('gain_service', *names) == before
     assert probe.gains == gains_before, 'a refused change published a gain'
@@ -444,22 +447,23 @@ def test_gain_service_reuses_the_problem_and_reports_the_design(start_node, ros_
     assert first['poles'].count('j') == 4 and float(first['solve_time_ms']) > 0.0
     assert probe.set_params('gain_service', q=[400.0, 1.0, 2000.0, 1.0])[0].successful
     assert probe.set_params('gain_service', decay_rate=1.5)[0].successful
-    assert probe.set_params('gain_service', v_max_bound=12.0, r=2.0)[0].successful
-    assert probe.spin_until(lambda: len(probe.gains) == 5, 10.0)
+    # Two parameters in one SetParameters call: one design from both, one new gain.
+    assert all(r.successful for r in probe.set_params('gain_service', v_max_bound=12.0, r=2.0))
+    assert probe.spin_until(lambda: len(probe.gains) == 4, 10.0)
     log = service.output()
     assert 'accepted q=[400, 1, 2000, 1] (re-solved' in log
     assert 'accepted decay_rate=1.5 (new problem for changed options' in log
-    assert 'accepted r=2 (re-solved' in log
+    assert 'accepted v_max_bound=12, r=2 (new problem for changed options' in log
     # Decay rate honoured by the published gain's poles.
-    assert probe.spin_until(lambda: gain_diagnostics[-1]['designs_accepted'] == '4', 5.0)
+    assert probe.spin_until(lambda: gain_diagnostics[-1]['designs_accepted'] == '3', 5.0)
     poles = [complex(p.replace(' ', '')) for p in gain_diagnostics[-1]['poles'].strip('[]')
              .split(',')]
     assert max(p.real for p in poles) < -1.5
     # An atomic call with two parameters: one candidate from both, one new gain.
     assert probe.set_atomically('gain_service', q=[200.0, 1.0, 2000.0, 1.0], r=1.0).successful
-    assert probe.spin_until(lambda: len(probe.gains) == 6, 10.0)
+    assert probe.spin_until(lambda: len(probe.gains) == 5, 10.0)
     probe.spin_until(lambda: False, 0.5)
-    assert len(probe.gains) == 6
+    assert len(probe.gains) == 5
     assert 'accepted q=[200, 1, 2000, 1], r=1 (re-solved' in service.output()
 
 
