@@ -32,6 +32,7 @@ setup(
             'record = ipc_control.record_node:main',
             'analyze = ipc_control.analyze_cli:main',
             'report = ipc_control.report_cli:main',
+            'param = ipc_control.param_cli:main',
         ],
     },
 )

@@ -8,7 +8,8 @@ from ament_index_python.resources import get_resource
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-EXECUTABLES = ['plant', 'controller', 'gain_service', 'design', 'record', 'analyze', 'identify']
+EXECUTABLES = ['plant', 'controller', 'gain_service', 'design', 'record', 'analyze', 'identify',
+               'report', 'param']
 
 
 def test_ament_index_knows_the_package() -> None:
