@@ -6,6 +6,7 @@ plant:
     initial_state: [0.0, 0.0, 0.0, 0.0]  # [x, xdot, theta, thetadot]; theta > 0 tilts toward +x
     real_time_factor: 1.0      # 1.0 = wall clock, larger = faster, <= 0 = as fast as possible
     wait_for_command: true     # hold initial_state until the first motor_voltage (and after reset)
+    hold_until_subscribers: 0  # with wait_for_command: hold until joint_states has this many readers
     lockstep: false            # deterministic: one publish period per command received
     lockstep_timeout: 1.0      # wall s lockstep waits for a command before counting a miss
     publish_rate_hz: 200.0     # joint_states and /clock rate; must divide physics_rate_hz

@@ -14,8 +14,14 @@ when the recorder missed the first commands (``hold_end``); the last ends at the
 last command answered (after it nobody controls the plant). A new segment starts at every
 gain message whose K differs from the gain in use, and at every change of the cart
 set-point ``x_ref`` (from the controller's ~/command_info when recorded, which carries it with
-every command; else from /diagnostics key ``x_ref``, which is only as timely as its period).
-A segment that starts with a set-point change is a cart step; any other is a tilt recovery.
+every command; else from /diagnostics key ``x_ref``, which is only as timely as its period),
+and at every push on the plant's ``disturbance`` topic (non-zero ``force.x``) received after
+control start. A push is placed, like every event, at the newest state received before it:
+the plant applies it from the next physics period on, so that state is normally the last
+one before the push (exact to within one state: docs/metrics.md). A segment that starts
+with a set-point change is a cart step, one that starts with a push a disturbance rejection,
+any other a tilt recovery. Events on the same state make one
+segment; its kind follows the first of: set-point change, push, gain change.
 The gain in use at control start is the last gain received before it; if none came before,
 the first gain message is taken as the gain in use (the controller's gain file is not in the
 bag).
@@ -23,6 +29,7 @@ bag).
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import Any, Sequence
 
 from ipc_control import loop_timing, metrics
@@ -32,10 +39,25 @@ import numpy as np
 CAUSE_START = 'control start'
 CAUSE_GAIN = 'gain change'
 CAUSE_X_REF = 'x_ref change'
+CAUSE_DISTURBANCE = 'disturbance'
+# When events fall on the same state, the first cause here names the segment.
+CAUSE_PRIORITY = (CAUSE_X_REF, CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_START)
+KIND_OF_CAUSE = {CAUSE_X_REF: 'cart_step', CAUSE_DISTURBANCE: 'disturbance'}
 GAIN_RTOL = 1.0e-9
 X_REF_TOL_M = 1.0e-9
+M_PER_MM = 1.0e-3
 # A segment needs this many states to be measured at all.
 MIN_SEGMENT_SAMPLES = 2
+# The recorder's custom_data key naming its receive clock, and how a sim-time clock reads.
+RECEIVE_CLOCK_KEY = 'receive_clock'
+SIM_TIME_PREFIX = 'sim time'
+SIM_TIME_TIMING_NOTE = (
+    'the receive timestamps are sim time (recorder with use_sim_time): they advance in '
+    "steps of the plant's /clock, so the command intervals, gaps and latencies are artefacts "
+    'of that clock, not the loop timing (record with wall time, the default, to measure it)')
+# A sim-time recorder stamps joint_states k with /clock k-1 or k: a spread of its receive
+# time minus the stamp beyond this many state periods means it fell behind (a backlog).
+SKEW_PERIODS = 2.0
 
 
 @dataclass(frozen=True)
@@ -51,10 +73,12 @@ class Segment:
     x_ref_before: float
     # States between the true start and the first recorded command (a late DDS match).
     unrecorded_commands: int = 0
+    # force.x (N) of the push that starts a disturbance segment.
+    push_force: float | None = None
 
     @property
     def kind(self) -> str:
-        return 'cart_step' if self.cause == CAUSE_X_REF else 'tilt_recovery'
+        return KIND_OF_CAUSE.get(self.cause, 'tilt_recovery')
 
 
 def state_index(t_state_recv: np.ndarray, t_event_recv: np.ndarray | float) -> np.ndarray:
@@ -98,8 +122,17 @@ def _changes(series: Series | None, t_start: float, same: Any,
     return in_use, changes
 
 
+def _pushes(bag: BagData, t_start: float) -> list[tuple[float, str, float]]:
+    """Pushes (receive time, cause, force) after control start; a zero force is no push."""
+    series = bag.disturbance
+    if series is None:
+        return []
+    return [(float(t), CAUSE_DISTURBANCE, float(f)) for t, f in zip(series.t_recv, series.values)
+            if t > t_start and f != 0.0]
+
+
 def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
-    """Split the controlled part of the run at gain and set-point changes."""
+    """Split the controlled part of the run at gain changes, set-point changes and pushes."""
     js = bag.joint_states
     t_start = float(bag.voltage.t_recv[0])
     gain0, gain_changes = _changes(
@@ -108,33 +141,38 @@ def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
         bag.x_ref, t_start, lambda a, b: abs(float(a) - float(b)) <= X_REF_TOL_M,
         x_ref_default)
     events = sorted([(t, CAUSE_GAIN, k) for t, k in gain_changes]
-                    + [(t, CAUSE_X_REF, float(v)) for t, v in x_ref_changes],
+                    + [(t, CAUSE_X_REF, float(v)) for t, v in x_ref_changes]
+                    + _pushes(bag, t_start),
                     key=lambda e: e[0])
     gain = None if gain0 is None else tuple(float(k) for k in gain0)
     x_ref = float(x_ref0)
     i_command = int(state_index(js.t_recv, t_start))
     i_start = hold_end(bag, i_command)
-    bounds = [(i_start, CAUSE_START, gain, x_ref, x_ref)]
+    bounds = [(i_start, CAUSE_START, gain, x_ref, x_ref, None)]
     for t, cause, value in events:
-        before = x_ref
+        before, push = x_ref, None
         if cause == CAUSE_GAIN:
             gain = tuple(float(k) for k in value)
-        else:
+        elif cause == CAUSE_X_REF:
             x_ref = value
+        else:
+            push = value
         i = int(state_index(js.t_recv, t))
         if i == bounds[-1][0]:
-            # Two events on the same state: one segment, the set-point change decides its kind.
+            # Events on the same state: one segment, named by the cause of highest priority.
             prev = bounds.pop()
-            cause = CAUSE_X_REF if CAUSE_X_REF in (cause, prev[1]) else cause
+            cause = min(cause, prev[1], key=CAUSE_PRIORITY.index)
             before = prev[4]
-        bounds.append((i, cause, gain, x_ref, before))
+            push = prev[5] if push is None else push
+        bounds.append((i, cause, gain, x_ref, before, push))
     # Control ends with the last command: the state it answered is the last one measured.
     i_last = int(state_index(js.t_recv, float(bag.voltage.t_recv[-1]))) + 1
     segments = []
-    for n, (i, cause, k, ref, before) in enumerate(bounds):
+    for n, (i, cause, k, ref, before, push) in enumerate(bounds):
         end = bounds[n + 1][0] if n + 1 < len(bounds) else max(i_last, i + 1)
         segments.append(Segment(n, cause, i, end, k, ref, before,
-                                i_command - i_start if n == 0 else 0))
+                                i_command - i_start if n == 0 else 0,
+                                push if cause == CAUSE_DISTURBANCE else None))
     return segments
 
 
@@ -161,6 +199,7 @@ def analyse_segment(bag: BagData, segment: Segment,
         'gain': list(segment.gain) if segment.gain is not None else None,
         'x_ref_m': segment.x_ref, 'x_ref_before_m': segment.x_ref_before,
         'unrecorded_commands': segment.unrecorded_commands,
+        'push_force_n': segment.push_force,
     }
     if segment.unrecorded_commands:
         out['note'] = (f'the first {segment.unrecorded_commands} commands are not in the bag '
@@ -172,6 +211,8 @@ def analyse_segment(bag: BagData, segment: Segment,
         return out
     if segment.kind == 'cart_step':
         response = metrics.cart_step(t, x, theta, segment.x_ref)
+    elif segment.kind == 'disturbance':
+        response = metrics.disturbance_rejection(t, x, theta, segment.x_ref, segment.push_force)
     else:
         response = metrics.tilt_recovery(t, x, theta, segment.x_ref)
     cmd_state = state_index(js.t_recv, bag.voltage.t_recv)
@@ -180,12 +221,69 @@ def analyse_segment(bag: BagData, segment: Segment,
     response.update(metrics.control_effort(t_cmd, bag.voltage.values[in_seg], float(t[-1])))
     response.update(metrics.final_errors(t, x, theta, segment.x_ref))
     table = metrics.specification_table(response, spec)
-    results = {row['result'] for row in table}
-    verdict = ('not excited' if results == {'n/a'} else
-               'meets the specification' if results <= {'pass', 'n/a'} else
-               'fails: ' + ', '.join(r['metric'] for r in table if r['result'] == 'fail'))
-    out.update({'metrics': response, 'spec_table': table, 'verdict': verdict})
+    out.update({'metrics': response, 'spec_table': table, 'verdict': verdict(table),
+                'not_excited_reason': not_excited_reason(response)})
     return out
+
+
+def not_excited_reason(response: dict[str, Any]) -> str | None:
+    """Say why a response has nothing to judge (None when it was excited)."""
+    if response['excited']:
+        return None
+    if response['kind'] == 'cart_step':
+        return (f'|x_ref - x0| = {abs(response["step_m"]) / M_PER_MM:.2f} mm < '
+                f'{metrics.MIN_CART_STEP_M / M_PER_MM:g} mm: no set-point step')
+    if response['kind'] == 'disturbance':
+        return (f'theta moved at most {response["max_theta_change_deg"]:.3f} deg from its value '
+                f'at the push (< {math.degrees(metrics.MIN_PUSH_TILT_RAD):g} deg)')
+    return (f'|theta0| = {abs(response["initial_theta_deg"]):.3f} deg < '
+            f'{math.degrees(metrics.MIN_TILT_STEP_RAD):g} deg: no tilt to recover from')
+
+
+def _sim_time_clock(bag: BagData) -> bool:
+    return (bag.custom_data.get(RECEIVE_CLOCK_KEY) or '').startswith(SIM_TIME_PREFIX)
+
+
+def timing_note(bag: BagData) -> str | None:
+    """Warn when the receive timestamps cannot measure loop timing (a sim-time recorder)."""
+    return SIM_TIME_TIMING_NOTE if _sim_time_clock(bag) else None
+
+
+def event_placement(bag: BagData) -> dict[str, Any]:
+    """
+    How exactly events (gain and set-point changes, pushes) are placed on the states.
+
+    Events only have receive times. With wall-clock arrival stamps (the recorder's default)
+    their order against the states is the order of arrival: exact to within one state. A
+    sim-time recorder stamps in its callback with the last /clock it processed; when its
+    queues back up, joint_states k is stamped with a much later /clock than k's own, and an
+    event can be placed seconds away from the state it acted on. The spread of (receive time
+    - header stamp) over the joint_states measures that (0 to one period when it kept up).
+    """
+    js = bag.joint_states
+    if not _sim_time_clock(bag) or js.t_stamp.size < MIN_SEGMENT_SAMPLES:
+        return {'uncertainty_s': None, 'note': None}
+    skew = js.t_recv + bag.recv_origin_ns / 1.0e9 - js.t_stamp
+    spread = float(np.max(skew) - np.min(skew))
+    period = float(np.median(np.diff(js.t_stamp)))
+    if spread <= SKEW_PERIODS * period:
+        return {'uncertainty_s': spread, 'note': None}
+    return {'uncertainty_s': spread, 'note': (
+        f'the sim-time recorder fell behind: its receive times ran from {np.min(skew):+.3f} s '
+        f'to {np.max(skew):+.3f} s off the state stamps, so gain changes, set-point changes '
+        f'and pushes may be placed up to {spread:.2f} s away from the state they acted on and '
+        'the segment boundaries are unreliable; record with wall time (the default)')}
+
+
+def verdict(table: Sequence[dict[str, Any]]) -> str:
+    """Summarise a specification table; rows that do not apply are named."""
+    results = {row['result'] for row in table}
+    if results == {'n/a'}:
+        return 'not excited'
+    if 'fail' in results:
+        return 'fails: ' + ', '.join(r['metric'] for r in table if r['result'] == 'fail')
+    skipped = [r['metric'] for r in table if r['result'] == 'n/a']
+    return 'meets the specification' + (f' ({", ".join(skipped)}: n/a)' if skipped else '')
 
 
 def analyse(bag: BagData, spec: metrics.Specification = metrics.Specification(),
@@ -210,6 +308,9 @@ def analyse(bag: BagData, spec: metrics.Specification = metrics.Specification(),
         'control_start_s': float(js.t_stamp[segments[0].i_start] - js.t_stamp[0]),
         'segments': [analyse_segment(bag, s, spec) for s in segments],
         'loop_timing': loop_timing.loop_timing(js.t_recv, bag.voltage.t_recv),
+        'receive_clock': bag.custom_data.get(RECEIVE_CLOCK_KEY),
+        'timing_note': timing_note(bag),
+        'event_placement': event_placement(bag),
         'diagnostics': {
             'messages': bag.diagnostics_count,
             'non_ok': [{'name': e.name, 'level': e.level, 'message': e.message,
@@ -241,6 +342,22 @@ DEFINITIONS = {
                      'overshoot beyond x_ref is reported in % of the step',
         'rise_time': 'time from 10% to 90% of the step x0 -> x_ref (first crossings)',
         'not_excited': '|x_ref - x0| < 5 mm: the specification rows are n/a',
+    },
+    'disturbance': {
+        'signal': 'theta (reference 0) and x (reference x_ref) after a push on the '
+                  'disturbance topic (force.x N at the rod centre of mass, for the plant '
+                  'parameter disturbance_duration, which the bag does not hold); t = 0 at the '
+                  'last state before the push acts',
+        'peak_tilt': 'max |theta| after the push (deg), judged against the overshoot limit '
+                     '(10 deg): a push has no reference step, so the overshoot of the paper is '
+                     'undefined; the angle limit is applied to the tilt the push causes',
+        'settling_time': 'recovery time: first time after which |theta| <= max(2% peak '
+                         '|theta|, 1 mrad) until the segment ends (and for at least 0.5 s), '
+                         'measured from the push',
+        'rise_time': 'not defined (no reference step): always n/a',
+        'cart': 'peak excursion max |x - x_ref| (m) and the return into max(2% of it, '
+                '1 mm) of x_ref, without a specification',
+        'not_excited': 'theta moves less than 0.5 deg from its value at the push: n/a',
     },
     'peak_abs_voltage': 'max |V| over the commands in the segment',
     'control_energy': 'sum of V_k^2 (t_k+1 - t_k), commands held until the next one (V^2 s)',

@@ -29,6 +29,8 @@ RESPONSE_PNG = 'response.png'
 TIMING_PNG = 'timing.png'
 EXIT_ERROR = 1
 NO_GAIN = 'not in the bag (the gain file the controller loaded)'
+KIND_TITLES = {'tilt_recovery': 'tilt recovery', 'cart_step': 'cart step',
+               'disturbance': 'disturbance rejection'}
 
 
 def default_out(bag: Path) -> Path:
@@ -76,22 +78,57 @@ def _cell(text: str) -> str:
     return text.replace('|', '\\|')
 
 
+def _cause(seg: dict[str, Any]) -> str:
+    if seg.get('push_force_n') is not None:
+        return f'push {seg["push_force_n"]:+g} N at {seg["t_start_s"]:.3f} s'
+    return f'{seg["cause"]} at {seg["t_start_s"]:.3f} s'
+
+
+def _heading(seg: dict[str, Any]) -> str:
+    return f'{_cause(seg)} ({seg["duration_s"]:.2f} s)'
+
+
+def _gain(gain: Sequence[float] | None) -> str:
+    return NO_GAIN if gain is None else '[' + ', '.join(f'{k:.4g}' for k in gain) + ']'
+
+
+def _verdict_text(seg: dict[str, Any]) -> str:
+    reason = seg.get('not_excited_reason')
+    return f'{seg["verdict"]} ({reason})' if seg['verdict'] == 'not excited' and reason else (
+        seg['verdict'])
+
+
+def disturbance_summary(m: dict[str, Any]) -> str:
+    """One sentence with a push's response figures (metrics.disturbance_rejection)."""
+    return (f'theta at the push {_fmt(m["theta_at_push_deg"])} deg; peak tilt '
+            f'{_fmt(m["peak_theta_deg"], 2)} deg at +{_fmt(m["peak_time_s"])} s; recovery '
+            f'(|theta| <= {_fmt(m["theta_band_deg"])} deg for good) after '
+            f'{_fmt(m["settling_time_s"])} s; cart peak excursion '
+            f'{_fmt(1000.0 * m["peak_abs_x_m"], 1)} mm from x_ref at +'
+            f'{_fmt(m["peak_x_time_s"])} s, back within '
+            f'{_fmt(1000.0 * m["cart_band_m"], 1)} mm after {_fmt(m["cart_settling_time_s"])} s')
+
+
 def terminal_table(report: dict[str, Any]) -> str:
     """Format the specification table of every segment, one line per metric."""
     head = f'{"seg":>3} {"kind":<14} {"metric":<14} {"spec":>8} {"value":>9} {"unit":<4} result'
     lines = [head, '-' * len(head)]
+    placement = report.get('event_placement', {}).get('note')
+    if placement:
+        lines.insert(0, f'WARNING: {placement}')
     for row in analysis.summary_rows(report):
         lines.append(f'{row["segment"]:>3} {row["kind"]:<14} {row["metric"]:<14} '
                      f'{row["spec"]:>8} {_fmt(row["value"]):>9} {row["unit"]:<4} '
                      f'{row["result"]}')
     for seg in report['segments']:
         m = seg['metrics'] or {}
-        lines.append(f'[{seg["index"]}] {seg["cause"]} at {seg["t_start_s"]:.3f} s '
-                     f'({seg["duration_s"]:.2f} s): {seg["verdict"]}; peak |V| '
+        lines.append(f'[{seg["index"]}] {_heading(seg)}: {_verdict_text(seg)}; peak |V| '
                      f'{_fmt(m.get("peak_abs_voltage_v"), 2)} V, energy '
                      f'{_fmt(m.get("control_energy_v2s"), 2)} V^2 s, final error x '
                      f'{_fmt(m.get("final_error_x_m"), 4)} m, theta '
                      f'{_fmt(m.get("final_error_theta_deg"), 3)} deg')
+        if m.get('kind') == 'disturbance':
+            lines.append(f'    {disturbance_summary(m)}')
         if seg.get('note'):
             lines.append(f'    note: {seg["note"]}')
     cmd = report['loop_timing']['commands']
@@ -100,6 +137,8 @@ def terminal_table(report: dict[str, Any]) -> str:
                  f'{_fmt(cmd["interval"]["p99_ms"], 2)} ms, {cmd["gaps"]["count"]} gaps; '
                  f'state-to-command latency p50 {_fmt(lat["p50_ms"], 2)} ms, p99 '
                  f'{_fmt(lat["p99_ms"], 2)} ms, max {_fmt(lat["max_ms"], 2)} ms')
+    if report.get('timing_note'):
+        lines.append(f'    note: {report["timing_note"]}')
     return '\n'.join(lines)
 
 
@@ -114,13 +153,21 @@ def markdown(report: dict[str, Any]) -> str:
     out += [f'| {name} | {info["type"]} | {info["count"]} |'
             for name, info in sorted(bag['topics'].items())]
     out += ['', f'![response]({RESPONSE_PNG})', '']
+    placement = report.get('event_placement', {}).get('note')
+    if placement:
+        out += [f'**Warning**: {placement}.', '']
     for seg in report['segments']:
-        out += [f'## Segment {seg["index"]}: {seg["kind"].replace("_", " ")} '
-                f'({seg["cause"]} at {seg["t_start_s"]:.3f} s, {seg["duration_s"]:.2f} s)', '',
-                f'Gain K = {seg["gain"] or NO_GAIN}, x_ref = {seg["x_ref_m"]} m. '
+        out += [f'## Segment {seg["index"]}: {KIND_TITLES.get(seg["kind"], seg["kind"])} '
+                f'({_cause(seg)}, {seg["duration_s"]:.2f} s long)', '',
+                f'Gain K = {_gain(seg["gain"])}, x_ref = {seg["x_ref_m"]:g} m. '
                 f'**{seg["verdict"]}**', '']
+        if seg['verdict'] == 'not excited' and seg.get('not_excited_reason'):
+            out += [f'Not excited: {seg["not_excited_reason"]}. Every row is n/a; the values '
+                    'are shown for information only.', '']
         if seg.get('note'):
             out += [f'Note: {seg["note"]}.', '']
+        if (seg['metrics'] or {}).get('kind') == 'disturbance':
+            out += [f'Response to the push: {disturbance_summary(seg["metrics"])}.', '']
         if seg['spec_table']:
             out += ['| metric | definition | spec | measured | result |', '|---|---|---|---|---|']
             out += [f'| {r["metric"]} | {_cell(r["definition"])} | {r["spec"]} {r["unit"]} | '
@@ -134,7 +181,10 @@ def markdown(report: dict[str, Any]) -> str:
                     f'{m["final_window_s"]:g} s).', '']
     timing = report['loop_timing']
     cmd, lat = timing['commands'], timing['state_to_command']['latency']
-    out += ['## Loop timing (receive times)', '', f'![timing]({TIMING_PNG})', '',
+    out += ['## Loop timing (receive times)', '']
+    if report.get('timing_note'):
+        out += [f'**Caution**: {report["timing_note"]}.', '']
+    out += [f'![timing]({TIMING_PNG})', '',
             '| quantity | p50 | p90 | p99 | max |', '|---|---|---|---|---|',
             f'| command interval (ms) | {_fmt(cmd["interval"]["p50_ms"], 2)} | '
             f'{_fmt(cmd["interval"]["p90_ms"], 2)} | {_fmt(cmd["interval"]["p99_ms"], 2)} | '

@@ -3,8 +3,9 @@ Read a rosbag2 recording of a run into numpy arrays per topic, with rosbags' Any
 
 Pure (no ROS): works on bags from our ``record`` and from Jazzy's ``ros2 bag record``, MCAP or
 sqlite3. Topics: ``joint_states`` and ``motor_voltage`` are required; ``gain``,
-``/diagnostics`` (set-point under the key ``x_ref``) and the controller's
-``/controller/command_info`` (set-point of every command) are optional. Every expected
+``/diagnostics`` (set-point under the key ``x_ref``), the controller's
+``/controller/command_info`` (set-point of every command) and the plant's ``disturbance``
+(pushes, ``force.x`` N) are optional. Every expected
 problem (missing path, unfinished or corrupt bag, missing topic, wrong or undecodable type)
 raises ``BagError`` with one clear sentence.
 
@@ -35,6 +36,7 @@ JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 FLOAT64_TYPE = 'std_msgs/msg/Float64'
 FLOAT64_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+WRENCH_TYPE = 'geometry_msgs/msg/Wrench'
 CART_JOINT = 'cart_joint'
 PENDULUM_JOINT = 'pendulum_joint'
 GAIN_SIZE = 4
@@ -76,6 +78,7 @@ DEFAULT_TOPICS = (
     TopicSpec('gain', '/gain', FLOAT64_ARRAY_TYPE, False),
     TopicSpec('diagnostics', '/diagnostics', DIAGNOSTICS_TYPE, False),
     TopicSpec('command_info', '/controller/command_info', FLOAT64_ARRAY_TYPE, False),
+    TopicSpec('disturbance', '/disturbance', WRENCH_TYPE, False),
 )
 
 
@@ -135,6 +138,8 @@ class BagData:
     diagnostics_count: int = 0
     diagnostic_events: list[DiagnosticEvent] = field(default_factory=list)
     dropped: dict[str, int] = field(default_factory=dict)
+    # Pushes sent to the plant: receive times and force.x (N), one value per message.
+    disturbance: Series | None = None
 
 
 @dataclass(frozen=True)
@@ -434,6 +439,22 @@ def _gains(t_recv: np.ndarray, raws: Sequence[bytes],
     return Series(np.asarray(keep_t), np.vstack(keep_k)), dropped
 
 
+def _disturbances(t_recv: np.ndarray, raws: Sequence[bytes],
+                  deserialize: Callable[[bytes, str], Any]) -> tuple[Series | None, int]:
+    """Extract force.x (N) of each push; a non-finite force is dropped and counted."""
+    keep_t, keep_f, dropped = [], [], 0
+    for t, raw in zip(t_recv, raws):
+        force = float(_deserialize(deserialize, raw, WRENCH_TYPE, 'disturbance').force.x)
+        if math.isfinite(force):
+            keep_t.append(t)
+            keep_f.append(force)
+        else:
+            dropped += 1
+    if not keep_t:
+        return None, dropped
+    return Series(np.asarray(keep_t), np.asarray(keep_f)), dropped
+
+
 def read_bag(path: str | Path, *, progress: bool | None = None,
              topics: Sequence[TopicSpec] = DEFAULT_TOPICS) -> BagData:
     """
@@ -482,7 +503,7 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
     joint_states = decode_joint_states(stamps['joint_states'], raws['joint_states'], deserialize)
     voltage = Series(stamps['motor_voltage'] / NS_PER_S,
                      decode_float64(raws['motor_voltage'], deserialize, 'motor_voltage'))
-    gain, x_ref, events, dropped = None, None, [], {}
+    gain, x_ref, disturbance, events, dropped = None, None, None, [], {}
     x_ref_source = 'none'
     if 'gain' in raws:
         gain, dropped['gain'] = _gains(stamps['gain'] / NS_PER_S, raws['gain'], deserialize)
@@ -497,6 +518,9 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
         if info is not None:
             x_ref = info
             x_ref_source = f'{selected["command_info"][0].topic} (every command)'
+    if 'disturbance' in raws:
+        disturbance, dropped['disturbance'] = _disturbances(
+            stamps['disturbance'] / NS_PER_S, raws['disturbance'], deserialize)
     storage = 'mcap' if any(p.suffix == '.mcap' for p in _storage_files(path)) else 'sqlite3'
     return BagData(
         path=path, storage=storage, ros_distro=_ros_distro(reader), topics=topic_info,
@@ -505,7 +529,7 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
         joint_states=joint_states, voltage=voltage, gain=gain, x_ref=x_ref,
         x_ref_source=x_ref_source, recv_origin_ns=origin,
         diagnostics_count=len(raws.get('diagnostics', [])), diagnostic_events=events,
-        dropped=dropped)
+        dropped=dropped, disturbance=disturbance)
 
 
 def _storage_files(path: Path) -> list[Path]:

@@ -41,6 +41,8 @@ START_TIMEOUT = 60.0      # s wall: nodes up, first state and gain
 RUN_TIMEOUT = 90.0        # s wall: the scripted run itself
 PARAM_TIMEOUT = 20.0      # s wall: one SetParameters call
 STOP_TIMEOUT = 15.0       # s wall: a node ending after SIGINT
+DISCOVERY_SETTLE = 1.0    # s wall: let DDS match every publisher with the recorder
+STATE_LISTENERS = 3       # joint_states subscribers the plant waits for: controller, record, demo
 PROGRESS_INTERVAL = 0.5   # s wall between progress bar updates
 # The contract's default topics, plus the set-point of every command (accurate cart-step
 # segments) and the pushes (disturbance segments).
@@ -102,21 +104,50 @@ class DemoDriver(Node):
         self.push_pub.publish(msg)
 
 
-def start_system(run_dir: Path, scenario: Scenario, config: Path) -> list[NodeProcess]:
-    """Start the four nodes as processes, recorder first so it sees the whole run."""
+def start_support(run_dir: Path, config: Path) -> list[NodeProcess]:
+    """Start recorder, gain service and controller; with no plant yet, nothing moves."""
     logs = run_dir / 'logs'
-    state = '[' + ', '.join(repr(float(v)) for v in scenario.initial_state) + ']'
-    record = NodeProcess('record', ['--output', str(run_dir / 'bag'), *RECORDED_TOPICS,
-                                    '--ros-args', '-p', 'use_sim_time:=true'], logs)
-    plant = NodeProcess('plant', ['--ros-args', '--params-file', str(config / 'plant.yaml'),
-                                  '-p', 'lockstep:=true', '-p', f'initial_state:={state}'], logs)
+    # The recorder stamps receipt on the wall clock: on sim time it would lag behind /clock
+    # when the machine is busy, and the analysis places events by receive time.
+    record = NodeProcess('record', ['--output', str(run_dir / 'bag'), *RECORDED_TOPICS], logs)
     gain = NodeProcess('gain_service', ['--ros-args', '--params-file',
                                         str(config / 'gain_service.yaml')], logs)
     controller = NodeProcess('controller', [
         '--ros-args', '--params-file', str(config / 'controller.yaml'),
         '-p', 'lockstep:=true', '-p', 'use_sim_time:=true',
         '-p', 'publish_command_info:=true'], logs)
-    return [controller, gain, plant, record]
+    return [controller, gain, record]
+
+
+def start_plant(run_dir: Path, scenario: Scenario, config: Path) -> NodeProcess:
+    """Start the lockstep plant last; it holds until controller, recorder and demo listen."""
+    state = '[' + ', '.join(repr(float(v)) for v in scenario.initial_state) + ']'
+    return NodeProcess('plant', [
+        '--ros-args', '--params-file', str(config / 'plant.yaml'), '-p', 'lockstep:=true',
+        '-p', f'initial_state:={state}', '-p', f'hold_until_subscribers:={STATE_LISTENERS}'],
+        run_dir / 'logs')
+
+
+def bring_up(driver: DemoDriver, processes: list[NodeProcess], run_dir: Path,
+             scenario: Scenario, config: Path) -> str | None:
+    """Start the system in order; return what did not come up, or None."""
+    end = time.monotonic() + START_TIMEOUT
+    recorder = processes[-1]
+    while time.monotonic() < end and not driver.gains:
+        rclpy.spin_once(driver, timeout_sec=0.05)
+    if not driver.gains:
+        return 'no gain from gain_service'
+    if not recorder.wait_for_output('record: recording', max(end - time.monotonic(), 0.0)):
+        return 'the recorder did not start'
+    if not driver.params['gain_service'].wait_for_services(
+            timeout_sec=max(end - time.monotonic(), 0.0)):
+        return 'no parameter services on gain_service'
+    # Let DDS match the controller's publishers with the recorder before the first command.
+    driver.spin_for(DISCOVERY_SETTLE)
+    processes.insert(2, start_plant(run_dir, scenario, config))
+    while time.monotonic() < end and not driver.times:
+        rclpy.spin_once(driver, timeout_sec=0.05)
+    return None if driver.times else 'no joint_states'
 
 
 def run_action(driver: DemoDriver, action: Action, log: ScenarioLog) -> None:
@@ -137,7 +168,6 @@ def run_action(driver: DemoDriver, action: Action, log: ScenarioLog) -> None:
     elif action.kind == 'bad_retune':
         before = driver.gains[-1][1] if driver.gains else None
         ok, reason = driver.set_params('gain_service', action.value)
-        driver.spin_for(0.5)
         unchanged = bool(driver.gains) and driver.gains[-1][1] == before
         log.record(action.label, (not ok) and bool(reason) and unchanged,
                    f'refused: {reason}' if not ok else 'ACCEPTED (should have been refused)')
@@ -205,16 +235,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     log = ScenarioLog()
     started = time.monotonic()
     print(f'ipc_lmi demo: ROS domain {claim.domain}, output in {run_dir}')
-    processes = start_system(run_dir, scenario, default_config_dir())
+    config = default_config_dir()
+    processes = start_support(run_dir, config)
     rclpy.init()
     driver = DemoDriver()
     try:
-        end = time.monotonic() + START_TIMEOUT
-        while time.monotonic() < end and not (driver.times and driver.gains):
-            rclpy.spin_once(driver, timeout_sec=0.05)
-        if not (driver.times and driver.gains):
-            log.record('system up', False, 'no joint_states or no gain within '
-                       f'{START_TIMEOUT:.0f} s; see {run_dir / "logs"}')
+        missing = bring_up(driver, processes, run_dir, scenario, config)
+        if missing is not None:
+            log.record('system up', False, f'{missing} within {START_TIMEOUT:.0f} s; '
+                       f'see {run_dir / "logs"}')
         else:
             log.record('system up', True, f'in {time.monotonic() - started:.1f} s')
             finished = play(driver, scenario, log)
@@ -223,6 +252,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             ok, detail = judge_throughout(np.array(driver.states)[:, 2],
                                           scenario.fall_limit)
             log.record('balanced throughout', ok, detail)
+            retunes = sum(a.kind == 'retune' for a in scenario.actions)
+            published = len(driver.gains)
+            log.record('only accepted changes published a gain', published == 1 + retunes,
+                       f'{published} gains on the topic (the start-up one + {retunes} retune)')
     finally:
         driver.destroy_node()
         rclpy.shutdown()

@@ -18,6 +18,10 @@ Definitions (``docs/metrics.md`` has the full text):
   (for a tilt recovery: the peak of theta on the other side of zero), in signal units.
 - Undershoot: the largest excursion from the start value against the direction of the step
   (a cart that first moves the wrong way to tilt the pendulum).
+- Disturbance rejection (a push; no reference step): peak tilt ``max |theta|`` after the push,
+  recovery time = settling time of theta to 0 in the band ``max(2 % peak |theta|, 1 mrad)``
+  measured from the push, the cart's peak excursion ``max |x - x_ref|``. Rise time is not
+  defined (nothing to rise to); the angle specification applies to the peak tilt.
 """
 from __future__ import annotations
 
@@ -42,6 +46,8 @@ MIN_CART_STEP_M = 5.0e-3
 SETTLE_CONFIRM_S = 0.5
 # Final errors are averaged over this last part of a record.
 FINAL_WINDOW_S = 0.5
+# A push that moves theta by less than this from its value at the push is "not excited".
+MIN_PUSH_TILT_RAD = MIN_TILT_STEP_RAD
 
 
 @dataclass(frozen=True)
@@ -253,6 +259,54 @@ def cart_step(t: np.ndarray, x: np.ndarray, theta: np.ndarray, x_ref: float) -> 
     }
 
 
+def disturbance_rejection(t: np.ndarray, x: np.ndarray, theta: np.ndarray, x_ref: float,
+                          force: float | None = None) -> dict[str, Any]:
+    """
+    Metrics of the response to a push at ``t[0]`` (the state the push acts after).
+
+    The reference is the upright ``theta = 0`` and the set-point ``x_ref``; there is no
+    reference step. theta: peak tilt ``max |theta|`` (and when), recovery time = the first
+    time after which ``|theta| <= max(2 % peak |theta|, 1 mrad)`` holds to the end (at least
+    0.5 s), from the push. Cart: peak excursion ``max |x - x_ref|`` (and when), its return
+    into ``max(2 % of that, 1 mm)`` of ``x_ref``, reported without a specification. The push
+    is "not excited" when theta never moves 0.5 deg from its value at the push.
+    """
+    t, theta = _check_signal(t, theta)
+    x = np.asarray(x, dtype=float)
+    abs_theta = np.abs(theta)
+    i_peak = int(np.argmax(abs_theta))
+    peak = float(abs_theta[i_peak])
+    moved = float(np.max(np.abs(theta - theta[0])))
+    excited = moved >= MIN_PUSH_TILT_RAD
+    band = max(BAND_FRACTION * peak, THETA_BAND_FLOOR_RAD)
+    t_settle, note = settling_time(t, theta, 0.0, band, SETTLE_CONFIRM_S)
+    cart_error = np.abs(x - x_ref)
+    j_peak = int(np.argmax(cart_error))
+    cart_band = max(BAND_FRACTION * float(cart_error[j_peak]), X_BAND_FLOOR_M)
+    cart_settle, _ = settling_time(t, x, x_ref, cart_band, SETTLE_CONFIRM_S)
+    return {
+        'kind': 'disturbance',
+        'push_force_n': None if force is None else float(force),
+        'theta_at_push_deg': math.degrees(float(theta[0])),
+        'excited': excited,
+        'peak_abs_theta_deg': math.degrees(peak),
+        'peak_theta_deg': math.degrees(float(theta[i_peak])),
+        'peak_time_s': float(t[i_peak] - t[0]),
+        'theta_band_deg': math.degrees(band),
+        'settling_time_s': None if t_settle is None else t_settle - float(t[0]),
+        'settling_note': note,
+        'overshoot_deg': math.degrees(peak),
+        'rise_time_s': None,
+        't10_s': None,
+        't90_s': None,
+        'peak_abs_x_m': float(cart_error[j_peak]),
+        'peak_x_time_s': float(t[j_peak] - t[0]),
+        'cart_band_m': cart_band,
+        'cart_settling_time_s': None if cart_settle is None else cart_settle - float(t[0]),
+        'max_theta_change_deg': math.degrees(moved),
+    }
+
+
 def _verdict(value: float | None, limit: float, measurable: bool) -> str:
     if not measurable:
         return 'n/a'
@@ -268,8 +322,12 @@ def specification_table(metrics: dict[str, Any],
 
     Every row is 'n/a' when the response was not excited (step below the thresholds: nothing
     to judge); 'fail' when a metric is undefined for an excited response (never settled).
+    A disturbance (push) has no reference step: its rows are the recovery time, the peak tilt
+    (against the overshoot limit) and a rise-time row that is always 'n/a'.
     """
     excited = bool(metrics['excited'])
+    if metrics['kind'] == 'disturbance':
+        return _disturbance_table(metrics, spec, excited)
     if metrics['kind'] == 'tilt_recovery':
         settle_def = ('theta within max(2% |theta0|, 1 mrad) of 0 until the end '
                       f'(band {metrics["theta_band_deg"]:.3f} deg)')
@@ -290,4 +348,23 @@ def specification_table(metrics: dict[str, Any],
         {'metric': 'rise time', 'definition': rise_def, 'unit': 's',
          'spec': f'< {spec.rise_time_s:g}', 'value': metrics['rise_time_s'],
          'result': _verdict(metrics['rise_time_s'], spec.rise_time_s, excited)},
+    ]
+
+
+def _disturbance_table(metrics: dict[str, Any], spec: Specification,
+                       excited: bool) -> list[dict[str, Any]]:
+    settle_def = ('recovery: theta within max(2% peak |theta|, 1 mrad) of 0 until the end, '
+                  f'timed from the push (band {metrics["theta_band_deg"]:.3f} deg)')
+    peak_def = ('largest tilt max |theta| after the push; the overshoot limit of the paper '
+                'applied to the tilt the push causes (a push has no step to overshoot)')
+    rise_def = 'not defined for a push: the reference does not step, there is nothing to rise to'
+    return [
+        {'metric': 'settling time', 'definition': settle_def, 'unit': 's',
+         'spec': f'< {spec.settling_time_s:g}', 'value': metrics['settling_time_s'],
+         'result': _verdict(metrics['settling_time_s'], spec.settling_time_s, excited)},
+        {'metric': 'peak tilt', 'definition': peak_def, 'unit': 'deg',
+         'spec': f'< {spec.overshoot_deg:g}', 'value': metrics['overshoot_deg'],
+         'result': _verdict(metrics['overshoot_deg'], spec.overshoot_deg, excited)},
+        {'metric': 'rise time', 'definition': rise_def, 'unit': 's',
+         'spec': f'< {spec.rise_time_s:g}', 'value': None, 'result': 'n/a'},
     ]

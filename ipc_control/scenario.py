@@ -57,7 +57,7 @@ def default_scenario() -> Scenario:
             Action(6.0, 'set_x_ref', 0.2, 'cart set-point step 0 -> 0.2 m'),
             Action(12.0, 'retune', {'q': retuned_q}, 'live retune q = diag(400, 1, 2000, 1)'),
             Action(13.0, 'bad_retune', {'r': 0.0}, 'bad parameter r = 0 (must be refused)'),
-            Action(14.0, 'push', 1.5, 'push: 1.5 N on the rod for 0.1 s'),
+            Action(14.0, 'push', 1.2, 'push: 1.2 N on the rod for 0.1 s'),
         ),
         checks=(
             BalanceCheck(5.9, 0.0, label='recovered from the 0.1 rad tilt'),

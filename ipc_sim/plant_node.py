@@ -39,7 +39,7 @@ from ipc_sim.plant_health import mode_name, plant_health
 from ipc_sim.robot import MAX_PHYSICS_RATE_HZ, MIN_PHYSICS_RATE_HZ, Robot
 from ipc_sim.robot_description import CART_JOINT, DEFAULT_TRAVEL_LIMIT, PENDULUM_JOINT
 from rcl_interfaces.msg import (
-    FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult)
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -74,6 +74,7 @@ WAIT_SLICE = 0.1            # wall s: longest uninterrupted wait, so SIGINT and 
 SHUTDOWN_TIMEOUT = 2.0     # wall s to wait for the callback thread at exit
 MAX_REAL_TIME_FACTOR = 1000.0
 HOLD_PACE = 1.0             # real-time factor of a hold when the plant runs unpaced
+MAX_HOLD_SUBSCRIBERS = 100
 HOLD_READER_POLL = 0.02     # wall s between checks for new subscribers in a lockstep hold
 # A waiting ROS callback gets the interpreter after at most this long (s) while the
 # simulation loop computes (CPython's default switch interval is 5 ms).
@@ -91,10 +92,14 @@ def _range(low: float, high: float) -> list[FloatingPointRange]:
 
 
 def _descriptor(kind: int, description: str, low: float | None = None,
-                high: float | None = None, read_only: bool = False) -> ParameterDescriptor:
+                high: float | None = None, read_only: bool = False,
+                integer_range: tuple[int, int] | None = None) -> ParameterDescriptor:
     descriptor = ParameterDescriptor(type=kind, description=description, read_only=read_only)
     if low is not None and high is not None:
         descriptor.floating_point_range = _range(low, high)
+    if integer_range is not None:
+        descriptor.integer_range = [IntegerRange(
+            from_value=integer_range[0], to_value=integer_range[1], step=1)]
     return descriptor
 
 
@@ -113,6 +118,11 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     'wait_for_command': (True, _descriptor(
         _BOOL, 'hold the robot at initial_state (still publishing, sim time running) until '
         'the first motor_voltage, and again after reset. Live: false ends a hold.')),
+    'hold_until_subscribers': (0, _descriptor(
+        ParameterType.PARAMETER_INTEGER, 'with wait_for_command: keep holding, ignoring '
+        'commands, until joint_states has at least this many subscribers (e.g. controller + '
+        'recorder), so a recording misses nothing of the run. 0 = no such wait.',
+        read_only=True, integer_range=(0, MAX_HOLD_SUBSCRIBERS))),
     'lockstep': (False, _descriptor(
         _BOOL, 'deterministic mode: after each published state wait for a motor_voltage '
         'received after it before advancing one publish period. Live.')),
@@ -168,6 +178,8 @@ class PlantNode(Node):
         self._real_time_factor = value('real_time_factor')
         self._lockstep = value('lockstep')
         self._lockstep_timeout = value('lockstep_timeout')
+        self._hold_until_subscribers = value('hold_until_subscribers')
+        self._ignored_in_hold = 0
         self._inbox = Inbox()
         self._resets = 0
         self._pacer = Pacer()
@@ -345,6 +357,9 @@ class PlantNode(Node):
 
     def _handle(self, item: Item) -> None:
         if item.kind is Kind.COMMAND:
+            if self._waiting_for_subscribers():
+                self._ignored_in_hold += 1  # still an answer in lockstep; the hold goes on
+                return
             self._core.command(item.payload)
         elif item.kind is Kind.DISTURBANCE:
             self._core.disturb(item.payload)
@@ -352,6 +367,10 @@ class PlantNode(Node):
             self._resets += 1  # done at the period boundary, after the commands before it
         elif item.kind is Kind.PARAMETERS:
             self._apply_parameters(item.payload)
+
+    def _waiting_for_subscribers(self) -> bool:
+        return (self._core.holding and self._hold_until_subscribers > 0
+                and self._state_pub.get_subscription_count() < self._hold_until_subscribers)
 
     def _do_resets(self) -> None:
         """Carry out the resets asked for since the last boundary (several count as one)."""
@@ -384,6 +403,9 @@ class PlantNode(Node):
                               mode_name(self._lockstep, self._real_time_factor),
                               self._reported)
         self._reported = self._core.counters.as_dict()
+        if self._hold_until_subscribers:
+            health.values.append(('commands ignored waiting for subscribers',
+                                  str(self._ignored_in_hold)))
         status = DiagnosticStatus(level=DIAGNOSTIC_LEVELS[health.level],
                                   name=f'{self.get_name()}: simulation',
                                   message=health.message, hardware_id=HARDWARE_ID,

@@ -4,6 +4,8 @@ Bags written in tests with rosbags' own Writer: a simulated run of the paper's l
 The run is the paper's A, B sampled at 200 Hz with a zero-order hold and the controller law
 ``V = K (x - [x_ref, 0, 0, 0])`` applied to each state without delay (what the lockstep mode
 does). Receive times are the stamps plus fixed transport delays on a wall-clock epoch.
+A push (the plant's ``disturbance`` topic) adds a horizontal force at the rod's centre of
+mass for ``push_duration_s``, through the input column ``push_input()`` of the same model.
 """
 from __future__ import annotations
 
@@ -13,7 +15,8 @@ from typing import Sequence
 
 from ipc_control.bag_recorder import qos_from_values
 from ipc_control.gain_check import discretise_zoh
-from ipc_control.model import PAPER_A, PAPER_B, PAPER_K
+from ipc_control.model import (default_config_dir, load_physical_params, PAPER_A, PAPER_B,
+                               PAPER_K)
 import numpy as np
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -24,6 +27,9 @@ RATE_HZ = 200.0
 EPOCH_NS = 1_700_000_000_000_000_000
 STATE_DELAY_NS = 300_000
 COMMAND_DELAY_NS = 800_000
+# A push arrives between the state it follows and that state's command (the plant takes it
+# with the command and applies it in the next period).
+PUSH_DELAY_NS = (STATE_DELAY_NS + COMMAND_DELAY_NS) // 2 + 10_000
 JOINTS = ('cart_joint', 'pendulum_joint')
 STORAGE = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 
@@ -78,6 +84,29 @@ def diagnostics_cdr(stamp_ns: int, x_ref: float, level: int = 0, message: str = 
     return bytes(TYPESTORE.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
 
 
+def push_input() -> np.ndarray:
+    """
+    Return the state derivative per newton of a horizontal force at the rod's centre of mass.
+
+    Linearised about upright (as ``model.linearise``): the force F_d enters the cart equation
+    as F_d and the rod equation as the torque l F_d, so with d = J (M + m) - (m l)^2:
+    xddot = (J - m l^2) F_d / d and thetaddot = M l F_d / d.
+    """
+    params = load_physical_params(default_config_dir() / 'physical.yaml')
+    big_m, m, half = params.cart_mass, params.rod_mass, params.rod_half_length
+    j = params.rod_inertia_about_pivot
+    d = j * (big_m + m) - (m * half) ** 2
+    return np.array([[0.0], [(j - m * half ** 2) / d], [0.0], [big_m * half / d]])
+
+
+def wrench_cdr(force_x: float) -> bytes:
+    """Serialise a geometry_msgs/Wrench with only force.x set (the disturbance topic)."""
+    zero = _T['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)
+    msg = _T['geometry_msgs/msg/Wrench'](
+        force=_T['geometry_msgs/msg/Vector3'](x=float(force_x), y=0.0, z=0.0), torque=zero)
+    return bytes(TYPESTORE.serialize_cdr(msg, 'geometry_msgs/msg/Wrench'))
+
+
 @dataclass
 class SimulatedRun:
     """A simulated closed-loop run: states, commands and the events that happened."""
@@ -89,13 +118,27 @@ class SimulatedRun:
     # (time after control start in s, new K) and (time, new x_ref)
     gain_changes: list[tuple[float, Sequence[float]]] = field(default_factory=list)
     x_ref_changes: list[tuple[float, float]] = field(default_factory=list)
+    # (time after control start in s, force.x in N): a push on the disturbance topic; the
+    # topic is in the bag only when there are pushes.
+    pushes: list[tuple[float, float]] = field(default_factory=list)
+    push_duration_s: float = 0.1
     diagnostics_period_s: float = 0.5
+
+    def push_index(self, t_push: float) -> int:
+        """Index of the state a push at ``t_push`` follows (it acts from the next period)."""
+        return int(round(self.hold_s * RATE_HZ)) + int(round(t_push * RATE_HZ))
 
     def simulate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Return stamps (ns), states (n x 4), commands (V, nan while holding) and x_ref."""
         ad, bd = discretise_zoh(PAPER_A, PAPER_B, RATE_HZ)
+        _, ed = discretise_zoh(PAPER_A, push_input(), RATE_HZ)
         n_hold = int(round(self.hold_s * RATE_HZ))
         n = n_hold + int(round(self.duration_s * RATE_HZ))
+        push = np.zeros(n)
+        n_push = int(round(self.push_duration_s * RATE_HZ))
+        for t_push, force in self.pushes:
+            k = self.push_index(t_push)
+            push[k:k + n_push] = force
         stamps = (np.arange(n) * 1e9 / RATE_HZ).astype(np.int64)
         states = np.zeros((n, 4))
         voltage = np.full(n, np.nan)
@@ -113,15 +156,25 @@ class SimulatedRun:
             states[k], x_ref[k] = x, ref
             if k >= n_hold:
                 voltage[k] = float(gain @ (x - np.array([ref, 0.0, 0.0, 0.0])))
-                x = ad @ x + bd[:, 0] * voltage[k]
+                x = ad @ x + bd[:, 0] * voltage[k] + ed[:, 0] * push[k]
         return stamps, states, voltage, x_ref
 
     def write(self, path: Path, storage: str = 'mcap', qos: Sequence[Qos] = (),
-              drop_first_commands: int = 0, command_info: bool = False) -> Path:
-        """Write the run as a bag, like the recorder would see it (minus some first commands)."""
+              drop_first_commands: int = 0, command_info: bool = False,
+              custom_data: dict[str, str] | None = None,
+              state_lag_ns: np.ndarray | None = None) -> Path:
+        """
+        Write the run as a bag, like the recorder would see it.
+
+        ``drop_first_commands``: commands missing at the start (a late match);
+        ``state_lag_ns``: extra receive delay of each joint_states (a recorder falling behind).
+        """
         stamps, states, voltage, x_ref = self.simulate()
         n_hold = int(round(self.hold_s * RATE_HZ))
         with Writer(path, version=9, storage_plugin=STORAGE[storage]) as writer:
+            for key, value in (custom_data or {}).items():
+                writer.set_custom_data(key, value)
+
             def add(topic: str, msgtype: str) -> object:
                 return writer.add_connection(topic, msgtype, typestore=TYPESTORE,
                                              offered_qos_profiles=qos)
@@ -132,6 +185,11 @@ class SimulatedRun:
             c_d = add('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
             c_i = add('/controller/command_info', 'std_msgs/msg/Float64MultiArray')
             messages = [(EPOCH_NS - 10**9, c_k, gain_cdr(self.gain))]
+            if self.pushes:
+                c_p = add('/disturbance', 'geometry_msgs/msg/Wrench')
+                for t_push, force in self.pushes:
+                    stamp = int(stamps[self.push_index(t_push)])
+                    messages.append((EPOCH_NS + stamp + PUSH_DELAY_NS, c_p, wrench_cdr(force)))
             start_ns = int(stamps[n_hold])
             for t, k in self.gain_changes:
                 messages.append((EPOCH_NS + start_ns + int(t * 1e9) + COMMAND_DELAY_NS // 2,
@@ -140,7 +198,8 @@ class SimulatedRun:
             for i, (stamp, state, v) in enumerate(zip(stamps, states, voltage)):
                 effort = 0.0 if np.isnan(v) else 1.8862 * v
                 recv = EPOCH_NS + int(stamp)
-                messages.append((recv + STATE_DELAY_NS, c_js,
+                lag = 0 if state_lag_ns is None else int(state_lag_ns[i])
+                messages.append((recv + STATE_DELAY_NS + lag, c_js,
                                  joint_state_cdr(int(stamp), state, effort)))
                 if not np.isnan(v) and i - n_hold >= drop_first_commands:
                     messages.append((recv + COMMAND_DELAY_NS, c_v, float64_cdr(v)))

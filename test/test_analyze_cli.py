@@ -153,3 +153,127 @@ def test_recover_option_reads_a_killed_recording(tmp_path: Path) -> None:
     assert analyze_cli.main([str(tmp_path / 'killed'), '--out', str(tmp_path / 'o1')]) == 1
     report = analyse(tmp_path / 'killed', tmp_path / 'o2', '--recover')
     assert report['bag']['topics']['/joint_states']['count'] == n
+
+
+# The demo's live retune, Q = diag(400, 1, 2000, 1): the gain in use when the demo pushes.
+RETUNED_K = [20.0, 21.879, 72.996, 11.556]
+PUSH_N = 1.5
+
+
+def simulated_push(run: SimulatedRun, t_push: float) -> dict:
+    """Metrics of the push computed straight from the simulated signal (no bag)."""
+    stamps, states, voltage, x_ref = run.simulate()
+    k = run.push_index(t_push)
+    t = (stamps[k:] - stamps[k]) / 1e9
+    expected = metrics.disturbance_rejection(t, states[k:, 0], states[k:, 2], x_ref[k], PUSH_N)
+    theta = states[k:, 2]
+    # Independent of the metrics module: the peak, and the last exit from the band.
+    band = max(0.02 * np.max(np.abs(theta)), 1.0e-3)
+    j = int(np.flatnonzero(np.abs(theta) > band)[-1])
+    frac = (abs(theta[j]) - band) / (abs(theta[j]) - abs(theta[j + 1]))
+    expected['brute_force'] = {
+        'peak_abs_theta_deg': float(np.degrees(np.max(np.abs(theta)))),
+        'settling_time_s': float(t[j] + frac * (t[j + 1] - t[j])),
+        'peak_abs_x_m': float(np.max(np.abs(states[k:, 0] - x_ref[k]))),
+        'peak_abs_voltage_v': float(np.max(np.abs(voltage[k:]))),
+    }
+    return expected
+
+
+def test_push_gets_its_own_disturbance_segment(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    # Demo-like: a retune while at rest, then a push that tilts the pendulum past 10 deg.
+    run = SimulatedRun(theta0=0.1, duration_s=14.0, gain_changes=[(5.0, RETUNED_K)],
+                       pushes=[(7.0, PUSH_N)])
+    report = analyse(run.write(tmp_path / 'run'), tmp_path / 'out')
+    assert report['bag']['topics']['/disturbance']['type'] == 'geometry_msgs/msg/Wrench'
+    causes = [(s['cause'], s['kind']) for s in report['segments']]
+    assert causes == [('control start', 'tilt_recovery'), ('gain change', 'tilt_recovery'),
+                      ('disturbance', 'disturbance')]
+    gain_seg, push_seg = report['segments'][1:]
+    assert gain_seg['verdict'] == 'not excited'
+    assert 'no tilt to recover from' in gain_seg['not_excited_reason']
+    assert push_seg['t_start_s'] - run.hold_s == pytest.approx(7.0, abs=SAMPLE_S)
+    assert push_seg['push_force_n'] == PUSH_N and push_seg['gain'] == pytest.approx(RETUNED_K)
+    m, expected = push_seg['metrics'], simulated_push(run, 7.0)
+    for key in ('peak_abs_theta_deg', 'peak_theta_deg', 'peak_time_s', 'settling_time_s',
+                'peak_abs_x_m', 'peak_x_time_s', 'cart_settling_time_s', 'theta_band_deg'):
+        assert m[key] == pytest.approx(expected[key], abs=1e-9), key
+    for key, value in expected['brute_force'].items():
+        assert m[key] == pytest.approx(value, rel=1e-9), key
+    # The linear model's answer, which the pybullet plant in the demo reproduces closely.
+    assert 10.0 < m['peak_abs_theta_deg'] < 11.0 and m['peak_theta_deg'] < 0.0
+    assert 2.5 < m['settling_time_s'] < 3.0
+    rows = {r['metric']: r['result'] for r in push_seg['spec_table']}
+    assert rows == {'settling time': 'pass', 'peak tilt': 'fail', 'rise time': 'n/a'}
+    assert push_seg['verdict'] == 'fails: peak tilt'
+    printed = capsys.readouterr().out
+    assert 'push +1.5 N at' in printed and 'peak tilt' in printed
+    text = (tmp_path / 'out' / 'report.md').read_text()
+    assert '## Segment 2: disturbance rejection (push +1.5 N at' in text
+    assert 'not defined for a push' in text and 'Not excited: |theta0| =' in text
+
+
+def test_small_push_meets_the_specification_with_rise_time_na(tmp_path: Path) -> None:
+    run = SimulatedRun(theta0=0.1, duration_s=12.0, pushes=[(6.0, 1.0)])
+    push_seg = analyse(run.write(tmp_path / 'run', 'sqlite3'), tmp_path / 'out')['segments'][1]
+    assert push_seg['kind'] == 'disturbance'
+    assert push_seg['verdict'] == 'meets the specification (rise time: n/a)'
+    assert push_seg['metrics']['peak_abs_theta_deg'] < 10.0
+
+
+def test_push_on_the_state_of_a_gain_change_names_the_segment(tmp_path: Path) -> None:
+    # The gain message arrives just before the push, both after the same state.
+    run = SimulatedRun(theta0=0.1, duration_s=10.0, gain_changes=[(5.0, RETUNED_K)],
+                       pushes=[(5.0, PUSH_N), (8.0, 0.0)])
+    segments = analyse(run.write(tmp_path / 'run'), tmp_path / 'out')['segments']
+    # A zero force is no push: no segment.
+    assert [s['cause'] for s in segments] == ['control start', 'disturbance']
+    assert segments[1]['gain'] == pytest.approx(RETUNED_K)
+    assert segments[1]['t_start_s'] - run.hold_s == pytest.approx(5.0, abs=SAMPLE_S)
+
+
+def test_bag_without_the_disturbance_topic_analyses_as_before(tmp_path: Path) -> None:
+    run = SimulatedRun(duration_s=12.0, gain_changes=[(6.0, RETUNED_K)])
+    report = analyse(run.write(tmp_path / 'run'), tmp_path / 'out')
+    assert '/disturbance' not in report['bag']['topics']
+    assert [s['kind'] for s in report['segments']] == ['tilt_recovery', 'tilt_recovery']
+    assert [s['push_force_n'] for s in report['segments']] == [None, None]
+    t, theta = simulated_theta_settling(run)
+    first = report['segments'][0]['metrics']
+    expected = metrics.tilt_recovery(t[t < 6.0], np.zeros(int(np.sum(t < 6.0))),
+                                     theta[t < 6.0], 0.0)
+    assert first['settling_time_s'] == pytest.approx(expected['settling_time_s'], abs=1e-9)
+
+
+def test_sim_time_receive_clock_gets_a_timing_caution(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    run = SimulatedRun(duration_s=2.0)
+    plain = analyse(run.write(tmp_path / 'wall'), tmp_path / 'o_wall')
+    assert plain['timing_note'] is None
+    sim = analyse(run.write(tmp_path / 'sim', custom_data={
+        'receive_clock': 'sim time (node clock at the callback)'}), tmp_path / 'o_sim')
+    assert 'artefacts of that clock' in sim['timing_note']
+    assert '**Caution**' in (tmp_path / 'o_sim' / 'report.md').read_text()
+    assert 'artefacts of that clock' in capsys.readouterr().out
+
+
+def test_a_sim_time_recorder_that_fell_behind_is_flagged(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = SimulatedRun(duration_s=4.0, pushes=[(3.0, PUSH_N)])
+    sim = {'receive_clock': 'sim time (node clock at the callback)'}
+    kept_up = analyse(run.write(tmp_path / 'ok', custom_data=sim), tmp_path / 'o_ok')
+    assert kept_up['event_placement']['note'] is None
+    # The recorder's joint_states backlog grows to 0.8 s: the states get later receive times.
+    n = int(round((run.hold_s + run.duration_s) * 200.0))
+    lag = np.linspace(0.0, 0.8e9, n).astype(np.int64)
+    late = analyse(run.write(tmp_path / 'late', custom_data=sim, state_lag_ns=lag),
+                   tmp_path / 'o_late')
+    placement = late['event_placement']
+    assert placement['uncertainty_s'] == pytest.approx(0.8, abs=1e-3)
+    assert 'segment boundaries are unreliable' in placement['note']
+    assert 'WARNING: the sim-time recorder fell behind' in capsys.readouterr().out
+    assert '**Warning**' in (tmp_path / 'o_late' / 'report.md').read_text()
+    # The push is placed early by about the lag at that time: the warning is warranted.
+    push_start = late['segments'][-1]['t_start_s'] - run.hold_s
+    assert push_start < 3.0 - 0.3

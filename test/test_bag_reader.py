@@ -4,8 +4,8 @@ from __future__ import annotations
 from pathlib import Path
 import shutil
 
-from bag_fixtures import (EPOCH_NS, float64_cdr, JAZZY_QOS, joint_state_cdr, SimulatedRun,
-                          STORAGE, TYPESTORE)
+from bag_fixtures import (EPOCH_NS, float64_cdr, JAZZY_QOS, joint_state_cdr, PUSH_DELAY_NS,
+                          SimulatedRun, STATE_DELAY_NS, STORAGE, TYPESTORE, wrench_cdr)
 from ipc_control.bag_reader import decode_float64, decode_joint_states, read_bag
 from ipc_control.errors import BagError
 import numpy as np
@@ -36,6 +36,58 @@ def test_simulated_run_reads_back_exactly(tmp_path: Path, storage: str) -> None:
     assert bag.storage == storage
     assert bag.topics['/joint_states'] == {'type': 'sensor_msgs/msg/JointState',
                                            'count': stamps.size}
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_pushes_are_read_from_the_disturbance_topic(tmp_path: Path, storage: str) -> None:
+    run = SimulatedRun(duration_s=3.0, pushes=[(1.0, 1.5), (2.0, -0.75)])
+    stamps, _, _, _ = run.simulate()
+    bag = read_bag(run.write(tmp_path / 'bag', storage))
+    assert bag.topic_names['disturbance'] == '/disturbance'
+    assert bag.disturbance is not None
+    np.testing.assert_array_equal(bag.disturbance.values, [1.5, -0.75])
+    # Receive times count from the first joint_states' receive time, like every series.
+    assert bag.recv_origin_ns == EPOCH_NS + stamps[0] + STATE_DELAY_NS
+    want = [stamps[run.push_index(t)] + PUSH_DELAY_NS - stamps[0] - STATE_DELAY_NS
+            for t in (1.0, 2.0)]
+    np.testing.assert_allclose(bag.disturbance.t_recv, np.asarray(want) / 1e9, rtol=0.0,
+                               atol=1e-12)
+    assert bag.dropped['disturbance'] == 0
+
+
+def test_bag_without_pushes_has_no_disturbance_series(tmp_path: Path) -> None:
+    bag = read_bag(SimulatedRun(duration_s=1.0).write(tmp_path / 'bag'))
+    assert bag.disturbance is None and 'disturbance' not in bag.topic_names
+    assert '/disturbance' not in bag.topics
+
+
+def test_non_finite_push_is_dropped_and_counted(tmp_path: Path) -> None:
+    with Writer(tmp_path / 'bag', version=9, storage_plugin=STORAGE['mcap']) as writer:
+        js = writer.add_connection('/joint_states', 'sensor_msgs/msg/JointState',
+                                   typestore=TYPESTORE)
+        v = writer.add_connection('/motor_voltage', 'std_msgs/msg/Float64', typestore=TYPESTORE)
+        d = writer.add_connection('/disturbance', 'geometry_msgs/msg/Wrench', typestore=TYPESTORE)
+        writer.write(js, EPOCH_NS, joint_state_cdr(0, [0, 0, 0, 0]))
+        writer.write(v, EPOCH_NS + 1, float64_cdr(1.0))
+        writer.write(d, EPOCH_NS + 2, wrench_cdr(float('nan')))
+        writer.write(d, EPOCH_NS + 3, wrench_cdr(2.0))
+    bag = read_bag(tmp_path / 'bag')
+    assert bag.dropped['disturbance'] == 1
+    np.testing.assert_array_equal(bag.disturbance.values, [2.0])
+    np.testing.assert_allclose(bag.disturbance.t_recv, [3e-9], rtol=0.0, atol=1e-12)
+
+
+def test_disturbance_topic_of_the_wrong_type(tmp_path: Path) -> None:
+    with Writer(tmp_path / 'bag', version=9, storage_plugin=STORAGE['mcap']) as writer:
+        js = writer.add_connection('/joint_states', 'sensor_msgs/msg/JointState',
+                                   typestore=TYPESTORE)
+        v = writer.add_connection('/motor_voltage', 'std_msgs/msg/Float64', typestore=TYPESTORE)
+        d = writer.add_connection('/disturbance', 'std_msgs/msg/Float64', typestore=TYPESTORE)
+        writer.write(js, EPOCH_NS, joint_state_cdr(0, [0, 0, 0, 0]))
+        writer.write(v, EPOCH_NS + 1, float64_cdr(1.0))
+        writer.write(d, EPOCH_NS + 2, float64_cdr(1.0))
+    expect_error(tmp_path / 'bag', '/disturbance has type std_msgs/msg/Float64',
+                 'geometry_msgs/msg/Wrench')
 
 
 def test_vectorised_joint_states_agree_with_the_deserializer() -> None:

@@ -392,3 +392,25 @@ def test_shipped_parameter_file_lists_every_parameter_with_its_default() -> None
     assert values == {name: default for name, (default, _) in PARAMETERS.items()}
     for name, (_, descriptor) in PARAMETERS.items():
         assert descriptor.description, name
+
+
+def test_hold_lasts_until_enough_subscribers_listen(start_node, ros_node) -> None:
+    """hold_until_subscribers: commands are answers but do not end the hold until N listen."""
+    plant = _start_plant(start_node, 'lockstep:=true', 'hold_until_subscribers:=2',
+                         'initial_state:=[0.0, 0.0, 0.1, 0.0]')
+    probe = Probe(ros_node)
+    probe.answer = lambda sample: 0.0
+    assert probe.spin_until(lambda: probe.answered >= 3, STARTUP_TIMEOUT), plant.output()
+    held = [s.state for s in probe.samples]
+    assert all(np.allclose(state, [0.0, 0.0, 0.1, 0.0]) for state in held), held[-1]
+    second = rclpy.create_node('second_listener')
+    try:
+        second.create_subscription(JointState, 'joint_states', lambda msg: None, QUEUE)
+        # A zero-volt open loop: once the hold ends the tilted rod falls further.
+        assert probe.spin_until(lambda: probe.samples[-1].state[2] > 0.11, STARTUP_TIMEOUT)
+        diagnostics = probe.diagnostics_where(
+            lambda d: 'commands ignored waiting for subscribers' in d)
+        assert int(diagnostics['commands ignored waiting for subscribers']) >= 1
+    finally:
+        second.destroy_node()
+    _stop_cleanly(plant)
