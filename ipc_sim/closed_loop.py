@@ -13,10 +13,9 @@ from dataclasses import dataclass
 import math
 from typing import Sequence
 
-from ipc_control.errors import ConfigError
 from ipc_control.model import PhysicalParams
 from ipc_sim.motor import Motor
-from ipc_sim.plant_core import FALLEN_ANGLE, LIMIT_TOLERANCE
+from ipc_sim.plant_core import FALLEN_ANGLE, LIMIT_TOLERANCE, steps_per_publish
 from ipc_sim.robot import Robot
 import numpy as np
 
@@ -50,11 +49,8 @@ class LoopSettings:
     v_max: float = 12.0
 
     def substeps(self) -> int:
-        ratio = self.physics_rate_hz / self.control_rate_hz
-        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ConfigError(f'physics rate {self.physics_rate_hz:g} Hz is not a whole '
-                              f'multiple of the control rate {self.control_rate_hz:g} Hz')
-        return int(round(ratio))
+        """Physics steps per control period (ConfigError unless a whole number >= 1)."""
+        return steps_per_publish(self.physics_rate_hz, self.control_rate_hz)
 
 
 class ClosedLoopSimulator:

@@ -32,6 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Wrench
 from ipc_control.errors import ConfigError
 from ipc_control.model import default_config_dir, load_physical_params
+from ipc_control.ros_common import DIAGNOSTICS_QOS
 from ipc_sim.inbox import Inbox, Item, Kind
 from ipc_sim.pacing import Pacer, RateWindow
 from ipc_sim.plant_core import check_settings, PlantCore, PlantSettings
@@ -65,9 +66,6 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
 
 DIAGNOSTICS_PERIOD = 1.0    # wall s between /diagnostics reports
 WAIT_SLICE = 0.1            # wall s: longest uninterrupted wait, so SIGINT and reports go on
