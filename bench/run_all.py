@@ -88,6 +88,10 @@ BENCHMARKS = (
             'compute_p50_us'], '{:.0f} µs'),
         Row('controller CPU per cycle', lambda r: r['controller']['cpu_per_cycle_us'],
             '{:.0f} µs'),
+        Row('machine floor: empty 200 Hz Python loop, same priority, lateness p99',
+            lambda r: r['machine_floor_empty_loop']['lateness_p99_ms'], '{:.3f} ms'),
+        Row('machine floor: empty loop missed cycles', lambda r: 100 * r[
+            'machine_floor_empty_loop']['missed_fraction'], '{:.3f} %'),
     )),
     Benchmark('bench.bench_gain_latency', (), 'gain_latency.json', (
         Row('parameter set -> first command with the new gain, median',
@@ -182,10 +186,15 @@ def main() -> int:
     load = os.getloadavg()
     machine = (f'{platform.machine()}, {os.cpu_count()} cores, Python '
                f'{platform.python_version()}, load average {load[0]:.2f} at the end')
-    markdown = (f'Measured {datetime.now(timezone.utc):%Y-%m-%d} on {machine} with '
+    measured = datetime.now(timezone.utc)
+    if args.table_only and (RESULTS / 'all.json').is_file():  # keep what the last run saw
+        previous = json.loads((RESULTS / 'all.json').read_text())
+        machine, runs = previous['machine'], previous['runs']
+        measured = datetime.fromisoformat(previous['date'])
+    markdown = (f'Measured {measured:%Y-%m-%d} on {machine} with '
                 f"`make bench` (`python -m bench.run_all`); each row's own command reruns "
                 f'it alone.\n\n{table(rows)}')
-    summary = {'date': datetime.now(timezone.utc).isoformat(timespec='seconds'),
+    summary = {'date': measured.isoformat(timespec='seconds'),
                'machine': machine, 'runs': runs, 'rows': rows,
                'command': 'python -m bench.run_all'}
     RESULTS.mkdir(parents=True, exist_ok=True)
