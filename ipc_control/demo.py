@@ -42,6 +42,8 @@ RUN_TIMEOUT = 90.0        # s wall: the scripted run itself
 PARAM_TIMEOUT = 20.0      # s wall: one SetParameters call
 STOP_TIMEOUT = 15.0       # s wall: a node ending after SIGINT
 DISCOVERY_SETTLE = 1.0    # s wall: let DDS match every publisher with the recorder
+# What `analyze` writes beside the bag folder (the run's report, committed for docs/demo).
+ANALYSIS_FILES = ('report.json', 'report.md', 'response.png', 'timing.png')
 STATE_LISTENERS = 3       # joint_states subscribers the plant waits for: controller, record, demo
 PROGRESS_INTERVAL = 0.5   # s wall between progress bar updates
 # The contract's default topics, plus the set-point of every command (accurate cart-step
@@ -226,8 +228,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     run_dir = args.out.resolve()
     # A new run replaces the previous one: the recorder refuses to write into an old bag.
-    for previous in ('bag', 'logs', 'analysis'):
+    for previous in ('bag', 'logs'):
         shutil.rmtree(run_dir / previous, ignore_errors=True)
+    for previous in ANALYSIS_FILES:
+        (run_dir / previous).unlink(missing_ok=True)
     claim = claim_domain(DEMO_DOMAINS, purpose='demo')
     os.environ['ROS_DOMAIN_ID'] = str(claim.domain)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -261,14 +265,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         rclpy.shutdown()
         stop_system(processes, log)
         claim.release()
-    analysis = run_executable('analyze', [str(run_dir / 'bag'), '--out',
-                                          str(run_dir / 'analysis')])
+    analysis = run_executable('analyze', [str(run_dir / 'bag'), '--out', str(run_dir)])
     print(analysis.stdout)
     log.record('bag analysed', analysis.returncode == 0,
                analysis.stderr.strip().splitlines()[-1] if analysis.returncode
-               else f'report in {run_dir / "analysis"}')
+               else f'report in {run_dir / "report.md"}')
     print_log(log)
-    print(f'\nBag: {run_dir / "bag"}\nReport and plots: {run_dir / "analysis"}'
+    print(f'\nBag: {run_dir / "bag"}\nReport and plots: {run_dir}'
           f'\nNode logs: {run_dir / "logs"}\nWall time: {time.monotonic() - started:.1f} s')
     print('DEMO OK' if log.all_ok else 'DEMO FAILED')
     return 0 if log.all_ok else 1

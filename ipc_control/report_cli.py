@@ -2,7 +2,7 @@
 The ``report`` command: reproduce the paper on the nonlinear robot and write the report.
 
 ``python -m ipc_control.report_cli [--out DIR]`` (``make report``). Writes ``reproduction.md``,
-``reproduction.json`` and ``figures/*.png`` into DIR (default: the source tree's ``docs/``
+``reproduction.json`` and ``reproduction_*.png`` into DIR (default: the source tree's ``docs/``
 when run from a source checkout or a symlink install, else ``./docs``), shows progress bars
 for the long parts on stderr, and prints where it wrote and how long it took. Exit status:
 0 done, 1 a design, the configuration or a write failed, 130 interrupted.

@@ -29,7 +29,7 @@ COLORS = ('#1f77b4', '#7f7f7f', '#bcbd22', '#ff7f0e', '#2ca02c', '#d62728', '#94
 SPEC_COLOR = '#555555'
 BAND_ALPHA = 0.15
 PNG_METADATA = {'Software': None}
-# Prefixed: docs/figures/ is shared with the demo's report.
+# Prefixed: they sit in docs/ beside other documents.
 FIGURE_NAMES = {
     'tilt': 'reproduction_tilt_recovery.png',
     'bound': 'reproduction_input_bound.png',

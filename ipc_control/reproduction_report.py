@@ -1,5 +1,5 @@
 """
-Write the reproduction report: ``reproduction.md``, ``reproduction.json`` and ``figures/*.png``.
+Write the reproduction report: ``reproduction.md``, ``reproduction.json`` and ``reproduction_*.png``.
 
 Thin: the numbers come from ``ipc_control.reproduction``; the Markdown is rendered from the
 same plain record that is written as JSON, so the two cannot disagree.
@@ -17,7 +17,7 @@ from ipc_control.reproduction_figures import write_figures
 
 MARKDOWN_NAME = 'reproduction.md'
 JSON_NAME = 'reproduction.json'
-FIGURES_FOLDER = 'figures'
+FIGURES_FOLDER = '.'  # beside the report: docs/reproduction_*.png
 MISSING = '—'
 SAME_GAIN_TOLERANCE = 1.0e-4
 SPEC_METRICS = ('settling time', 'overshoot', 'rise time')

@@ -22,7 +22,7 @@ def test_demo_runs_every_step_and_analyses_the_bag(tmp_path: Path) -> None:
     for step in ('recovered from the 0.1 rad tilt', 'settled at the 0.2 m set-point',
                  'live retune', 'must be refused', 'recovered from the push'):
         assert any(line.startswith('[ok]') and step in line for line in lines), step
-    report = json.loads((tmp_path / 'analysis' / 'report.json').read_text())
+    report = json.loads((tmp_path / 'report.json').read_text())
     kinds = [segment['kind'] for segment in report['segments']]
     assert kinds[:2] == ['tilt_recovery', 'cart_step'] and kinds[-1] == 'disturbance', kinds
-    assert (tmp_path / 'analysis' / 'response.png').stat().st_size > 0
+    assert (tmp_path / 'response.png').stat().st_size > 0
