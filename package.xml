@@ -14,6 +14,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
@@ -29,7 +30,12 @@
   <exec_depend>python3-clarabel-pip</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- The recorder's crash recovery reads sqlite3 and MCAP chunks directly. -->
+  <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>python3-apsw-pip</exec_depend>
+  <exec_depend>python3-backports-zstd-pip</exec_depend>
 
+  <test_depend>builtin_interfaces</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>

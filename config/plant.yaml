@@ -4,7 +4,7 @@
 plant:
   ros__parameters:
     initial_state: [0.0, 0.0, 0.0, 0.0]  # [x, xdot, theta, thetadot]; theta > 0 tilts toward +x
-    real_time_factor: 1.0      # 1.0 = wall clock, larger = faster, <= 0 = as fast as possible
+    real_time_factor: 1.0      # [-1000, 1000]: 1.0 = wall clock, larger = faster, <= 0 = fastest
     wait_for_command: true     # hold initial_state until the first motor_voltage (and after reset)
     hold_until_subscribers: 0  # with wait_for_command: hold until joint_states has this many readers
     lockstep: false            # deterministic: one publish period per command received

@@ -21,6 +21,7 @@ from typing import Sequence
 from geometry_msgs.msg import Wrench
 from ipc_control.model import default_config_dir
 from ipc_control.processes import claim_domain, NodeProcess, run_executable
+from ipc_control.ros_common import install_shutdown_signals, LATCHED_QOS
 from ipc_control.scenario import (
     Action, default_scenario, judge_balance, judge_throughout, Scenario, ScenarioLog)
 import numpy as np
@@ -28,14 +29,12 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from tqdm import tqdm
 
 DEMO_DOMAINS = range(220, 233)
-GAIN_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STATE_QOS = 100
 START_TIMEOUT = 60.0      # s wall: nodes up, first state and gain
 RUN_TIMEOUT = 90.0        # s wall: the scripted run itself
@@ -44,6 +43,7 @@ STOP_TIMEOUT = 15.0       # s wall: a node ending after SIGINT
 DISCOVERY_SETTLE = 1.0    # s wall: let DDS match every publisher with the recorder
 # What `analyze` writes beside the bag folder (the run's report, committed for docs/demo).
 ANALYSIS_FILES = ('report.json', 'report.md', 'response.png', 'timing.png')
+HELD_PERIOD = 0.005       # s: the held state before the first move is one control period earlier
 STATE_LISTENERS = 3       # joint_states subscribers the plant waits for: controller, record, demo
 PROGRESS_INTERVAL = 0.5   # s wall between progress bar updates
 # The contract's default topics, plus the set-point of every command (accurate cart-step
@@ -55,13 +55,17 @@ RECORDED_TOPICS = ('joint_states', 'motor_voltage', 'gain', '/diagnostics',
 class DemoDriver(Node):
     """Watches the run and carries out the scenario's actions over ROS."""
 
-    def __init__(self) -> None:
+    def __init__(self, initial_state: Sequence[float]) -> None:
         super().__init__('ipc_lmi_demo')
+        self.initial_state = list(initial_state)
+        # Sim time runs while the plant holds the robot before the first command; the
+        # scenario's clock starts when the robot first moves (control start).
+        self.control_start: float | None = None
         self.times: list[float] = []
         self.states: list[list[float]] = []
         self.gains: list[tuple[float, list[float]]] = []
         self.create_subscription(JointState, 'joint_states', self._on_state, STATE_QOS)
-        self.create_subscription(Float64MultiArray, 'gain', self._on_gain, GAIN_QOS)
+        self.create_subscription(Float64MultiArray, 'gain', self._on_gain, LATCHED_QOS)
         self.push_pub = self.create_publisher(Wrench, 'disturbance', 10)
         self.params = {name: AsyncParameterClient(self, name)
                        for name in ('controller', 'gain_service')}
@@ -74,7 +78,12 @@ class DemoDriver(Node):
                      pos['pendulum_joint'], vel['pendulum_joint']]
         except KeyError:
             return
-        self.times.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        if self.control_start is None:
+            if state == self.initial_state:
+                return  # still held: not part of the scenario yet
+            self.control_start = stamp - HELD_PERIOD
+        self.times.append(stamp - self.control_start)
         self.states.append(state)
 
     def _on_gain(self, msg: Float64MultiArray) -> None:
@@ -201,6 +210,25 @@ def play(driver: DemoDriver, scenario: Scenario, log: ScenarioLog) -> bool:
     return True
 
 
+def run_scenario(driver: DemoDriver, processes: list[NodeProcess], run_dir: Path,
+                 scenario: Scenario, config: Path, log: ScenarioLog, started: float) -> None:
+    """Bring the system up, play the scenario and judge the run as a whole."""
+    missing = bring_up(driver, processes, run_dir, scenario, config)
+    if missing is not None:
+        log.record('system up', False, f'{missing} within {START_TIMEOUT:.0f} s; '
+                   f'see {run_dir / "logs"}')
+        return
+    log.record('system up', True, f'in {time.monotonic() - started:.1f} s')
+    finished = play(driver, scenario, log)
+    log.record('scenario finished', finished, f'{driver.sim_time():.1f} s of sim time')
+    ok, detail = judge_throughout(np.array(driver.states)[:, 2], scenario.fall_limit)
+    log.record('balanced throughout', ok, detail)
+    retunes = sum(a.kind == 'retune' for a in scenario.actions)
+    published = len(driver.gains)
+    log.record('only accepted changes published a gain', published == 1 + retunes,
+               f'{published} gains on the topic (the start-up one + {retunes} retune)')
+
+
 def stop_system(processes: list[NodeProcess], log: ScenarioLog) -> None:
     """SIGINT every node in turn (controller first, recorder last); each must end cleanly."""
     for proc in processes:
@@ -240,31 +268,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     started = time.monotonic()
     print(f'ipc_lmi demo: ROS domain {claim.domain}, output in {run_dir}')
     config = default_config_dir()
-    processes = start_support(run_dir, config)
-    rclpy.init()
-    driver = DemoDriver()
+    # Ctrl-C and SIGTERM raise KeyboardInterrupt here; the nodes run in sessions of their own
+    # (no terminal signal reaches them), so the finally block below ends each one by PID.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    install_shutdown_signals()
+    processes: list[NodeProcess] = []
+    driver: DemoDriver | None = None
     try:
-        missing = bring_up(driver, processes, run_dir, scenario, config)
-        if missing is not None:
-            log.record('system up', False, f'{missing} within {START_TIMEOUT:.0f} s; '
-                       f'see {run_dir / "logs"}')
-        else:
-            log.record('system up', True, f'in {time.monotonic() - started:.1f} s')
-            finished = play(driver, scenario, log)
-            log.record('scenario finished', finished,
-                       f'{driver.sim_time():.1f} s of sim time')
-            ok, detail = judge_throughout(np.array(driver.states)[:, 2],
-                                          scenario.fall_limit)
-            log.record('balanced throughout', ok, detail)
-            retunes = sum(a.kind == 'retune' for a in scenario.actions)
-            published = len(driver.gains)
-            log.record('only accepted changes published a gain', published == 1 + retunes,
-                       f'{published} gains on the topic (the start-up one + {retunes} retune)')
+        processes.extend(start_support(run_dir, config))
+        driver = DemoDriver(scenario.initial_state)
+        run_scenario(driver, processes, run_dir, scenario, config, log, started)
+    except KeyboardInterrupt:
+        log.record('interrupted', False, 'stopped by a signal; ending every node')
     finally:
-        driver.destroy_node()
-        rclpy.shutdown()
         stop_system(processes, log)
+        if driver is not None:
+            driver.destroy_node()
+        rclpy.try_shutdown()
         claim.release()
+    if any(label == 'interrupted' for label, _, _ in log.entries):
+        print_log(log)
+        return 130
     analysis = run_executable('analyze', [str(run_dir / 'bag'), '--out', str(run_dir)])
     print(analysis.stdout)
     log.record('bag analysed', analysis.returncode == 0,

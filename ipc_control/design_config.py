@@ -83,7 +83,7 @@ class _Fields:
     def number(self, name: str, value: Any) -> float:
         if isinstance(value, str):
             raise self.error(name, f'expected a number, got the text {value!r} (YAML reads '
-                             '1e3 as text: write 1.0e3)')
+                             '1e3 as text: write 1000.0 or 1.0e+3)')
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(name, f'expected a number, got {value!r}')
         if not math.isfinite(value):

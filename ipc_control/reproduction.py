@@ -23,6 +23,7 @@ from ipc_control.model import PAPER_A, PAPER_B, PAPER_K, PAPER_Q, PAPER_R, Physi
 from ipc_control.robustness import DEFAULT_SPREAD, robustness_sweep
 from ipc_sim.closed_loop import (
     ClosedLoopSimulator, FALLEN_ANGLE, LoopSettings, RECOVERED_THETA, RECOVERED_X, Trajectory)
+from ipc_sim.plant_core import LIMIT_TOLERANCE
 from ipc_sim.robot_description import DEFAULT_TRAVEL_LIMIT
 import numpy as np
 
@@ -253,7 +254,9 @@ def outcome(run: Trajectory, x_ref: float = 0.0) -> str:
     if run.recovered(x_ref):
         return 'recovered'
     final = run.states[-1]
-    if run.fell and abs(final[0]) >= DEFAULT_TRAVEL_LIMIT:
+    if run.faulted:
+        return "controller's safety limit latched 0 V (|theta| or |x| beyond its limit)"
+    if run.fell and abs(final[0]) >= DEFAULT_TRAVEL_LIMIT - LIMIT_TOLERANCE:
         return f'cart hit the end of the rail (±{DEFAULT_TRAVEL_LIMIT:g} m)'
     if run.fell and abs(final[2]) > FALLEN_ANGLE:
         return 'pendulum fell over'
@@ -475,6 +478,7 @@ def _settings_summary(settings: ReproductionSettings, params: PhysicalParams
                       f'and |x - x_ref| < {100.0 * RECOVERED_X:g} cm at the end of the run'},
         'loop': {'control_rate_hz': loop.control_rate_hz,
                  'physics_rate_hz': loop.physics_rate_hz,
-                 'supply_voltage': loop.supply_voltage, 'v_max': loop.v_max},
+                 'supply_voltage': loop.supply_voltage, 'v_max': loop.v_max,
+                 'theta_limit_rad': loop.theta_limit, 'x_limit_m': loop.x_limit},
         'sweep_samples': settings.sweep_samples, 'sweep_seed': settings.sweep_seed,
     }

@@ -1,5 +1,5 @@
 """
-Write the reproduction report: ``reproduction.md``, ``reproduction.json`` and ``reproduction_*.png``.
+Write the reproduction report: ``reproduction.md``, ``reproduction.json``, ``reproduction_*.png``.
 
 Thin: the numbers come from ``ipc_control.reproduction``; the Markdown is rendered from the
 same plain record that is written as JSON, so the two cannot disagree.
@@ -72,9 +72,12 @@ def _intro(summary: dict[str, Any]) -> list[str]:
         "Every design uses the paper's numeric A, B (Section IV) and its weights "
         f'Q = diag({", ".join(f"{q:g}" for q in s["Q_diagonal"])}), R = {s["R"]:g}. Every '
         'gain is then run on the **nonlinear pybullet robot** (`ipc_sim.closed_loop`, the '
-        f'loop the nodes run in lockstep): physics at {loop["physics_rate_hz"]:g} Hz, state '
-        f'sampled and V = K (x - x_ref) computed at {loop["control_rate_hz"]:g} Hz, held '
-        f'(zero-order hold), saturated to the {loop["supply_voltage"]:g} V supply; plant data '
+        'loop the nodes run in lockstep with their shipped parameters): physics at '
+        f'{loop["physics_rate_hz"]:g} Hz, state sampled and V = K (x - x_ref) computed at '
+        f'{loop["control_rate_hz"]:g} Hz, held (zero-order hold), saturated to the '
+        f'controller\'s v_max = {loop["v_max"]:g} V within the {loop["supply_voltage"]:g} V '
+        f'supply; like the controller, |theta| > {loop["theta_limit_rad"]:g} rad or |x| > '
+        f'{loop["x_limit_m"]:g} m latches 0 V; plant data '
         f'from `config/physical.yaml` (m = {p["rod_mass"]:g} kg, l = {p["rod_half_length"]:g} '
         f'm, M = {p["cart_mass"]:g} kg, alpha = {p["motor_alpha"]:g} N/V, beta = '
         f'{p["motor_beta"]:g} N s/m). Each run lasts {s["duration_s"]:g} s.', '']
@@ -190,7 +193,8 @@ def _performance(summary: dict[str, Any]) -> list[str]:
         f'- largest tilt: the largest initial tilt theta0 (from rest) after which the robot is '
         f'recovered at the end of a {s["duration_s"]:g} s run ({b["recovered"]}), found by '
         f'bisection on [{b["tolerance_rad"]:g}, {b["upper_rad"]:g}] rad to '
-        f'{b["tolerance_rad"]:g} rad, with the {s["loop"]["supply_voltage"]:g} V supply.', '',
+        f'{b["tolerance_rad"]:g} rad, with v_max = {s["loop"]["v_max"]:g} V and the '
+        f'controller\'s {s["loop"]["theta_limit_rad"]:g} rad tilt limit.', '',
         'Each cell: value (pass/fail against the specification).', '',
         *_table(['design', 'tilt: settling (s)', 'tilt: overshoot (deg)', 'tilt: rise (s)',
                  'tilt: peak V', 'cart: settling (s)', 'cart: max tilt (deg)',
@@ -220,7 +224,7 @@ def _max_tilt(summary: dict[str, Any]) -> list[str]:
             'Failure causes just beyond the largest tilt: ' + '; '.join(sorted(causes)) + '.')
     return [
         '## 4. Largest recoverable initial tilt', '',
-        f'Bisection on the nonlinear robot with the {s["loop"]["supply_voltage"]:g} V supply '
+        f'Bisection on the nonlinear robot with v_max = {s["loop"]["v_max"]:g} V '
         '(definition in section 3). The run at the largest tilt is recovered; the run one '
         'bisection tolerance above it is not, for the reason given.', '',
         *_table(['design', 'largest tilt (rad)', 'peak |x| at that tilt (m)',

@@ -44,7 +44,9 @@ class Scenario:
     duration: float
     actions: tuple[Action, ...]
     checks: tuple[BalanceCheck, ...]
-    fall_limit: float = 0.35  # rad: beyond this at any time the robot did not balance throughout
+    # rad: |theta| beyond this at any time and the robot did not balance throughout; the
+    # paper's 10 degree overshoot limit.
+    fall_limit: float = 10.0 * DEG
 
 
 def default_scenario() -> Scenario:

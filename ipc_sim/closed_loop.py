@@ -1,11 +1,12 @@
 """
 Closed-loop runs of the nonlinear pybullet robot under a sampled state-feedback gain, no ROS.
 
-The loop is the one the nodes run in lockstep: every control period the state is sampled, the
-voltage ``V = K (x - x_ref)`` is saturated to the controller's ``v_max`` and then to the
-supply, and held (zero-order hold) while the physics advances one period, the motor force
-``F = alpha V - beta xdot`` being recomputed at every physics step. Used by the reproduction
-report to compare designs on the nonlinear plant.
+The loop is the one the nodes run in lockstep with their shipped parameters: every control
+period the state is sampled, the voltage ``V = K (x - x_ref)`` is saturated to the controller's
+``v_max`` and then to the supply, and held (zero-order hold) while the physics advances one
+period, the motor force ``F = alpha V - beta xdot`` being recomputed at every physics step. Like
+the controller, a tilt beyond ``theta_limit`` or a cart beyond ``x_limit`` latches 0 V. Used by
+the reproduction report to compare designs on the nonlinear plant.
 """
 from __future__ import annotations
 
@@ -31,22 +32,30 @@ class Trajectory:
     states: np.ndarray
     voltage: np.ndarray
     fell: bool
+    faulted: bool = False  # the controller's safety limits latched 0 V
 
     def recovered(self, x_ref: float = 0.0) -> bool:
         """Balanced at the end: upright within 0.5 degree and within 2 cm of ``x_ref``."""
         final = self.states[-1]
-        return (not self.fell and abs(final[2]) < RECOVERED_THETA
+        return (not self.fell and not self.faulted and abs(final[2]) < RECOVERED_THETA
                 and abs(final[0] - x_ref) < RECOVERED_X)
 
 
 @dataclass(frozen=True)
 class LoopSettings:
-    """Rates and limits of the simulated loop (the plant's and controller's defaults)."""
+    """
+    Rates and limits of the simulated loop.
+
+    The defaults are those of the shipped config/plant.yaml and config/controller.yaml
+    (``test/test_closed_loop_sim.py`` checks that they agree).
+    """
 
     control_rate_hz: float = 200.0
     physics_rate_hz: float = 1000.0
     supply_voltage: float = 12.0
-    v_max: float = 12.0
+    v_max: float = 10.0
+    theta_limit: float = 0.5
+    x_limit: float = 1.0
 
     def substeps(self) -> int:
         """Physics steps per control period (ConfigError unless a whole number >= 1)."""
@@ -81,12 +90,14 @@ class ClosedLoopSimulator:
         states = np.empty((n, 4))
         voltage = np.empty(n)
         self._robot.reset(initial_state)
-        fell = False
+        fell = faulted = False
         for i in range(n):
             state = self._robot.state()
             states[i] = state
-            command = float(np.clip(k @ (state - reference), -self.settings.v_max,
-                                    self.settings.v_max))
+            faulted = faulted or (abs(state[2]) > self.settings.theta_limit
+                                  or abs(state[0]) > self.settings.x_limit)
+            command = 0.0 if faulted else float(np.clip(
+                k @ (state - reference), -self.settings.v_max, self.settings.v_max))
             applied = self._motor.clip(command).voltage
             voltage[i] = applied
             # The same stops as the plant reports: rod on its rest stop, cart at the rail's end.
@@ -98,7 +109,7 @@ class ClosedLoopSimulator:
             for _ in range(self._substeps):
                 self._robot.step(self._motor.force(applied, self._robot.cart_velocity()))
         t = np.arange(len(voltage)) / self.settings.control_rate_hz
-        return Trajectory(t, states, voltage, fell)
+        return Trajectory(t, states, voltage, fell, faulted)
 
     def largest_recoverable_tilt(self, gain: Sequence[float], duration: float = 10.0,
                                  upper: float = 1.4, tolerance: float = 1e-3) -> float:

@@ -43,7 +43,7 @@ from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -103,6 +103,15 @@ def _descriptor(kind: int, description: str, low: float | None = None,
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _BOOL = ParameterType.PARAMETER_BOOL
+# How to write a value of each type on the command line (for start-up type errors).
+TYPE_HINTS = {
+    ParameterType.PARAMETER_INTEGER: 'write an integer, e.g. 3',
+    _DOUBLE: 'write doubles with a decimal point, e.g. 1.0',
+    ParameterType.PARAMETER_DOUBLE_ARRAY:
+        'write a list of doubles with decimal points, e.g. [0.0, 0.0, 0.1, 0.0]',
+    _BOOL: 'write true or false',
+    ParameterType.PARAMETER_STRING: 'write a string; quote one that looks like a number',
+}
 PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     'initial_state': ([0.0, 0.0, 0.0, 0.0], _descriptor(
         ParameterType.PARAMETER_DOUBLE_ARRAY,
@@ -111,8 +120,9 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         'holding).')),
     'real_time_factor': (1.0, _descriptor(
         _DOUBLE, 'sim seconds per wall second: 1.0 = wall clock, larger = faster, '
-        f'0 or negative = as fast as possible (at most {MAX_REAL_TIME_FACTOR:g}). '
-        'Ignored in lockstep. Live.')),
+        f'0 or negative = as fast as possible; from -{MAX_REAL_TIME_FACTOR:g} to '
+        f'{MAX_REAL_TIME_FACTOR:g}. Ignored in lockstep. Live.',
+        -MAX_REAL_TIME_FACTOR, MAX_REAL_TIME_FACTOR)),
     'wait_for_command': (True, _descriptor(
         _BOOL, 'hold the robot at initial_state (still publishing, sim time running) until '
         'the first motor_voltage, and again after reset. Live: false ends a hold.')),
@@ -160,7 +170,7 @@ class PlantNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         for name, (default, descriptor) in PARAMETERS.items():
-            self.declare_parameter(name, default, descriptor)
+            self._declare(name, default, descriptor)
         value = self._value
         path = value('physical_params_file') or str(default_config_dir() / 'physical.yaml')
         self._params_path = Path(path)
@@ -169,7 +179,6 @@ class PlantNode(Node):
                                     for name in CORE_PARAMETERS})
         # Check everything that can be wrong before pybullet starts.
         check_settings(settings, value('physics_rate_hz'), value('travel_limit'))
-        self._check_node_values(value('real_time_factor'), value('lockstep_timeout'))
         self._robot = Robot(params, value('physics_rate_hz'), value('gui'),
                             value('travel_limit'))
         self._core = PlantCore(self._robot, settings)
@@ -209,23 +218,23 @@ class PlantNode(Node):
             + ('holding until the first motor_voltage' if self._core.holding else 'running'))
 
     # -- parameters -------------------------------------------------------------------------
+    def _declare(self, name: str, default: Any, descriptor: ParameterDescriptor) -> None:
+        """Declare one parameter; a start-up value of the wrong type is a ConfigError."""
+        hint = TYPE_HINTS[descriptor.type]
+        try:
+            parameter = self.declare_parameter(name, default, descriptor)
+        except InvalidParameterTypeException as err:
+            raise ConfigError(f'{err} ({hint})') from err
+        # An untyped override (e.g. an empty list) declares the parameter without a value.
+        if parameter.type_ is Parameter.Type.NOT_SET:
+            raise ConfigError(f'{name} was given no value (an empty list has no type); {hint}')
+
     def _value(self, name: str) -> Any:
         return self.get_parameter(name).value
 
     @staticmethod
     def _setting(name: str, value: Any) -> Any:
         return tuple(float(v) for v in value) if name == 'initial_state' else value
-
-    @staticmethod
-    def _check_node_values(real_time_factor: float, lockstep_timeout: float) -> None:
-        if not (math.isfinite(real_time_factor)
-                and real_time_factor <= MAX_REAL_TIME_FACTOR):
-            raise ConfigError(f'real_time_factor must be finite and <= '
-                              f'{MAX_REAL_TIME_FACTOR:g} (<= 0: as fast as possible), '
-                              f'got {real_time_factor!r}')
-        if not (math.isfinite(lockstep_timeout) and lockstep_timeout > 0.0):
-            raise ConfigError(f'lockstep_timeout must be finite and > 0 s, '
-                              f'got {lockstep_timeout!r}')
 
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Check a set of changes as a whole against the current settings (executor thread)."""
@@ -237,8 +246,6 @@ class PlantNode(Node):
             core = {k: v for k, v in changes.items() if k in CORE_PARAMETERS}
             check_settings(replace(self._core.settings, **core), self._robot.physics_rate_hz,
                            self._robot.travel_limit)
-            self._check_node_values(changes.get('real_time_factor', self._real_time_factor),
-                                    changes.get('lockstep_timeout', self._lockstep_timeout))
         except (ConfigError, TypeError, ValueError) as err:
             return SetParametersResult(successful=False,
                                        reason=f'{err}; kept the previous value(s)')
@@ -450,10 +457,8 @@ def main(args: list[str] | None = None) -> int:
         node.run()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except InvalidParameterTypeException as err:
-        print(f'plant: {err} (write doubles with a decimal point, e.g. 10.0)', file=sys.stderr)
-        code = 1
-    except (ConfigError, InvalidParameterValueException) as err:
+    except (ConfigError, ParameterException) as err:
+        # rclpy's parameter errors end with the parameter's name.
         print(f'plant: {err}', file=sys.stderr)
         code = 1
     finally:

@@ -1,5 +1,6 @@
 """The package is found the way `ros2 run` finds it: ament index, then `<prefix>/lib/ipc_lmi/`."""
 import os
+import re
 from pathlib import Path
 import xml.etree.ElementTree as ElementTree
 
@@ -37,5 +38,18 @@ def test_package_xml_is_format_3_ament_python() -> None:
     assert root.findtext('name') == 'ipc_lmi'
     assert root.find('export/build_type').text == 'ament_python'
     depends = {e.text for e in root.iter('exec_depend')}
-    assert {'rclpy', 'sensor_msgs', 'std_msgs', 'std_srvs', 'diagnostic_msgs',
-            'rosgraph_msgs'} <= depends
+    assert {'rclpy', 'sensor_msgs', 'std_msgs', 'std_srvs', 'diagnostic_msgs', 'geometry_msgs',
+            'rosgraph_msgs', 'rcl_interfaces', 'ament_index_python'} <= depends
+
+
+def test_every_ros_interface_package_imported_is_declared() -> None:
+    """Each `from <pkg>.msg|srv import` in the code names a dependency of package.xml."""
+    root = ElementTree.parse(ROOT / 'package.xml').getroot()
+    declared = {e.text for tag in ('exec_depend', 'test_depend', 'depend')
+                for e in root.iter(tag)}
+    pattern = re.compile(r'^from (\w+)\.(?:msg|srv) import', re.MULTILINE)
+    imported = {match for folder in ('ipc_control', 'ipc_sim', 'test')
+                for path in (ROOT / folder).glob('*.py')
+                for match in pattern.findall(path.read_text())}
+    assert imported, 'no interface imports found: the pattern is wrong'
+    assert imported <= declared, f'imported but not in package.xml: {imported - declared}'

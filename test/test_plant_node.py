@@ -352,8 +352,9 @@ def test_bad_parameter_values_are_refused_with_a_reason(start_node, ros_node) ->
     bad = [({'publish_rate_hz': 300.0}, 'whole multiple'),
            ({'initial_state': [0.0, 0.0]}, '4 finite'),
            ({'initial_state': [0.0, 0.0, 3.0, 0.0]}, 'rod stops'),
-           ({'real_time_factor': math.nan}, 'finite'),
-           ({'real_time_factor': 5000.0}, 'real_time_factor'),
+           ({'real_time_factor': math.nan}, 'real_time_factor out of range'),
+           ({'real_time_factor': 5000.0}, 'real_time_factor out of range'),
+           ({'real_time_factor': -5000.0}, 'real_time_factor out of range'),
            ({'command_timeout': -1.0}, 'command_timeout'),
            ({'lockstep_timeout': 0.0}, 'lockstep_timeout'),
            ({'physics_rate_hz': 500.0}, 'read-only'),
@@ -377,13 +378,20 @@ def test_bad_parameter_values_are_refused_with_a_reason(start_node, ros_node) ->
 
 
 def test_bad_start_up_values_end_the_plant_with_a_message() -> None:
-    for param, reason in (('publish_rate_hz:=300.0', 'whole multiple'),
-                          ('physical_params_file:=/nonexistent/physical.yaml', 'cannot read'),
-                          ('real_time_factor:=10', 'decimal point')):
+    # (value, expected text, whether the message must name the parameter: rclpy's own errors
+    # do; the plant's physics and file checks explain themselves in their own words)
+    cases = (('publish_rate_hz:=300.0', 'whole multiple', False),
+             ('physical_params_file:=/nonexistent/physical.yaml', 'cannot read', False),
+             ('real_time_factor:=10', 'decimal point', True),
+             ('real_time_factor:=5000.0', 'out of range', True),
+             ('hold_until_subscribers:=3.0', 'write an integer, e.g. 3', True),
+             ('initial_state:=[]', 'no value', True))
+    for param, reason, names_it in cases:
         args = ['--ros-args', '-p', f'physical_params_file:={PHYSICAL}', '-p', param]
         done = run_executable('plant', args, timeout=60.0)
         assert done.returncode == 1, done.stdout + done.stderr
         assert reason in done.stderr and 'Traceback' not in done.stderr, done.stderr
+        assert not names_it or param.split(':=')[0] in done.stderr, done.stderr
 
 
 def test_shipped_parameter_file_lists_every_parameter_with_its_default() -> None:

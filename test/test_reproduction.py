@@ -120,9 +120,10 @@ def test_input_bound_holds_on_the_nonlinear_robot(designs: dict[str, Any],
     run = simulator.run(designs[f'vmax_{bound:g}'].K, tilt, SETTINGS.duration_s)
     assert run.recovered()
     assert np.max(np.abs(run.voltage)) <= bound + VOLTAGE_TOLERANCE
-    # The check can fail: the paper's gain asks for more than the bound from the same tilt.
+    # The check can fail: the paper's gain asks for more than the bound from the same tilt
+    # (its demand K x before the controller's own v_max saturation).
     paper = simulator.run(PAPER_K, tilt, SETTINGS.duration_s)
-    assert np.max(np.abs(paper.voltage)) > bound
+    assert np.max(np.abs(paper.states @ PAPER_K)) > bound
 
 
 def test_decay_rate_holds_on_the_nonlinear_robot(designs: dict[str, Any],
