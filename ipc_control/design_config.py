@@ -165,8 +165,10 @@ def _options(fields_: _Fields, params: PhysicalParams | None) -> tuple[
     ranges = {}
     for name, bounds in ranges_field.data.items():
         low, high = ranges_field.numbers(name, bounds, 2)
-        if not 0.0 < low <= high:
-            raise ranges_field.error(name, f'need factors 0 < low <= high, got [{low}, {high}]')
+        # The same rule as the gain service's robust_* parameters: the box holds the nominal.
+        if not 0.0 < low <= 1.0 <= high:
+            raise ranges_field.error(name, f'need factors 0 < low <= 1 <= high (the nominal '
+                                     f'plant inside the box), got [{low}, {high}]')
         ranges[name] = (low, high)
     vertices = ()
     if ranges:
