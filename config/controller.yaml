@@ -10,11 +10,11 @@ controller:
     v_max: 10.0                 # |V| <= v_max (saturation), read-only
     x_ref: 0.0                  # cart set-point (live), |x_ref| < x_limit
     lockstep: false             # answer each joint_states with one command (plant lockstep mode)
-    theta_limit: 0.5            # |theta| beyond this -> 0 V, latched fault
+    theta_limit: 0.5            # |theta| beyond this -> 0 V, latched fault (> 0)
     x_limit: 1.0                # |x| beyond this -> 0 V, latched fault
     stale_timeout: 0.1          # newest state older than this -> 0 V for the cycle
-    watchdog_timeout: 1.0       # wall s without joint_states -> 0 V, latched fault
-    realtime_priority: 50       # SCHED_FIFO of the loop thread (0 = normal scheduling)
+    watchdog_timeout: 1.0       # wall s without joint_states -> latched fault (>= 0.01)
+    realtime_priority: 50       # SCHED_FIFO of the loop thread only (0 = normal scheduling)
     diagnostics_period: 1.0     # /diagnostics period (wall s)
     stats_window: 2000          # cycles in the timing statistics (10 s at 200 Hz)
     publish_command_info: false # also publish ~/command_info with each command

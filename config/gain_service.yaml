@@ -7,9 +7,9 @@ gain_service:
   ros__parameters:
     q: [100.0, 1.0, 2000.0, 1.0]  # diagonal of Q for [x, xdot, theta, thetadot]
     q_full: []                    # 16 doubles (row-major Q) replace q when not empty
-    r: 1.0                        # R > 0 (1/V^2)
+    r: 1.0                        # R > 0 (1/V^2), 1e-9..1e9
     x0: [0.0, 0.0, 0.1, 0.0]      # start of the bound gamma >= x0^T P x0 (and of the input bound)
-    decay_rate: 0.0               # every pole Re < -decay_rate (1/s); 0 = none
+    decay_rate: 0.0               # every pole Re < -decay_rate (1/s), 0..1000; 0 = none
     v_max_bound: 0.0              # |V| <= v_max_bound from the ellipsoid through x0; 0 = none
     robust_cart_mass: []          # [low, high] factors, 0 < low <= 1 <= high; [] = nominal
     robust_rod_mass: []

@@ -28,10 +28,10 @@ from ipc_control.gain_check import check_gain
 from ipc_control.gain_file import read_gain_file
 from ipc_control.loop_stats import DeadlineGrid, LoopStats
 from ipc_control.model import default_config_dir, linearise, load_physical_params
-from ipc_control.periodic_loop import PeriodicLoop, set_process_fifo_priority
+from ipc_control.periodic_loop import PeriodicLoop
 from ipc_control.ros_common import (
     CONTROL_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS, install_shutdown_signals, key_values,
-    LATCHED_QOS)
+    LATCHED_QOS, spin_until_signal)
 from ipc_control.safety import (
     FAULT_WATCHDOG, JointStateParser, SafetyLimits, SafetyMonitor, State)
 from rcl_interfaces.msg import SetParametersResult
@@ -56,6 +56,15 @@ GIL_SWITCH_INTERVAL_S = 0.0005
 WATCHDOG_CHECKS_PER_TIMEOUT = 4
 MAX_RATE_HZ = 1000.0
 MAX_V_MAX = 24.0
+# Lower bounds of the safety limits: 0 is refused (a zero watchdog period busy-loops, a zero
+# limit faults at once), so the descriptors and SafetyLimits (> 0) agree.
+MIN_THETA_LIMIT = 1e-3      # rad
+MAX_X_LIMIT = 100.0         # m
+MIN_X_LIMIT = 1e-3          # m
+MIN_STALE_TIMEOUT = 1e-3    # s
+MAX_STALE_TIMEOUT = 10.0    # s
+MIN_WATCHDOG_TIMEOUT = 0.01  # s (wall)
+MAX_WATCHDOG_TIMEOUT = 60.0  # s (wall)
 # Like ros2_control's controller_manager: a real-time loop thread if the system allows it.
 DEFAULT_REALTIME_PRIORITY = 50
 MAX_REALTIME_PRIORITY = 99
@@ -163,10 +172,10 @@ class ControllerNode(Node):
             'mode) instead of running a timer', read_only=True))
         self.declare_parameter('theta_limit', 0.5, descriptor(
             'pendulum angle (rad) beyond which the loop commands 0 V and latches a fault',
-            read_only=True, float_range=(0.0, math.pi)))
+            read_only=True, float_range=(MIN_THETA_LIMIT, math.pi)))
         self.declare_parameter('x_limit', 1.0, descriptor(
             'cart travel (m, |x|) beyond which the loop commands 0 V and latches a fault',
-            read_only=True, float_range=(0.0, 100.0)))
+            read_only=True, float_range=(MIN_X_LIMIT, MAX_X_LIMIT)))
         x_limit = self._value('x_limit')
         self.declare_parameter('x_ref', 0.0, descriptor(
             'cart set-point (m), changeable at run time; |x_ref| < x_limit',
@@ -174,11 +183,11 @@ class ControllerNode(Node):
         self.declare_parameter('stale_timeout', 0.1, descriptor(
             'state age (s) beyond which a cycle commands 0 V; latched fault when the plant time '
             'advanced this much unseen (state stamps; node clock with use_sim_time)',
-            read_only=True, float_range=(0.0, 10.0)))
+            read_only=True, float_range=(MIN_STALE_TIMEOUT, MAX_STALE_TIMEOUT)))
         self.declare_parameter('watchdog_timeout', 1.0, descriptor(
             'wall-clock seconds without joint_states after which a fault is latched in every '
             'mode (catches a dead plant when sim time or lockstep stop with it)',
-            read_only=True, float_range=(0.0, 60.0)))
+            read_only=True, float_range=(MIN_WATCHDOG_TIMEOUT, MAX_WATCHDOG_TIMEOUT)))
         self.declare_parameter('diagnostics_period', 1.0, descriptor(
             'period (s, wall clock) of /diagnostics', read_only=True,
             float_range=(0.05, 60.0)))
@@ -186,9 +195,9 @@ class ControllerNode(Node):
             'number of cycles the loop timing statistics cover', read_only=True,
             integer_range=(10, 1000000)))
         self.declare_parameter('realtime_priority', DEFAULT_REALTIME_PRIORITY, descriptor(
-            'SCHED_FIFO priority of the loop thread (loop_thread mode; the other threads of the '
-            'process get one less), 0 = normal scheduling; needs root or CAP_SYS_NICE, '
-            'otherwise the threads run normally with a warning',
+            'SCHED_FIFO priority of the control loop thread only (loop_thread mode; executor '
+            'and DDS threads keep normal scheduling), 0 = normal scheduling; needs root or '
+            'CAP_SYS_NICE, otherwise the loop runs normally with a warning',
             read_only=True, integer_range=(0, MAX_REALTIME_PRIORITY)))
         self.declare_parameter('publish_command_info', False, descriptor(
             'also publish ~/command_info (Float64MultiArray: ' + ', '.join(COMMAND_INFO_FIELDS)
@@ -223,16 +232,13 @@ class ControllerNode(Node):
         """Start the loop thread (loop_thread mode); other modes run from the executor."""
         if self._loop is not None:
             sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-            for thread, scheduling in (
-                    # Every thread of the process (executor, DDS) one step below the loop: no
-                    # other process then delays the states or holds the interpreter lock the
-                    # loop waits for.
-                    ('other threads', set_process_fifo_priority(max(0, self._priority - 1))),
-                    ('loop thread', self._loop.start())):
-                if 'refused' in scheduling:
-                    self.get_logger().warning(f'{thread}: {scheduling}')
-                else:
-                    self.get_logger().info(f'{thread}: {scheduling}')
+            # Only the loop thread is real-time: a busy executor or DDS thread at FIFO priority
+            # could starve the rest of the machine.
+            scheduling = self._loop.start()
+            if 'refused' in scheduling:
+                self.get_logger().warning(f'loop thread: {scheduling}')
+            else:
+                self.get_logger().info(f'loop thread: {scheduling}; other threads: normal')
 
     def stop(self) -> None:
         """Stop the loop thread before the node is destroyed."""
@@ -336,8 +342,10 @@ class ControllerNode(Node):
         self._monitor.trip(FAULT_WATCHDOG, f'no joint_states for {age:.2f} s (wall clock), '
                            f'watchdog_timeout {self._watchdog_timeout:g} s', self._loop_now())
         self._report_fault()
-        if self._mode != 'loop_thread':
-            # Without states the lockstep callback and a sim-time timer no longer run.
+        if self._mode == 'ros_timer':
+            # Without states the sim-time timer no longer runs. In lockstep nothing is sent: an
+            # unsolicited command would be taken as the answer to the plant's next state; that
+            # state is answered with 0 V because the fault is latched.
             self._command_pub.publish(Float64(data=0.0))
 
     def _on_rearm(self, request: Trigger.Request, response: Trigger.Response) -> (
@@ -431,7 +439,7 @@ def main(args: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         node.start()
-        executor.spin()
+        spin_until_signal(executor)
     except (IpcLmiError, ParameterException) as err:
         get_logger(NODE_NAME).fatal(f'{err}; not commanding anything')
         return 1

@@ -25,7 +25,7 @@ from ipc_control.model import (
     default_config_dir, linearise, load_physical_params, PAPER_Q, PAPER_R, PhysicalParams)
 from ipc_control.ros_common import (
     AtomicParameterService, descriptor, DIAGNOSTICS_QOS, format_value, install_shutdown_signals,
-    key_values, LATCHED_QOS)
+    key_values, LATCHED_QOS, spin_until_signal)
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -41,6 +41,11 @@ NODE_NAME = 'gain_service'
 PHYSICAL_FILE_NAME = 'physical.yaml'
 DEFAULT_X0 = [0.0, 0.0, 0.1, 0.0]  # the tilt the closed-loop checks start from (rad)
 MAX_RATE_HZ = 1000.0
+# Ranges shown by `ros2 param describe` (and enforced by rclpy before the node's own checks).
+MIN_R = 1e-9                # R > 0
+MAX_R = 1e9
+MAX_DECAY_RATE = 1000.0     # 1/s; far beyond any decay rate the gain check lets through
+MAX_V_MAX_BOUND = 1000.0    # V
 
 
 @dataclass(frozen=True)
@@ -93,15 +98,16 @@ class GainServiceNode(Node):
             'full Q as 16 doubles (row-major, symmetric PSD); replaces q when not empty; '
             '[] = unused', dynamic_typing=True))
         self.declare_parameter('r', float(PAPER_R[0, 0]), descriptor(
-            'R, weight of the voltage (1/V^2); > 0'))
+            'R, weight of the voltage (1/V^2); > 0', float_range=(MIN_R, MAX_R)))
         self.declare_parameter('x0', DEFAULT_X0, descriptor(
             'initial state [x (m), xdot (m/s), theta (rad), thetadot (rad/s)] of the bound '
             'gamma >= x0^T P x0 (and of the input bound); not all zero'))
         self.declare_parameter('decay_rate', 0.0, descriptor(
-            'every closed-loop pole has Re < -decay_rate (1/s); >= 0, 0 = no constraint'))
+            'every closed-loop pole has Re < -decay_rate (1/s); >= 0, 0 = no constraint',
+            float_range=(0.0, MAX_DECAY_RATE)))
         self.declare_parameter('v_max_bound', 0.0, descriptor(
             'input bound (V): |V| <= v_max_bound for every start inside the ellipsoid '
-            'through x0; 0 = no input bound'))
+            'through x0; 0 = no input bound', float_range=(0.0, MAX_V_MAX_BOUND)))
         for name in ROBUST_FIELDS:
             self.declare_parameter(ROBUST_PREFIX + name, [], descriptor(
                 f'robust design: [low, high] factors on {name} of the physical parameters, '
@@ -135,6 +141,18 @@ class GainServiceNode(Node):
 
     def _validate_and_solve(self, parameters: list[Parameter]) -> SetParametersResult:
         self._pending = None
+        deleted = [p.name for p in parameters if p.type_ == Parameter.Type.NOT_SET]
+        if deleted:
+            # rclpy would undeclare a dynamically typed parameter set to NOT_SET, and every
+            # later design reads all parameters: refuse it like any other bad value.
+            self._rejected += 1
+            kept = ', '.join(f'{name}={_plain(self.get_parameter(name).value)}'
+                             for name in deleted)
+            reason = (f'refused deleting {", ".join(deleted)}: parameters of the gain service '
+                      f'cannot be deleted; kept {kept}')
+            self._last_rejection = reason
+            self.get_logger().warning(reason)
+            return SetParametersResult(successful=False, reason=reason)
         changes = {p.name: p.value for p in parameters if p.name in DESIGN_PARAMETERS}
         if not changes:
             return SetParametersResult(successful=True)
@@ -229,7 +247,7 @@ def main(args: list[str] | None = None) -> int:
         node = GainServiceNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        spin_until_signal(executor)
     except (IpcLmiError, ParameterException) as err:
         get_logger(NODE_NAME).fatal(f'{err}; no gain published')
         return 1

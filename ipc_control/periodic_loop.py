@@ -8,7 +8,6 @@ and counts the others as missed, so the loop never runs a burst of catch-up cycl
 from __future__ import annotations
 
 import os
-from pathlib import Path
 import threading
 import time
 from typing import Callable
@@ -17,9 +16,6 @@ from ipc_control.loop_stats import DeadlineGrid, LoopStats
 
 # The step gets the cycle's start time (s, monotonic) and does the cycle's work.
 Step = Callable[[float], None]
-
-
-TASK_DIR = Path('/proc/self/task')
 
 
 def set_fifo_priority(priority: int, thread_ids: tuple[int, ...] = (0,)) -> str:
@@ -41,12 +37,6 @@ def set_fifo_priority(priority: int, thread_ids: tuple[int, ...] = (0,)) -> str:
         return (f'normal scheduling: SCHED_FIFO {priority} refused ({err}); needs root or '
                 'CAP_SYS_NICE')
     return f'SCHED_FIFO priority {priority}'
-
-
-def set_process_fifo_priority(priority: int) -> str:
-    """Give every thread that exists now in this process SCHED_FIFO at ``priority``."""
-    thread_ids = tuple(int(entry.name) for entry in TASK_DIR.iterdir())
-    return f'{len(thread_ids)} threads: ' + set_fifo_priority(priority, thread_ids)
 
 
 class PeriodicLoop:

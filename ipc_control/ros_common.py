@@ -13,6 +13,7 @@ from diagnostic_msgs.msg import KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 from rclpy.exceptions import ParameterNotDeclaredException
+from rclpy.executors import Executor
 from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -32,6 +33,8 @@ INFO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+# The longest an executor waits in C before Python's signal handlers get to run (s).
+SIGNAL_POLL_S = 0.1
 
 
 def descriptor(description: str, read_only: bool = False,
@@ -78,6 +81,18 @@ def install_shutdown_signals() -> None:
     """
     signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+
+def spin_until_signal(executor: Executor) -> None:
+    """
+    Spin ``executor`` until the context shuts down or a signal raises KeyboardInterrupt.
+
+    A Python signal handler runs only when the main thread returns from C; ``executor.spin()``
+    may sit in one wait until the next timer (e.g. 30 s of diagnostics_period), so this spins
+    in waits of at most ``SIGNAL_POLL_S`` and a signal ends the node within that time.
+    """
+    while executor.context.ok():
+        executor.spin_once(timeout_sec=SIGNAL_POLL_S)
 
 
 class AtomicParameterService(ParameterService):

@@ -11,12 +11,14 @@ command, which tells which gain computed which command.
 from __future__ import annotations
 
 import math
+import signal
 import time
 from typing import Callable
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.gain_check import discretise_zoh
+from ipc_control.gain_file import read_gain_file
 from ipc_control.model import default_config_dir, linearise, load_physical_params
 from node_process import NodeProcess, run_executable
 import numpy as np
@@ -40,6 +42,7 @@ RATE_HZ = 200.0
 START_TIMEOUT = 60.0   # wall s for processes to come up on a loaded machine
 SIM_TIMEOUT = 60.0     # wall s for a stretch of lockstep sim time
 SERVICE_TIMEOUT = 30.0
+STOP_TIMEOUT = 10.0     # wall s for a node to end after a signal (its timers: 15-30 s)
 LOCKSTEP_PLANT = ('--ros-args', '-p', 'lockstep:=true', '-p', 'lockstep_timeout:=5.0',
                   '-p', f'initial_state:=[0.0, 0.0, {THETA0}, 0.0]')
 LOCKSTEP_CONTROLLER = ('--ros-args', '-p', 'lockstep:=true', '-p', 'publish_command_info:=true',
@@ -180,7 +183,19 @@ def test_balances_from_tilt_and_moves_to_a_new_set_point(start_node, ros_node) -
     response = step_response(probe, 0.1, 8.0)
     final = response[-1]
     assert abs(final[X] - 0.1) < 0.02 and abs(final[THETA]) < math.radians(0.5), final
-    assert probe.volts and max(abs(v) for v in probe.volts) <= V_MAX
+    # The design keeps the unclipped command inside v_max from this start: recompute
+    # K (x - x_ref) from every recorded state with the gain of that row's version
+    # (0 = the gain file, 1 = the gain service's first gain).
+    rows = np.vstack([rows, response])
+    gains = {0: read_gain_file(default_config_dir() / 'gain.yaml').K, 1: probe.gains[0]}
+    assert set(rows[:, VERSION].astype(int)) <= set(gains), 'unexpected gain version'
+    errors = rows[:, X:THETADOT + 1] - np.outer(rows[:, X_REF], [1.0, 0.0, 0.0, 0.0])
+    unclipped = np.array([np.dot(gains[int(row[VERSION])], error)
+                          for row, error in zip(rows, errors)])
+    assert np.max(np.abs(unclipped)) < V_MAX, f'max |K (x - x_ref)| {np.max(np.abs(unclipped))}'
+    assert rows[:, VOLTAGE] == pytest.approx(unclipped, abs=1e-9)
+    assert probe.spin_until(lambda: probe.diagnostics, 5.0)
+    assert probe.diagnostics[-1]['saturated_cycles'] == '0'
 
 
 def test_q_change_is_applied_and_speeds_up_the_cart_as_predicted(start_node, ros_node) -> None:
@@ -227,9 +242,10 @@ BAD_INPUTS = [
     ({'q': [100, 1, 2000, 1]}, 'DOUBLE_ARRAY'),
     ({'r': 1}, "expected 'Type.DOUBLE' got 'Type.INTEGER'"),
     ({'q': [0.0, 0.0, 0.0, 0.0]}, 'all zeros'),
-    ({'r': 0.0}, 'r must be > 0'),
-    ({'r': -1.0}, 'r must be > 0'),
-    ({'decay_rate': -1.0}, 'decay_rate must be >= 0'),
+    ({'r': 0.0}, 'Parameter r out of range'),
+    ({'r': -1.0}, 'Parameter r out of range'),
+    ({'decay_rate': -1.0}, 'Parameter decay_rate out of range'),
+    ({'v_max_bound': -1.0}, 'Parameter v_max_bound out of range'),
     ({'decay_rate': 60.0}, 'decay_rate=60'),
     ({'v_max_bound': 0.5}, 'no gain satisfies'),
     ({'q_full': [1.0, 2.0]}, '16 entries'),
@@ -247,18 +263,31 @@ def test_bad_inputs_are_rejected_with_a_reason_and_change_nothing(start_node, ro
         result = probe.set_params('gain_service', **values)[0]
         assert not result.successful, values
         assert expected in result.reason, (values, result.reason)
-        if 'Type.' not in result.reason:  # rclpy's own type check says only what was wrong
+        # rclpy's own type and range checks say only what was wrong.
+        if 'Type.' not in result.reason and 'out of range' not in result.reason:
             assert 'kept' in result.reason and 'K=[' in result.reason, result.reason
     # Several parameters in one call, atomic or plain SetParameters: all or nothing.
     result = probe.set_atomically('gain_service', q=[400.0, 1.0, 2000.0, 1.0], r=0.0)
-    assert not result.successful and 'r must be > 0' in result.reason
-    results = probe.set_params('gain_service', q=[400.0, 1.0, 2000.0, 1.0], r=0.0)
+    assert not result.successful and 'r out of range' in result.reason
+    results = probe.set_params('gain_service', q=[400.0, 1.0, 2000.0, 1.0], x0=[0.0, 0.1])
     assert len(results) == 2 and not any(r.successful for r in results), results
-    assert all('r must be > 0' in r.reason for r in results)
+    assert all('4 entries' in r.reason for r in results)
+    # Deleting a parameter (NOT_SET, as `ros2 param delete` sends) is refused: rclpy refuses
+    # it for a typed parameter, the node for the dynamically typed ones.
+    for name in ('q_full', 'robust_rod_mass'):
+        result = probe.set_params('gain_service', **{name: None})[0]
+        assert not result.successful, name
+        assert 'cannot be deleted' in result.reason and 'kept' in result.reason, result.reason
+    result = probe.set_params('gain_service', r=None)[0]
+    assert not result.successful and 'cannot be undeclared' in result.reason, result.reason
     probe.run_sim(0.5)
     assert probe.get('gain_service', *names) == before
     assert probe.gains == gains_before, 'a refused change published a gain'
     assert probe.version() == version_before, "the controller's gain changed"
+    # The service still re-solves after the refused deletes.
+    result = probe.set_params('gain_service', q=[400.0, 1.0, 2000.0, 1.0])[0]
+    assert result.successful, result.reason
+    assert probe.spin_until(lambda: len(probe.gains) == len(gains_before) + 1, 10.0)
     # Controller: the set-point must stay inside the travel limit and be a double.
     assert not probe.set_params('controller', x_ref=5.0)[0].successful
     assert not probe.set_params('controller', x_ref=1)[0].successful
@@ -277,9 +306,11 @@ def test_killing_the_plant_faults_to_zero_volts_and_rearm(start_node, ros_node) 
     assert probe.spin_until(lambda: probe.diagnostics and
                             probe.diagnostics[-1]['fault'] == 'watchdog', 10.0)
     assert time.monotonic() - killed >= 0.5
+    # Lockstep: no unsolicited command (it would answer the next plant's first state).
+    probe.spin_until(lambda: False, 0.5)  # take the commands sent before the kill first
     probe.volts.clear()
-    assert probe.spin_until(lambda: len(probe.volts) >= 2, 5.0)
-    assert all(v == 0.0 for v in probe.volts)
+    probe.spin_until(lambda: False, 1.0)
+    assert probe.volts == []
     assert 'FAULT watchdog' in controller.output()
     rearm = probe.trigger('rearm')
     assert not rearm.success and 'fault kept' in rearm.message
@@ -467,10 +498,27 @@ def test_gain_service_reuses_the_problem_and_reports_the_design(start_node, ros_
     assert 'accepted q=[200, 1, 2000, 1], r=1 (re-solved' in service.output()
 
 
+def test_signals_end_the_nodes_whatever_their_timer_periods(start_node, ros_node) -> None:
+    """SIGINT / SIGTERM end a node long before its next 15-30 s timer would wake it."""
+    probe = Probe(ros_node)
+    service = start_node('gain_service', '--ros-args', '-p', 'diagnostics_period:=30.0')
+    controller = start_node('controller', '--ros-args', '-p', 'diagnostics_period:=30.0',
+                            '-p', 'watchdog_timeout:=60.0')
+    assert probe.spin_until(lambda: probe.gains, START_TIMEOUT), service.output()[-2000:]
+    assert controller.wait_for_output('control loop mode', START_TIMEOUT)
+    probe.spin_until(lambda: False, 1.0)  # both executors idle in their waits
+    for node, sig in ((service, signal.SIGINT), (controller, signal.SIGTERM)):
+        # stop() kills (code -9) if the node is not gone within STOP_TIMEOUT.
+        assert node.stop(sig, timeout=STOP_TIMEOUT) == 0, node.name
+        assert 'Traceback' not in node.log_path.read_text(errors='replace')
+
+
 @pytest.mark.parametrize('args, message', [
     (['-p', 'gain_file:=/nonexistent/gain.yaml'], 'cannot read gain file'),
     (['-p', 'v_max:=0.0'], 'v_max must be > 0'),
     (['-p', 'rate_hz:=5000.0'], 'rate_hz'),
+    (['-p', 'watchdog_timeout:=0.0'], 'watchdog_timeout out of range'),
+    (['-p', 'stale_timeout:=0.0'], 'stale_timeout out of range'),
 ])
 def test_controller_refuses_a_bad_configuration(args, message, ros_node) -> None:
     volts = []
@@ -495,4 +543,5 @@ def test_controller_refuses_an_unstable_gain_file(tmp_path) -> None:
 def test_gain_service_refuses_an_infeasible_start(tmp_path) -> None:
     result = run_executable('gain_service', ['--ros-args', '-p', 'r:=0.0'], 60.0)
     output = result.stdout + result.stderr
-    assert result.returncode == 1 and 'r must be > 0' in output and 'Traceback' not in output
+    assert result.returncode == 1 and 'Parameter r out of range' in output
+    assert 'no gain published' in output and 'Traceback' not in output

@@ -1,7 +1,7 @@
 """The package is found the way `ros2 run` finds it: ament index, then `<prefix>/lib/ipc_lmi/`."""
 import os
-import re
 from pathlib import Path
+import re
 import xml.etree.ElementTree as ElementTree
 
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
