@@ -31,7 +31,7 @@ def test_set_get_against_a_running_gain_service(start_node) -> None:
     assert got.returncode == 0 and '[400.0, 1.0, 2000.0, 1.0]' in got.stdout
     refused = run_executable('param', ['set', '/gain_service', 'r', '0.0'])
     assert refused.returncode == 1
-    assert 'Setting parameter failed' in refused.stderr and 'r must be > 0' in refused.stderr
+    assert 'Setting parameter failed' in refused.stderr and 'r out of range' in refused.stderr
     assert 'Traceback' not in refused.stderr
     missing = run_executable('param', ['--timeout', '2', 'get', '/no_such_node', 'q'])
     assert missing.returncode == 1 and 'Node not found' in missing.stderr
