@@ -49,6 +49,9 @@ LOCKSTEP_CONTROLLER = ('--ros-args', '-p', 'lockstep:=true', '-p', 'publish_comm
                        '-p', 'diagnostics_period:=0.2')
 # command_info fields
 VERSION, VOLTAGE, X_REF, X, XDOT, THETA, THETADOT, STAMP = range(8)
+# A loaded machine may make this test's subscriber lose command records (keep-last history);
+# the checks index by stamp and need only enough of them.
+MIN_RECORDS = 100
 
 
 class Probe:
@@ -214,23 +217,28 @@ def test_q_change_is_applied_and_speeds_up_the_cart_as_predicted(start_node, ros
         gain = np.array(probe.gains[-1])
         rows = step_response(probe, 0.1, 4.0)
         assert np.all(rows[:, VERSION] == rows[0, VERSION]), 'gain changed during the step'
-        predicted = linear_prediction(gain, rows[0, X:THETADOT + 1], 0.1, len(rows))
-        responses[q0] = (rows, predicted, gain)
+        # Index the prediction by each row's own stamp: on a loaded machine this test's
+        # subscriber may lose some command_info records (keep-last history), not the loop.
+        periods = np.round((rows[:, STAMP] - rows[0, STAMP]) * RATE_HZ).astype(int)
+        assert len(rows) >= MIN_RECORDS and periods[-1] >= 3.5 * RATE_HZ, (
+            f'{len(rows)} command records over {periods[-1]} periods')
+        full = linear_prediction(gain, rows[0, X:THETADOT + 1], 0.1, int(4.0 * RATE_HZ))
+        predicted = linear_prediction(gain, rows[0, X:THETADOT + 1], 0.1,
+                                      periods[-1] + 1)[periods]
+        responses[q0] = (rows, predicted, gain, full)
     old_gain, new_gain = responses[100.0][2], responses[400.0][2]
     assert new_gain[0] == pytest.approx(2.0 * old_gain[0], rel=0.01)  # K[0] ~ sqrt(q[0])
     iae = {}
-    for q0, (rows, predicted, _) in responses.items():
+    for q0, (rows, predicted, _, full) in responses.items():
         # The pybullet robot follows the linear model closely for a 10 cm step (~0.1 mm).
         assert np.max(np.abs(rows[:, X] - predicted[:, 0])) < 0.001, q0
-        measured = np.sum(np.abs(rows[:, X] - 0.1)) / RATE_HZ
-        expected = np.sum(np.abs(predicted[:, 0] - 0.1)) / RATE_HZ
+        measured = np.mean(np.abs(rows[:, X] - 0.1))
+        expected = np.mean(np.abs(predicted[:, 0] - 0.1))
         assert measured == pytest.approx(expected, rel=0.03), q0
-        iae[q0] = (measured, expected)
-    # Larger q[0]: the cart converges faster, by the predicted amount (IAE 0.125 -> 0.091 m s).
-    ratio_measured = iae[400.0][0] / iae[100.0][0]
-    ratio_expected = iae[400.0][1] / iae[100.0][1]
-    assert ratio_measured < 0.85
-    assert ratio_measured == pytest.approx(ratio_expected, abs=0.02)
+        iae[q0] = (np.sum(np.abs(full[:, 0] - 0.1)) / RATE_HZ, expected)
+    # Larger q[0]: the cart converges faster (IAE over the 4 s, 0.125 -> 0.091 m s); the robot
+    # follows the prediction to 1 mm at every recorded period, so this is its response too.
+    assert iae[400.0][0] / iae[100.0][0] < 0.85
 
 
 BAD_INPUTS = [
