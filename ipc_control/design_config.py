@@ -29,9 +29,8 @@ from ipc_control.errors import ConfigError, DesignInputError
 from ipc_control.lmi import DEFAULT_RATE_HZ, DesignOptions, vertices_from_ranges
 from ipc_control.lmi_inputs import cost_matrices
 from ipc_control.model import (
-    linearise, load_physical_params, PAPER_A, PAPER_B, PhysicalParams, STATE_NAMES)
+    linearise, load_physical_params, PAPER_A, PAPER_B, PhysicalParams, read_yaml_file, STATE_NAMES)
 import numpy as np
-import yaml
 
 N_STATES = len(STATE_NAMES)
 PLANT_PRESETS = {'paper': (PAPER_A, PAPER_B)}
@@ -195,13 +194,5 @@ def parse_design_config(data: Any, source: str, base: Path) -> DesignConfig:
 def load_design_config(path: str | Path) -> DesignConfig:
     """Read and check a design configuration file."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise ConfigError(f'cannot read design config {path}: {err.strerror}') from err
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        reason = ' '.join(str(err).split())
-        raise ConfigError(f'design config {path} is not valid YAML: {reason}') from err
+    data = read_yaml_file(path, 'design config')
     return parse_design_config(data, str(path), path.parent)

@@ -15,7 +15,7 @@ import tempfile
 from typing import Any, Mapping, TYPE_CHECKING
 
 from ipc_control.errors import ConfigError
-from ipc_control.model import STATE_NAMES
+from ipc_control.model import read_yaml_file, STATE_NAMES
 import numpy as np
 import yaml
 
@@ -102,15 +102,7 @@ def write_gain_file(path: str | Path, result: DesignResult,
 def read_gain_file(path: str | Path, n_states: int = len(STATE_NAMES)) -> GainFile:
     """Read a gain file; raise ConfigError saying what is missing or malformed."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise ConfigError(f'cannot read gain file {path}: {err.strerror or err}') from err
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        reason = ' '.join(str(err).split())
-        raise ConfigError(f'gain file {path} is not valid YAML: {reason}') from err
+    data = read_yaml_file(path, 'gain file')
     if not isinstance(data, dict):
         raise ConfigError(f'gain file {path}: expected a mapping with a key K, got {data!r}')
     if 'K' not in data:

@@ -145,14 +145,10 @@ class GainServiceNode(Node):
         if deleted:
             # rclpy would undeclare a dynamically typed parameter set to NOT_SET, and every
             # later design reads all parameters: refuse it like any other bad value.
-            self._rejected += 1
             kept = ', '.join(f'{name}={_plain(self.get_parameter(name).value)}'
                              for name in deleted)
-            reason = (f'refused deleting {", ".join(deleted)}: parameters of the gain service '
-                      f'cannot be deleted; kept {kept}')
-            self._last_rejection = reason
-            self.get_logger().warning(reason)
-            return SetParametersResult(successful=False, reason=reason)
+            return self._refuse(f'refused deleting {", ".join(deleted)}: parameters of the gain '
+                                f'service cannot be deleted; kept {kept}')
         changes = {p.name: p.value for p in parameters if p.name in DESIGN_PARAMETERS}
         if not changes:
             return SetParametersResult(successful=True)
@@ -162,20 +158,23 @@ class GainServiceNode(Node):
             request = DesignRequest.from_parameters(self._design_values(changes))
             design = self._solve(request, self._design)
         except IpcLmiError as err:
-            self._rejected += 1
             kept_values = ', '.join(f'{name}={_plain(self.get_parameter(name).value)}'
                                     for name in changes)
-            reason = (f'refused {asked}: {err}; kept {kept_values} and the published gain '
-                      f'K={_fmt(self._design.result.K)}')
-            self._last_rejection = reason
-            self.get_logger().warning(reason)
-            return SetParametersResult(successful=False, reason=reason)
+            return self._refuse(f'refused {asked}: {err}; kept {kept_values} and the published '
+                                f'gain K={_fmt(self._design.result.K)}')
         rebuilt = design.designer is not self._design.designer
         self._pending = design
         self.get_logger().info(
             f'accepted {asked} ({"new problem for changed options" if rebuilt else "re-solved"}'
             f'; was {kept.describe()}): {self._summary(design.result)}')
         return SetParametersResult(successful=True)
+
+    def _refuse(self, reason: str) -> SetParametersResult:
+        """Count, log and return a refusal; nothing else changes."""
+        self._rejected += 1
+        self._last_rejection = reason
+        self.get_logger().warning(reason)
+        return SetParametersResult(successful=False, reason=reason)
 
     def _commit(self, parameters: list[Parameter]) -> None:
         if self._pending is None:

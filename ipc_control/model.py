@@ -83,15 +83,23 @@ class PhysicalParams:
             raise ConfigError(f'{source}: {err}') from err
 
 
-def load_physical_params(path: str | Path) -> PhysicalParams:
-    """Read physical parameters from a YAML file such as ``config/physical.yaml``."""
+def read_yaml_file(path: str | Path, what: str) -> Any:
+    """Parse a YAML file; ConfigError saying ``what`` could not be read or parsed, and why."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        text = path.read_text()
     except OSError as err:
-        raise ConfigError(f'cannot read physical parameters {path}: {err.strerror}') from err
+        raise ConfigError(f'cannot read {what} {path}: {err.strerror or err}') from err
+    try:
+        return yaml.safe_load(text)
     except yaml.YAMLError as err:
-        raise ConfigError(f'{path} is not valid YAML: {err}') from err
+        reason = ' '.join(str(err).split())
+        raise ConfigError(f'{what} {path} is not valid YAML: {reason}') from err
+
+
+def load_physical_params(path: str | Path) -> PhysicalParams:
+    """Read physical parameters from a YAML file such as ``config/physical.yaml``."""
+    data = read_yaml_file(path, 'physical parameters')
     return PhysicalParams.from_mapping(data, source=str(path))
 
 
