@@ -39,7 +39,7 @@ bench: $(BUILD_STAMP)
 	$(ENV) python -m bench.run_all
 
 report: $(BUILD_STAMP)
-	$(ENV) python -m ipc_control.report_cli
+	$(ENV) python -m ipc_control.cli.report
 
 lint: $(BUILD_STAMP)
 	$(ENV) python -m pytest test/test_flake8.py test/test_pep257.py

@@ -1,14 +1,15 @@
 """Build script of the ipc_lmi ROS 2 package (ament_python)."""
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = 'ipc_lmi'
 
 setup(
     name=PACKAGE,
     version='0.1.0',
-    packages=['ipc_control', 'ipc_sim'],
+    packages=find_packages(include=['ipc_lmi', 'ipc_control', 'ipc_control.*', 'ipc_sim',
+                                    'ipc_sim.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
@@ -24,15 +25,15 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'plant = ipc_sim.plant_node:main',
-            'identify = ipc_sim.identify_cli:main',
-            'controller = ipc_control.controller_node:main',
-            'gain_service = ipc_control.gain_service_node:main',
-            'design = ipc_control.design_cli:main',
-            'record = ipc_control.record_node:main',
-            'analyze = ipc_control.analyze_cli:main',
-            'report = ipc_control.report_cli:main',
-            'param = ipc_control.param_cli:main',
+            'plant = ipc_sim.plant.node:main',
+            'identify = ipc_control.cli.identify:main',
+            'controller = ipc_control.nodes.controller:main',
+            'gain_service = ipc_control.nodes.gain_service:main',
+            'design = ipc_control.cli.design:main',
+            'record = ipc_control.nodes.record:main',
+            'analyze = ipc_control.cli.analyze:main',
+            'report = ipc_control.cli.report:main',
+            'param = ipc_control.cli.param:main',
         ],
     },
 )

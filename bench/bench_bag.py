@@ -25,8 +25,8 @@ import sys
 import tempfile
 import time
 
-from ipc_control.bag_recorder import BagRecorder, FLUSH_PERIOD_S
-from ipc_control.model import PAPER_K
+from ipc_control.bag.recorder import BagRecorder, FLUSH_PERIOD_S
+from ipc_control.design.model import PAPER_K
 import numpy as np
 from rosbags.typesys import get_typestore, Stores
 
@@ -129,7 +129,7 @@ def analyse(path: Path, out: Path) -> dict[str, float]:
     """Run ``analyze`` in a child process; return its wall time and peak memory."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     start = time.perf_counter()
-    result = subprocess.run([sys.executable, '-m', 'ipc_control.analyze_cli', str(path),
+    result = subprocess.run([sys.executable, '-m', 'ipc_control.cli.analyze', str(path),
                              '--out', str(out), '--no-progress'],
                             capture_output=True, text=True, check=False)
     wall = time.perf_counter() - start

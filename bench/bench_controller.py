@@ -33,9 +33,9 @@ import tempfile
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ipc_control.loop_stats import LoopStats
-from ipc_control.periodic_loop import PeriodicLoop
-from ipc_control.processes import claim_domain, NodeProcess
+from ipc_control.demo.processes import claim_domain, NodeProcess
+from ipc_control.loop.periodic import PeriodicLoop
+from ipc_control.loop.stats import LoopStats
 import numpy as np
 import rclpy
 from rclpy.node import Node

@@ -30,8 +30,8 @@ import random
 import tempfile
 import time
 
-from ipc_control.control_law import saturate
-from ipc_control.processes import claim_domain, NodeProcess
+from ipc_control.demo.processes import claim_domain, NodeProcess
+from ipc_control.loop.control_law import saturate
 import numpy as np
 import rclpy
 from rclpy.node import Node

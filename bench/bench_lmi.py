@@ -22,8 +22,9 @@ import time
 
 import clarabel
 import cvxpy as cp
-from ipc_control.lmi import LmiDesigner, lqr_gain, SOLVER, SOLVER_TOLERANCES, TOLERANCE_SETTINGS
-from ipc_control.model import PAPER_A, PAPER_B, PAPER_Q, PAPER_R
+from ipc_control.design.lmi import (
+    LmiDesigner, lqr_gain, SOLVER, SOLVER_TOLERANCES, TOLERANCE_SETTINGS)
+from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_Q, PAPER_R
 import numpy as np
 from scipy.linalg import solve_continuous_are
 

@@ -33,7 +33,7 @@ import tempfile
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ipc_control.processes import claim_domain, NodeProcess
+from ipc_control.demo.processes import claim_domain, NodeProcess
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy

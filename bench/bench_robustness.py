@@ -14,8 +14,9 @@ import os
 from pathlib import Path
 import time
 
-from ipc_control.model import load_physical_params, PAPER_K
-from ipc_control.robustness import DEFAULT_SPREAD, robustness_sweep
+from ipc_control.design.model import PAPER_K
+from ipc_control.design.robustness import DEFAULT_SPREAD, robustness_sweep
+from ipc_lmi.physical import load_physical_params
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUTPUT = ROOT / 'bench' / 'results' / 'robustness.json'

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import math
 from typing import Sequence
 
-from ipc_control.model import PhysicalParams
+from ipc_lmi.physical import PhysicalParams
 from ipc_sim.motor import Motor
-from ipc_sim.plant_core import FALLEN_ANGLE, LIMIT_TOLERANCE, steps_per_publish
+from ipc_sim.plant.core import FALLEN_ANGLE, LIMIT_TOLERANCE, steps_per_publish
 from ipc_sim.robot import Robot
 import numpy as np
 

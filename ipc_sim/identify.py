@@ -2,12 +2,13 @@
 Identify the simulated robot: linearise pybullet's dynamics numerically, fit the open-loop pole.
 
 ``identify_linear_model`` takes central finite differences of the SIMULATED state derivative
-(pybullet plus the motor model, one physics step from a state set with ``reset``) about
-upright, column by column, so it checks the URDF, the inertias, the joint set-up and the motor
-together, independently of ``ipc_control.model.linearise``. pybullet integrates semi-implicitly
+(pybullet plus the motor model, one physics step from a state set with ``reset``) about upright,
+column by column, so it checks the URDF, the inertias, the joint set-up and the motor together,
+independently of ``ipc_control.design.model.linearise``. pybullet integrates semi-implicitly
 (velocities first, then positions with the new velocities), so one step of ``dt`` gives the
-accelerations exactly and the position rows with an error of ``dt`` times an acceleration; a
-fine step (100 kHz by default) keeps that error below 0.01%.
+accelerations exactly and the position rows with an error of ``dt`` times an acceleration; a fine
+step (100 kHz by default) keeps that error below 0.01%.
+
 
 ``open_loop_growth_rate`` lets the robot fall from a small tilt at zero volts at the plant's
 physics rate and fits ``log|theta|`` against time: the slope is the unstable pole.
@@ -16,8 +17,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ipc_control.errors import ConfigError
-from ipc_control.model import PhysicalParams, STATE_NAMES
+from ipc_lmi.contract import STATE_NAMES
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import PhysicalParams
 from ipc_sim.motor import Motor
 from ipc_sim.robot import Robot
 import numpy as np

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import math
 from typing import NamedTuple
 
-from ipc_control.errors import ConfigError
-from ipc_control.model import PhysicalParams
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import PhysicalParams
 
 DEFAULT_SUPPLY_VOLTAGE = 12.0  # V
 

@@ -19,8 +19,8 @@ from pathlib import Path
 import tempfile
 from typing import Sequence
 
-from ipc_control.errors import ConfigError
-from ipc_control.model import PhysicalParams
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import PhysicalParams
 from ipc_sim.robot_description import (
     build_urdf, CART_JOINT, DEFAULT_TRAVEL_LIMIT, PENDULUM_JOINT, WHEEL_JOINTS, WHEEL_RADIUS)
 import numpy as np

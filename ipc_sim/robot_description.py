@@ -31,8 +31,8 @@ import math
 from pathlib import Path
 import sys
 
-from ipc_control.errors import ConfigError
-from ipc_control.model import load_physical_params, PhysicalParams
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import load_physical_params, PhysicalParams
 
 ROBOT_NAME = 'ipc_robot'
 CART_JOINT = 'cart_joint'

@@ -6,7 +6,7 @@ from pathlib import Path
 import time
 from typing import Callable, Iterator
 
-from ipc_control.processes import claim_domain, DomainClaim, NodeProcess
+from ipc_control.demo.processes import claim_domain, DomainClaim, NodeProcess
 import pytest
 
 # Domains 1..100 for tests (the acceptance checks use 120..219, the demo 220..232).

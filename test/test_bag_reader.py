@@ -4,10 +4,11 @@ from __future__ import annotations
 from pathlib import Path
 import shutil
 
-from bag_fixtures import (EPOCH_NS, float64_cdr, JAZZY_QOS, joint_state_cdr, PUSH_DELAY_NS,
-                          SimulatedRun, STATE_DELAY_NS, STORAGE, TYPESTORE, wrench_cdr)
-from ipc_control.bag_reader import decode_float64, decode_joint_states, read_bag
-from ipc_control.errors import BagError
+from bag_fixtures import (
+    EPOCH_NS, float64_cdr, JAZZY_QOS, joint_state_cdr, PUSH_DELAY_NS, SimulatedRun, STATE_DELAY_NS,
+    STORAGE, TYPESTORE, wrench_cdr)
+from ipc_control.bag.reader import decode_float64, decode_joint_states, read_bag
+from ipc_lmi.errors import BagError
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Writer

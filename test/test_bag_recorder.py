@@ -5,8 +5,8 @@ from pathlib import Path
 import shutil
 
 from bag_fixtures import float64_cdr, JAZZY_QOS, joint_state_cdr
-from ipc_control.bag_recorder import BagRecorder, DAMAGED_SUFFIX, recover
-from ipc_control.errors import BagError
+from ipc_control.bag.recorder import BagRecorder, DAMAGED_SUFFIX, recover
+from ipc_lmi.errors import BagError
 import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader

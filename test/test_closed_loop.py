@@ -17,9 +17,10 @@ from typing import Callable
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
-from ipc_control.gain_check import discretise_zoh
-from ipc_control.gain_file import read_gain_file
-from ipc_control.model import default_config_dir, linearise, load_physical_params
+from ipc_control.design.gain_check import discretise_zoh
+from ipc_control.design.gain_file import read_gain_file
+from ipc_control.design.model import linearise
+from ipc_lmi.physical import default_config_dir, load_physical_params
 from node_process import NodeProcess, run_executable
 import numpy as np
 import pytest

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ipc_control.model import load_physical_params, PAPER_K
+from ipc_control.design.model import PAPER_K
+from ipc_lmi.physical import load_physical_params
 from ipc_sim.closed_loop import ClosedLoopSimulator, LoopSettings
 import numpy as np
 import yaml

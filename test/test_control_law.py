@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import threading
 
-from ipc_control.control_law import compute_command, GainHolder, saturate
-from ipc_control.errors import GainRejectedError
-from ipc_control.model import PAPER_K
+from ipc_control.design.model import PAPER_K
+from ipc_control.loop.control_law import compute_command, GainHolder, saturate
+from ipc_lmi.errors import GainRejectedError
 import numpy as np
 import pytest
 

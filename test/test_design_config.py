@@ -4,9 +4,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ipc_control.design_config import load_design_config, parse_design_config
-from ipc_control.errors import ConfigError
-from ipc_control.model import PAPER_A, PAPER_B, PAPER_Q
+from ipc_control.design.config import load_design_config, parse_design_config
+from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_Q
+from ipc_lmi.errors import ConfigError
 import numpy as np
 import pytest
 import yaml

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import math
 
-from ipc_control.design_request import DESIGN_PARAMETERS, DesignRequest
-from ipc_control.errors import DesignInputError
-from ipc_control.model import default_config_dir, load_physical_params, PAPER_Q
+from ipc_control.design.model import PAPER_Q
+from ipc_control.design.request import DESIGN_PARAMETERS, DesignRequest
+from ipc_lmi.errors import DesignInputError
+from ipc_lmi.physical import default_config_dir, load_physical_params
 import numpy as np
 import pytest
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from ipc_control import analysis, metrics
+from ipc_control.analysis import metrics, segments as analysis
 import numpy as np
 import pytest
 from scipy.special import lambertw

@@ -5,7 +5,7 @@ from ament_flake8.main import main_with_errors
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-CHECKED = ['ipc_control', 'ipc_sim', 'test', 'bench', 'setup.py']
+CHECKED = ['ipc_lmi', 'ipc_control', 'ipc_sim', 'test', 'bench', 'setup.py']
 
 
 @pytest.mark.flake8

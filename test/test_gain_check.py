@@ -1,10 +1,10 @@
 """Gain checks against known answers: ZOH of a double integrator, a delayed integrator loop."""
 from __future__ import annotations
 
-from ipc_control.errors import GainRejectedError
-from ipc_control.gain_check import (
+from ipc_control.design.gain_check import (
     as_gain_row, check_gain, discretise_zoh, sampled_loop_with_delay)
-from ipc_control.model import PAPER_A, PAPER_B, PAPER_K
+from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_K
+from ipc_lmi.errors import GainRejectedError
 import numpy as np
 import pytest
 

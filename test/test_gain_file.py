@@ -3,10 +3,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ipc_control.errors import ConfigError
-from ipc_control.gain_file import read_gain_file, write_gain_file
-from ipc_control.lmi import DesignOptions, DesignResult, LmiDesigner
-from ipc_control.model import PAPER_A, PAPER_B, PAPER_Q
+from ipc_control.design.gain_file import read_gain_file, write_gain_file
+from ipc_control.design.lmi import DesignOptions, DesignResult, LmiDesigner
+from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_Q
+from ipc_lmi.errors import ConfigError
 import numpy as np
 import pytest
 import yaml

@@ -10,14 +10,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import cvxpy as cp
-from ipc_control.errors import (
-    DesignInfeasibleError, DesignInputError, GainRejectedError, SolverFailureError)
-from ipc_control.gain_check import sampled_loop_with_delay
-from ipc_control.lmi import (
+from ipc_control.design.gain_check import sampled_loop_with_delay
+from ipc_control.design.lmi import (
     design_gain, DesignOptions, LmiDesigner, lqr_gain, vertices_from_ranges)
-from ipc_control.model import (
-    linearise, load_physical_params, PAPER_A, PAPER_B, PAPER_K, PAPER_Q, PAPER_R,
-    PhysicalParams)
+from ipc_control.design.model import linearise, PAPER_A, PAPER_B, PAPER_K, PAPER_Q, PAPER_R
+from ipc_lmi.errors import (
+    DesignInfeasibleError, DesignInputError, GainRejectedError, SolverFailureError)
+from ipc_lmi.physical import load_physical_params, PhysicalParams
 import numpy as np
 import pytest
 from scipy.linalg import expm, solve_continuous_are

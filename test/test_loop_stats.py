@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import math
 
-from ipc_control.loop_stats import DeadlineGrid, LoopStats
-from ipc_control.periodic_loop import PeriodicLoop
+from ipc_control.loop.periodic import PeriodicLoop
+from ipc_control.loop.stats import DeadlineGrid, LoopStats
 import numpy as np
 import pytest
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from ipc_control import metrics
+from ipc_control.analysis import metrics
 import numpy as np
 import pytest
 from scipy.optimize import brentq

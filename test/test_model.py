@@ -4,9 +4,9 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from ipc_control.errors import ConfigError
-from ipc_control.model import (
-    linearise, load_physical_params, PAPER_A, PAPER_B, PhysicalParams)
+from ipc_control.design.model import linearise, PAPER_A, PAPER_B
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import load_physical_params, PhysicalParams
 import numpy as np
 import pytest
 

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import math
 
-from ipc_control.errors import ConfigError
-from ipc_control.model import PhysicalParams
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import PhysicalParams
 from ipc_sim.motor import ClippedVoltage, Motor
 import pytest
 

@@ -1,7 +1,7 @@
 """The `param` tool: values parsed as `ros2 param set` parses them; refusals reported."""
 from __future__ import annotations
 
-from ipc_control.param_cli import parse_value
+from ipc_control.cli.param import parse_value
 from node_process import run_executable
 import pytest
 

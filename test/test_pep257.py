@@ -11,5 +11,5 @@ ROOT = Path(__file__).resolve().parent.parent
 @pytest.mark.pep257
 def test_pep257(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(ROOT)
-    rc = main(argv=['ipc_control', 'ipc_sim', 'test', 'bench'])
+    rc = main(argv=['ipc_lmi', 'ipc_control', 'ipc_sim', 'test', 'bench'])
     assert rc == 0, 'Found code style errors / warnings'

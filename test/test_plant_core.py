@@ -6,12 +6,12 @@ from pathlib import Path
 import threading
 from typing import Iterator
 
-from ipc_control.errors import ConfigError
-from ipc_control.model import load_physical_params
-from ipc_sim.inbox import Inbox, Kind
-from ipc_sim.pacing import Pacer, RateWindow
-from ipc_sim.plant_core import CommandOutcome, PlantCore, PlantSettings, steps_per_publish
-from ipc_sim.plant_health import ERROR, OK, plant_health, WARN
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import load_physical_params
+from ipc_sim.plant.core import CommandOutcome, PlantCore, PlantSettings, steps_per_publish
+from ipc_sim.plant.health import ERROR, OK, plant_health, WARN
+from ipc_sim.plant.inbox import Inbox, Kind
+from ipc_sim.plant.pacing import Pacer, RateWindow
 from ipc_sim.robot import Robot
 import numpy as np
 import pytest

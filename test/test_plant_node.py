@@ -16,9 +16,10 @@ from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Wrench
-from ipc_control.model import load_physical_params, PAPER_K
+from ipc_control.design.model import PAPER_K
+from ipc_lmi.physical import load_physical_params
 from ipc_sim.motor import Motor
-from ipc_sim.plant_node import PARAMETERS
+from ipc_sim.plant.node import PARAMETERS
 from ipc_sim.robot import Robot
 from node_process import NodeProcess, run_executable
 import numpy as np

@@ -13,7 +13,7 @@ from pathlib import Path
 import time
 from typing import Any
 
-from ipc_control import metrics
+from ipc_control.analysis import metrics
 from node_process import run_executable, wait_until
 import numpy as np
 import pytest

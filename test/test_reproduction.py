@@ -9,14 +9,14 @@ import subprocess
 import sys
 from typing import Any
 
-from ipc_control.lmi import lqr_gain
-from ipc_control.model import load_physical_params, PAPER_A, PAPER_B, PAPER_K, PAPER_Q, PAPER_R
-from ipc_control.reproduction import (
+from ipc_control.design.lmi import lqr_gain
+from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_K, PAPER_Q, PAPER_R
+from ipc_control.study.figures import FIGURE_NAMES
+from ipc_control.study.report import FIGURES_FOLDER, JSON_NAME, MARKDOWN_NAME, render_markdown
+from ipc_control.study.reproduction import (
     decay_ratio, design_all, observed_decay_rate, quadratic_cost, relative_difference,
     ReproductionSettings, two_second_claim)
-from ipc_control.reproduction_figures import FIGURE_NAMES
-from ipc_control.reproduction_report import (
-    FIGURES_FOLDER, JSON_NAME, MARKDOWN_NAME, render_markdown)
+from ipc_lmi.physical import load_physical_params
 from ipc_sim.closed_loop import ClosedLoopSimulator, Trajectory
 import numpy as np
 import pytest
@@ -41,7 +41,7 @@ def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # One BLAS thread: the report is many tiny matrices, and threads only fight on 2 cores.
     env = {**os.environ, 'OPENBLAS_NUM_THREADS': '1'}
     done = subprocess.run(
-        [sys.executable, '-m', 'ipc_control.report_cli', '--out', str(out), '--quiet'],
+        [sys.executable, '-m', 'ipc_control.cli.report', '--out', str(out), '--quiet'],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=COMMAND_TIMEOUT_S)
     assert done.returncode == 0, done.stderr[-2000:]
     assert f'report: {out / MARKDOWN_NAME}' in done.stdout

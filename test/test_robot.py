@@ -6,11 +6,12 @@ from pathlib import Path
 from typing import Iterator
 import xml.etree.ElementTree as ElementTree
 
-from ipc_control.errors import ConfigError
-from ipc_control.model import load_physical_params, PAPER_A, PAPER_B, PhysicalParams
+from ipc_control.design.model import PAPER_A, PAPER_B
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import load_physical_params, PhysicalParams
 from ipc_sim.identify import (
-    fit_growth_rate, identify_linear_model, open_loop_fall, open_loop_growth_rate,
-    relative_errors, unstable_pole)
+    fit_growth_rate, identify_linear_model, open_loop_fall, open_loop_growth_rate, relative_errors,
+    unstable_pole)
 from ipc_sim.robot import Robot
 from ipc_sim.robot_description import (
     axle_mass, build_urdf, cart_body_mass, main as description_main, rod_inertia_about_com,

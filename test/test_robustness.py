@@ -3,9 +3,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ipc_control.model import load_physical_params, PAPER_K
-from ipc_control.robustness import (
+from ipc_control.design.model import PAPER_K
+from ipc_control.design.robustness import (
     DEFAULT_SPREAD, is_stabilised, robustness_sweep, sample_plants)
+from ipc_lmi.physical import load_physical_params
 import numpy as np
 import pytest
 

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import math
 
-from ipc_control.errors import ConfigError
-from ipc_control.safety import (
+from ipc_control.loop.safety import (
     FAULT_STALE, FAULT_THETA, FAULT_WATCHDOG, FAULT_X, JointStateParser, SafetyLimits,
     SafetyMonitor)
+from ipc_lmi.errors import ConfigError
 import pytest
 
 LIMITS = SafetyLimits(theta_limit=0.5, x_limit=1.0, stale_timeout=0.05)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from ipc_control.scenario import (
+from ipc_control.demo.scenario import (
     BalanceCheck, default_scenario, judge_balance, judge_throughout, ScenarioLog)
 import numpy as np
 

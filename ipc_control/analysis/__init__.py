@@ -1,0 +1,1 @@
+"""Offline analysis of a run: segments, metrics with explicit definitions, loop timing, plots."""

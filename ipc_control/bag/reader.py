@@ -1,0 +1,550 @@
+"""
+Read a rosbag2 recording of a run into numpy arrays per topic, with rosbags' AnyReader.
+
+Pure (no ROS): works on bags from our ``record`` and from Jazzy's ``ros2 bag record``, MCAP or
+sqlite3. Topics: ``joint_states`` and ``motor_voltage`` are required; ``gain``,
+``/diagnostics`` (set-point under the key ``x_ref``), the controller's
+``/controller/command_info`` (set-point of every command) and the plant's ``disturbance``
+(pushes, ``force.x`` N) are optional. Every expected
+problem (missing path, unfinished or corrupt bag, missing topic, wrong or undecodable type)
+raises ``BagError`` with one clear sentence.
+
+Speed: a JointState with a fixed set of joint names has a fixed CDR layout, so all messages of
+one length are decoded at once with numpy after checking that their structural bytes (name
+strings, sequence lengths) equal those of a template message that was also decoded by rosbags'
+deserializer. Messages that differ fall back to the deserializer, one by one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+import struct
+from typing import Any, Callable, Iterable, Sequence
+
+import apsw
+from backports.zstd import ZstdError
+from ipc_lmi.errors import BagError
+import numpy as np
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag2 import ReaderError
+from rosbags.serde import SerdeError
+from rosbags.typesys import TypesysError
+from tqdm import tqdm
+
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+FLOAT64_TYPE = 'std_msgs/msg/Float64'
+FLOAT64_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
+DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+WRENCH_TYPE = 'geometry_msgs/msg/Wrench'
+CART_JOINT = 'cart_joint'
+PENDULUM_JOINT = 'pendulum_joint'
+GAIN_SIZE = 4
+# Key of a DiagnosticStatus value that carries the controller's cart set-point (m).
+X_REF_KEY = 'x_ref'
+# The controller's optional ~/command_info (publish_command_info:=true) carries the set-point
+# of every command at this index (controller_node.COMMAND_INFO_FIELDS).
+COMMAND_INFO_X_REF_INDEX = 2
+
+NS_PER_S = 1.0e9
+CDR_LE = b'\x00\x01'
+CDR_HEADER_BYTES = 4
+FLOAT64_CDR_BYTES = CDR_HEADER_BYTES + 8
+# Show a progress bar from this many messages on; update it in batches of this size.
+PROGRESS_MIN_MESSAGES = 100_000
+PROGRESS_BATCH = 16_384
+# rosbags parses untrusted files and signals bad content with these (its own errors, plus
+# what its parsers raise on truncated records: struct/EOF/type errors, zstd/lz4/sqlite errors,
+# and assert statements in the MCAP reader).
+READ_ERRORS = (ReaderError, AnyReaderError, SerdeError, TypesysError, ZstdError, apsw.Error,
+               OSError, EOFError, ValueError, KeyError, IndexError, TypeError, struct.error,
+               AssertionError, RuntimeError)
+STORAGE_SUFFIXES = ('.mcap', '.db3')
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """A topic the analysis reads: the name it looks for and the type it needs."""
+
+    key: str
+    name: str
+    msgtype: str
+    required: bool
+
+
+DEFAULT_TOPICS = (
+    TopicSpec('joint_states', '/joint_states', JOINT_STATE_TYPE, True),
+    TopicSpec('motor_voltage', '/motor_voltage', FLOAT64_TYPE, True),
+    TopicSpec('gain', '/gain', FLOAT64_ARRAY_TYPE, False),
+    TopicSpec('diagnostics', '/diagnostics', DIAGNOSTICS_TYPE, False),
+    TopicSpec('command_info', '/controller/command_info', FLOAT64_ARRAY_TYPE, False),
+    TopicSpec('disturbance', '/disturbance', WRENCH_TYPE, False),
+)
+
+
+@dataclass(frozen=True)
+class JointStates:
+    """
+    The plant's state: header stamps (sim time) and the recorder's receive times, in s.
+
+    Receive times of every series count from ``BagData.recv_origin_ns`` (bag clock, ns): the
+    receive time of the first joint_states.
+    """
+
+    t_stamp: np.ndarray
+    t_recv: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    theta: np.ndarray
+    thetadot: np.ndarray
+    effort: np.ndarray
+
+
+@dataclass(frozen=True)
+class Series:
+    """Receive times (s) and values of a topic; values has one row per message."""
+
+    t_recv: np.ndarray
+    values: np.ndarray
+
+
+@dataclass(frozen=True)
+class DiagnosticEvent:
+    """One non-OK DiagnosticStatus: first time seen, how often, worst level."""
+
+    name: str
+    level: int
+    message: str
+    first_t_recv: float
+    count: int
+
+
+@dataclass
+class BagData:
+    """Everything the analysis needs from one bag."""
+
+    path: Path
+    storage: str
+    ros_distro: str | None
+    topics: dict[str, dict[str, Any]]
+    topic_names: dict[str, str]
+    joint_states: JointStates
+    voltage: Series
+    gain: Series | None
+    x_ref: Series | None
+    x_ref_source: str
+    recv_origin_ns: int
+    custom_data: dict[str, str] = field(default_factory=dict)
+    diagnostics_count: int = 0
+    diagnostic_events: list[DiagnosticEvent] = field(default_factory=list)
+    dropped: dict[str, int] = field(default_factory=dict)
+    # Pushes sent to the plant: receive times and force.x (N), one value per message.
+    disturbance: Series | None = None
+
+
+@dataclass(frozen=True)
+class _JointStateLayout:
+    """Byte offsets of one JointState CDR layout and the mask of its structural bytes."""
+
+    mask: np.ndarray
+    structure: np.ndarray
+    names: tuple[str, ...]
+    position: tuple[int, int]
+    velocity: tuple[int, int]
+    effort: tuple[int, int]
+
+
+def one_line(err: BaseException) -> str:
+    """Return an exception's text on one line (YAML and sqlite errors span several)."""
+    return ' '.join(str(err).split()) or type(err).__name__
+
+
+def _align(offset: int, size: int) -> int:
+    body = offset - CDR_HEADER_BYTES
+    return CDR_HEADER_BYTES + (body + size - 1) // size * size
+
+
+def _joint_state_layout(raw: bytes) -> _JointStateLayout | None:
+    """Parse a little-endian JointState CDR message; None if it is not one we can vectorise."""
+    if raw[:2] != CDR_LE:
+        return None
+    structural = np.zeros(len(raw), dtype=bool)
+    structural[:2] = True
+    try:
+        pos = 12  # after the header and stamp.sec, stamp.nanosec
+
+        def read_string(pos: int) -> tuple[str, int]:
+            pos = _align(pos, 4)
+            (length,) = struct.unpack_from('<I', raw, pos)
+            end = pos + 4 + length
+            if length == 0 or end > len(raw) or raw[end - 1] != 0:
+                raise ValueError('bad string')
+            structural[pos:end] = True
+            return raw[pos + 4:end - 1].decode(), end
+
+        def read_count(pos: int) -> tuple[int, int]:
+            pos = _align(pos, 4)
+            (count,) = struct.unpack_from('<I', raw, pos)
+            structural[pos:pos + 4] = True
+            return count, pos + 4
+
+        _, pos = read_string(pos)  # frame_id
+        n_names, pos = read_count(pos)
+        names = []
+        for _ in range(n_names):
+            name, pos = read_string(pos)
+            names.append(name)
+        arrays = []
+        for _ in range(3):
+            count, pos = read_count(pos)
+            if count:
+                pos = _align(pos, 8)
+            arrays.append((pos, count))
+            pos += 8 * count
+        if pos > len(raw) or len(raw) - pos >= 8:
+            return None
+    except (struct.error, ValueError, UnicodeDecodeError):
+        return None
+    data = np.frombuffer(raw, dtype=np.uint8)
+    return _JointStateLayout(structural, data[structural], tuple(names), *arrays)
+
+
+def _doubles(block: np.ndarray, span: tuple[int, int]) -> np.ndarray:
+    offset, count = span
+    return np.ascontiguousarray(block[:, offset:offset + 8 * count]).view('<f8')
+
+
+class _JointStateColumns:
+    """Output arrays of the joint states, filled by the fast path and the fallback."""
+
+    def __init__(self, size: int) -> None:
+        self.t_stamp = np.full(size, np.nan)
+        self.columns = {name: np.full(size, np.nan)
+                        for name in ('x', 'xdot', 'theta', 'thetadot', 'effort')}
+
+    def fill(self, idx: np.ndarray | int, names: Sequence[str], stamp: Any,
+             position: Any, velocity: Any, effort: Any) -> None:
+        try:
+            i_cart, i_pend = names.index(CART_JOINT), names.index(PENDULUM_JOINT)
+        except ValueError:
+            raise BagError(f'joint_states lacks the joints {CART_JOINT!r} and '
+                           f'{PENDULUM_JOINT!r} (it has {list(names)})') from None
+        n = len(names)
+        if np.shape(position)[-1] != n:
+            raise BagError(f'joint_states has {np.shape(position)[-1]} positions for {n} names')
+        self.t_stamp[idx] = stamp
+        self.columns['x'][idx] = np.asarray(position)[..., i_cart]
+        self.columns['theta'][idx] = np.asarray(position)[..., i_pend]
+        if np.shape(velocity)[-1] == n:
+            self.columns['xdot'][idx] = np.asarray(velocity)[..., i_cart]
+            self.columns['thetadot'][idx] = np.asarray(velocity)[..., i_pend]
+        if np.shape(effort)[-1] == n:
+            self.columns['effort'][idx] = np.asarray(effort)[..., i_cart]
+
+
+def _length_groups(raws: Sequence[bytes]) -> Iterable[tuple[int, np.ndarray]]:
+    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=len(raws))
+    for length in np.unique(lengths):
+        yield int(length), np.flatnonzero(lengths == length)
+
+
+def _stack(raws: Sequence[bytes], idx: np.ndarray, length: int) -> np.ndarray:
+    joined = b''.join([raws[i] for i in idx])
+    return np.frombuffer(joined, dtype=np.uint8).reshape(idx.size, length)
+
+
+def decode_joint_states(t_recv_ns: np.ndarray, raws: Sequence[bytes],
+                        deserialize: Callable[[bytes, str], Any]) -> JointStates:
+    """Decode JointState CDR messages (vectorised where the layout allows) into arrays."""
+    out = _JointStateColumns(len(raws))
+    slow: list[int] = []
+    for length, idx in _length_groups(raws):
+        layout = _joint_state_layout(raws[idx[0]])
+        if layout is None or not _template_agrees(layout, raws[idx[0]], deserialize):
+            slow.extend(idx.tolist())
+            continue
+        block = _stack(raws, idx, length)
+        same = np.all(block[:, layout.mask] == layout.structure, axis=1)
+        if not same.all():
+            slow.extend(idx[~same].tolist())
+            block, idx = block[same], idx[same]
+        sec = np.ascontiguousarray(block[:, 4:8]).view('<i4')[:, 0]
+        nsec = np.ascontiguousarray(block[:, 8:12]).view('<u4')[:, 0]
+        out.fill(idx, layout.names, sec + nsec / NS_PER_S, _doubles(block, layout.position),
+                 _doubles(block, layout.velocity), _doubles(block, layout.effort))
+    for i in slow:
+        msg = _deserialize(deserialize, raws[i], JOINT_STATE_TYPE, 'joint_states')
+        out.fill(i, list(msg.name), msg.header.stamp.sec + msg.header.stamp.nanosec / NS_PER_S,
+                 msg.position, msg.velocity, msg.effort)
+    return JointStates(t_stamp=out.t_stamp, t_recv=t_recv_ns / NS_PER_S, **out.columns)
+
+
+def _template_agrees(layout: _JointStateLayout, raw: bytes,
+                     deserialize: Callable[[bytes, str], Any]) -> bool:
+    """Check the layout's reading of one message against rosbags' deserializer."""
+    msg = _deserialize(deserialize, raw, JOINT_STATE_TYPE, 'joint_states')
+    block = np.frombuffer(raw, dtype=np.uint8)[None, :]
+    stamp = struct.unpack_from('<iI', raw, 4)
+    return (tuple(msg.name) == layout.names
+            and (msg.header.stamp.sec, msg.header.stamp.nanosec) == stamp
+            and np.array_equal(_doubles(block, layout.position)[0], msg.position)
+            and np.array_equal(_doubles(block, layout.velocity)[0], msg.velocity)
+            and np.array_equal(_doubles(block, layout.effort)[0], msg.effort))
+
+
+def decode_float64(raws: Sequence[bytes], deserialize: Callable[[bytes, str], Any],
+                   label: str) -> np.ndarray:
+    """Decode std_msgs/Float64 CDR messages: 12 little-endian bytes at once, others singly."""
+    values = np.full(len(raws), np.nan)
+    for length, idx in _length_groups(raws):
+        block = _stack(raws, idx, length)
+        fast = np.zeros(idx.size, dtype=bool)
+        if length == FLOAT64_CDR_BYTES:
+            fast = np.all(block[:, :2] == np.frombuffer(CDR_LE, np.uint8), axis=1)
+            values[idx[fast]] = np.ascontiguousarray(block[fast, 4:12]).view('<f8')[:, 0]
+            first = int(np.argmax(fast))
+            if fast.any() and _deserialize(deserialize, raws[idx[first]], FLOAT64_TYPE,
+                                           label).data != values[idx[first]]:
+                fast[:] = False
+        for i in idx[~fast]:
+            values[i] = _deserialize(deserialize, raws[i], FLOAT64_TYPE, label).data
+    return values
+
+
+def _deserialize(deserialize: Callable[[bytes, str], Any], raw: bytes, msgtype: str,
+                 label: str) -> Any:
+    try:
+        return deserialize(raw, msgtype)
+    except READ_ERRORS as err:
+        raise BagError(f'cannot decode a {label} message as {msgtype}: {one_line(err)}') from err
+
+
+def _check_path(path: Path) -> None:
+    if not path.exists():
+        raise BagError(f'no such bag: {path}')
+    if path.is_dir() and not (path / 'metadata.yaml').exists():
+        storage = [p.name for p in sorted(path.iterdir()) if p.suffix in STORAGE_SUFFIXES]
+        if storage:
+            raise BagError(f'{path} has {", ".join(storage)} but no metadata.yaml: an unfinished '
+                           f'recording; run "record recover {path}" (or analyze --recover)')
+        raise BagError(f'{path} is not a rosbag2 bag (no metadata.yaml, no .mcap/.db3 file)')
+
+
+def _select(reader: AnyReader, specs: Sequence[TopicSpec]) -> dict[str, list[Any]]:
+    """Pick the connections of each wanted topic: exact name first, else a unique suffix."""
+    by_topic: dict[str, list[Any]] = {}
+    for conn in reader.connections:
+        by_topic.setdefault(conn.topic, []).append(conn)
+    selected: dict[str, list[Any]] = {}
+    for spec in specs:
+        name = spec.name if spec.name in by_topic else None
+        if name is None:
+            suffix = '/' + spec.name.lstrip('/')
+            candidates = [t for t in by_topic if t.endswith(suffix)]
+            name = candidates[0] if len(candidates) == 1 else None
+        if name is None:
+            if spec.required:
+                found = ', '.join(f'{t} ({c[0].msgtype})' for t, c in sorted(by_topic.items()))
+                raise BagError(f'the bag has no {spec.name} topic; it has: {found or "nothing"}')
+            continue
+        types = {c.msgtype for c in by_topic[name]}
+        if types != {spec.msgtype}:
+            raise BagError(f'topic {name} has type {", ".join(sorted(types))}; the analysis '
+                           f'needs {spec.msgtype}')
+        selected[spec.key] = by_topic[name]
+    return selected
+
+
+def _collect(reader: AnyReader, selected: dict[str, list[Any]], progress: bool | None,
+             path: Path) -> dict[str, tuple[list[int], list[bytes]]]:
+    """Read the raw messages of the selected connections, in bag order."""
+    key_of = {id(conn): key for key, conns in selected.items() for conn in conns}
+    buckets: dict[str, tuple[list[int], list[bytes]]] = {key: ([], []) for key in selected}
+    appenders = {key: (stamps.append, raws.append) for key, (stamps, raws) in buckets.items()}
+    conns = [conn for conns in selected.values() for conn in conns]
+    total = sum(conn.msgcount for conn in conns)
+    show = total >= PROGRESS_MIN_MESSAGES if progress is None else progress
+    bar = tqdm(total=total, unit='msg', unit_scale=True, desc='reading bag', disable=not show,
+               leave=False, mininterval=0.5)
+    count = 0
+    try:
+        for conn, timestamp, raw in reader.messages(connections=conns):
+            add_stamp, add_raw = appenders[key_of[id(conn)]]
+            add_stamp(timestamp)
+            add_raw(raw)
+            count += 1
+            if not count % PROGRESS_BATCH:
+                bar.update(PROGRESS_BATCH)
+    except READ_ERRORS as err:
+        raise BagError(f'corrupt or truncated bag {path} (after {count} messages): '
+                       f'{one_line(err)}') from err
+    finally:
+        bar.close()
+    return buckets
+
+
+def _diagnostics(
+        t_recv: np.ndarray, raws: Sequence[bytes], deserialize: Callable[[bytes, str], Any],
+) -> tuple[Series | None, list[DiagnosticEvent]]:
+    """Extract the cart set-point (key ``x_ref``) and the non-OK statuses."""
+    x_ref_t, x_ref_v = [], []
+    events: dict[tuple[str, int, str], DiagnosticEvent] = {}
+    for t, raw in zip(t_recv, raws):
+        msg = _deserialize(deserialize, raw, DIAGNOSTICS_TYPE, '/diagnostics')
+        for status in msg.status:
+            level = int.from_bytes(bytes(status.level), 'little') if isinstance(
+                status.level, (bytes, bytearray)) else int(status.level)
+            for item in status.values:
+                if item.key == X_REF_KEY:
+                    try:
+                        value = float(item.value)
+                    except ValueError:
+                        continue
+                    if math.isfinite(value):
+                        x_ref_t.append(t)
+                        x_ref_v.append(value)
+            if level:
+                key = (status.name, level, status.message)
+                old = events.get(key)
+                events[key] = DiagnosticEvent(status.name, level, status.message,
+                                              old.first_t_recv if old else float(t),
+                                              old.count + 1 if old else 1)
+    x_ref = Series(np.asarray(x_ref_t), np.asarray(x_ref_v)) if x_ref_t else None
+    return x_ref, list(events.values())
+
+
+def _command_info_x_ref(t_recv: np.ndarray, raws: Sequence[bytes],
+                        deserialize: Callable[[bytes, str], Any]) -> Series | None:
+    keep_t, keep_v = [], []
+    for t, raw in zip(t_recv, raws):
+        data = _deserialize(deserialize, raw, FLOAT64_ARRAY_TYPE, 'command_info').data
+        if len(data) > COMMAND_INFO_X_REF_INDEX and math.isfinite(data[COMMAND_INFO_X_REF_INDEX]):
+            keep_t.append(t)
+            keep_v.append(float(data[COMMAND_INFO_X_REF_INDEX]))
+    return Series(np.asarray(keep_t), np.asarray(keep_v)) if keep_t else None
+
+
+def _gains(t_recv: np.ndarray, raws: Sequence[bytes],
+           deserialize: Callable[[bytes, str], Any]) -> tuple[Series | None, int]:
+    keep_t, keep_k, dropped = [], [], 0
+    for t, raw in zip(t_recv, raws):
+        data = np.asarray(_deserialize(deserialize, raw, FLOAT64_ARRAY_TYPE, 'gain').data)
+        if data.shape == (GAIN_SIZE,) and np.all(np.isfinite(data)):
+            keep_t.append(t)
+            keep_k.append(data)
+        else:
+            dropped += 1
+    if not keep_t:
+        return None, dropped
+    return Series(np.asarray(keep_t), np.vstack(keep_k)), dropped
+
+
+def _disturbances(t_recv: np.ndarray, raws: Sequence[bytes],
+                  deserialize: Callable[[bytes, str], Any]) -> tuple[Series | None, int]:
+    """Extract force.x (N) of each push; a non-finite force is dropped and counted."""
+    keep_t, keep_f, dropped = [], [], 0
+    for t, raw in zip(t_recv, raws):
+        force = float(_deserialize(deserialize, raw, WRENCH_TYPE, 'disturbance').force.x)
+        if math.isfinite(force):
+            keep_t.append(t)
+            keep_f.append(force)
+        else:
+            dropped += 1
+    if not keep_t:
+        return None, dropped
+    return Series(np.asarray(keep_t), np.asarray(keep_f)), dropped
+
+
+def read_bag(path: str | Path, *, progress: bool | None = None,
+             topics: Sequence[TopicSpec] = DEFAULT_TOPICS) -> BagData:
+    """
+    Read a run's bag directory (or a single .mcap/.db3 file) into arrays.
+
+    ``progress``: None shows a progress bar on stderr for bags of 100k messages or more.
+    Raises BagError for every expected problem.
+    """
+    path = Path(path)
+    _check_path(path)
+    try:
+        reader = AnyReader([path])
+        reader.open()
+    except READ_ERRORS as err:
+        raise BagError(f'cannot open bag {path}: {one_line(err)}') from err
+    try:
+        selected = _select(reader, topics)
+        buckets = _collect(reader, selected, progress, path)
+        topic_info = {c.topic: {'type': c.msgtype, 'count': c.msgcount}
+                      for c in reader.connections}
+        for conns in selected.values():
+            topic_info[conns[0].topic]['count'] = sum(c.msgcount for c in conns)
+        return _decode(path, reader, selected, buckets, topic_info)
+    finally:
+        try:
+            reader.close()
+        except READ_ERRORS:
+            pass  # closing a reader whose file broke mid-read; the real error is raised above
+
+
+def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
+            buckets: dict[str, tuple[list[int], list[bytes]]],
+            topic_info: dict[str, dict[str, Any]]) -> BagData:
+    deserialize = reader.deserialize
+    stamps = {key: np.asarray(value[0], dtype=np.int64) for key, value in buckets.items()}
+    # Receive times count from the first joint_states, so float64 seconds keep nanosecond
+    # resolution (seconds since 1970 would only resolve 0.24 us).
+    origin = int(stamps['joint_states'][0]) if stamps['joint_states'].size else 0
+    stamps = {key: value - origin for key, value in stamps.items()}
+    raws = {key: value[1] for key, value in buckets.items()}
+    if not raws['joint_states']:
+        raise BagError(f'{selected["joint_states"][0].topic} holds no messages')
+    if not raws['motor_voltage']:
+        raise BagError(f'{selected["motor_voltage"][0].topic} holds no messages (the '
+                       f'controller never commanded)')
+    joint_states = decode_joint_states(stamps['joint_states'], raws['joint_states'], deserialize)
+    voltage = Series(stamps['motor_voltage'] / NS_PER_S,
+                     decode_float64(raws['motor_voltage'], deserialize, 'motor_voltage'))
+    gain, x_ref, disturbance, events, dropped = None, None, None, [], {}
+    x_ref_source = 'none'
+    if 'gain' in raws:
+        gain, dropped['gain'] = _gains(stamps['gain'] / NS_PER_S, raws['gain'], deserialize)
+    if 'diagnostics' in raws:
+        x_ref, events = _diagnostics(stamps['diagnostics'] / NS_PER_S, raws['diagnostics'],
+                                     deserialize)
+        if x_ref is not None:
+            x_ref_source = f'{selected["diagnostics"][0].topic} key {X_REF_KEY}'
+    if 'command_info' in raws:
+        info = _command_info_x_ref(stamps['command_info'] / NS_PER_S, raws['command_info'],
+                                   deserialize)
+        if info is not None:
+            x_ref = info
+            x_ref_source = f'{selected["command_info"][0].topic} (every command)'
+    if 'disturbance' in raws:
+        disturbance, dropped['disturbance'] = _disturbances(
+            stamps['disturbance'] / NS_PER_S, raws['disturbance'], deserialize)
+    storage = 'mcap' if any(p.suffix == '.mcap' for p in _storage_files(path)) else 'sqlite3'
+    return BagData(
+        path=path, storage=storage, ros_distro=_ros_distro(reader), topics=topic_info,
+        custom_data=_custom_data(reader),
+        topic_names={key: conns[0].topic for key, conns in selected.items()},
+        joint_states=joint_states, voltage=voltage, gain=gain, x_ref=x_ref,
+        x_ref_source=x_ref_source, recv_origin_ns=origin,
+        diagnostics_count=len(raws.get('diagnostics', [])), diagnostic_events=events,
+        dropped=dropped, disturbance=disturbance)
+
+
+def _storage_files(path: Path) -> list[Path]:
+    return sorted(path.iterdir()) if path.is_dir() else [path]
+
+
+def _custom_data(reader: AnyReader) -> dict[str, str]:
+    custom: dict[str, str] = {}
+    for sub in reader.readers:
+        metadata = getattr(getattr(sub, 'storage', None), 'metadata', None)
+        custom.update(getattr(metadata, 'custom', None) or {})
+    return custom
+
+
+def _ros_distro(reader: AnyReader) -> str | None:
+    distros = {r.ros_distro for r in reader.readers if hasattr(r, 'ros_distro')}
+    distros.discard(None)
+    return distros.pop() if len(distros) == 1 else None

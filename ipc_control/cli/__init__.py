@@ -1,0 +1,1 @@
+"""Command-line tools: design, analyze, report, identify and the param stand-in."""

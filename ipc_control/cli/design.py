@@ -1,0 +1,140 @@
+"""
+The ``design`` executable: offline LMI design from a YAML configuration to a gain file.
+
+``ros2 run ipc_lmi design [--config FILE] [--output FILE]``. The default configuration is the
+installed ``share/ipc_lmi/config/design.yaml`` (the paper's case); the default output is
+``gain.yaml`` in the current folder (the controller's default gain file is the installed
+``config/gain.yaml``; regenerate it with ``--output config/gain.yaml`` from the source tree).
+Prints K, gamma, the closed-loop poles, the sampled-loop check, the solve time and the LQR
+cross-check (SciPy's CARE). Exit status: 0 done, 1 the design failed (infeasible, solver
+failure, gain rejected), 2 bad configuration or command line. Nothing is written on error.
+"""
+from __future__ import annotations
+
+import argparse
+from datetime import datetime, timezone
+from pathlib import Path
+import sys
+from typing import Sequence
+
+from ipc_control.design.config import DesignConfig, load_design_config
+from ipc_control.design.gain_file import write_gain_file
+from ipc_control.design.lmi import DesignResult, LmiDesigner, lqr_gain
+from ipc_lmi.contract import STATE_NAMES
+from ipc_lmi.errors import (
+    ConfigError, DesignInfeasibleError, DesignInputError, GainRejectedError, SolverFailureError)
+from ipc_lmi.physical import default_config_dir
+import numpy as np
+
+DEFAULT_CONFIG_NAME = 'design.yaml'
+DEFAULT_OUTPUT = 'gain.yaml'
+EXIT_DESIGN_FAILED = 1
+EXIT_BAD_CONFIG = 2
+EXIT_INTERRUPTED = 130
+COLUMN = 11
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='design', description='Design the balancing gain by LMI (cvxpy + Clarabel) and '
+        'write it to a gain file the controller reads.')
+    parser.add_argument('--config', type=Path, default=None,
+                        help='design configuration YAML (default: the installed '
+                        f"share/ipc_lmi/config/{DEFAULT_CONFIG_NAME}, the paper's case)")
+    parser.add_argument('--output', type=Path, default=Path(DEFAULT_OUTPUT),
+                        help=f'gain file to write (default: ./{DEFAULT_OUTPUT})')
+    return parser
+
+
+def _row(label: str, values: np.ndarray) -> str:
+    return f'{label:<6}' + ''.join(f'{value:>{COLUMN}.5f}' for value in values)
+
+
+def _matrix(matrix: np.ndarray) -> str:
+    if np.array_equal(matrix, np.diag(np.diag(matrix))):
+        return 'diag(' + ', '.join(f'{value:g}' for value in np.diag(matrix)) + ')'
+    return '[' + '; '.join(' '.join(f'{value:g}' for value in row) for row in matrix) + ']'
+
+
+def _poles(eigenvalues: np.ndarray) -> str:
+    shown = []
+    for value in sorted(eigenvalues, key=lambda v: (v.real, -v.imag)):
+        if value.imag < 0.0 and any(np.isclose(value.conjugate(), v) for v in eigenvalues):
+            continue
+        shown.append(f'{value.real:.3f} ± {abs(value.imag):.3f}j' if value.imag > 0.0
+                     else f'{value.real:.3f}')
+    return ', '.join(shown)
+
+
+def _report(config: DesignConfig, result: DesignResult, lqr: np.ndarray,
+            difference: float) -> str:
+    options = result.options
+    constrained = options.decay_rate > 0.0 or options.v_max is not None or options.vertices
+    lines = [
+        f'LMI design ({result.solver}), config {config.source}',
+        f'plant: {config.plant}; rate {config.rate_hz:g} Hz',
+        f'Q = {_matrix(config.q)}   R = {config.r:g}   x0 = {config.x0.tolist()}',
+        f'options: decay rate {options.decay_rate:g} 1/s, v_max '
+        f'{"none" if options.v_max is None else f"{options.v_max:g} V"}, '
+        f'polytope: {f"{len(options.vertices)} vertices" if options.vertices else "none"}',
+        '',
+        f'{"":<6}' + ''.join(f'{name:>{COLUMN}}' for name in STATE_NAMES),
+        _row('K', result.K),
+        _row('LQR', lqr),
+        f'max relative difference K vs LQR (SciPy CARE): {difference:.2e}'
+        + (' (options active: a difference is expected)' if constrained else ''),
+        '',
+        f'gamma (bound on the cost from x0, >= x0^T P x0): {result.gamma:.6f}',
+        f'closed-loop poles: {_poles(result.eigenvalues)}',
+        f'sampled loop ({config.rate_hz:g} Hz, zero-order hold, one sample of delay): '
+        f'spectral radius {result.sampled_spectral_radius:.5f}',
+        f'solve time: {result.solve_time_s * 1e3:.1f} ms (status {result.status})',
+    ]
+    return '\n'.join(lines)
+
+
+def run(config_path: Path, output: Path, config_label: str | None = None) -> str:
+    """Design from ``config_path`` and write ``output``; return the report to print."""
+    config = load_design_config(config_path)
+    try:
+        designer = LmiDesigner(config.a, config.b, config.options, config.rate_hz)
+    except DesignInputError as err:
+        raise ConfigError(f"design config {config.source}: field 'plant': {err}") from err
+    result = designer.solve(config.q, config.r, config.x0)
+    lqr = lqr_gain(config.a, config.b, config.q, config.r)
+    difference = float(np.max(np.abs(result.K - lqr) / np.maximum(np.abs(lqr), 1e-12)))
+    metadata = {
+        'plant': config.plant,
+        'config': config_label or config.source,
+        'rate_hz': config.rate_hz,
+        'robust_ranges': {name: list(bounds) for name, bounds in config.robust_ranges.items()},
+        'lqr_K': lqr,
+        'lqr_max_relative_difference': difference,
+        'created': datetime.now(timezone.utc).isoformat(timespec='seconds'),
+    }
+    write_gain_file(output, result, metadata)
+    return _report(config, result, lqr, difference) + f'\nwrote {output}'
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``ros2 run ipc_lmi design``."""
+    parsed = _parser().parse_args(sys.argv[1:] if args is None else list(args))
+    config_path = parsed.config or default_config_dir() / DEFAULT_CONFIG_NAME
+    # The default is named by its place in the package, not this machine's install path.
+    label = None if parsed.config else f'share/ipc_lmi/config/{DEFAULT_CONFIG_NAME} (default)'
+    try:
+        print(run(config_path, parsed.output, label))
+    except (ConfigError, DesignInputError) as err:
+        print(f'design: bad configuration: {err}', file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    except (DesignInfeasibleError, SolverFailureError, GainRejectedError) as err:
+        print(f'design: the design failed, nothing written: {err}', file=sys.stderr)
+        return EXIT_DESIGN_FAILED
+    except KeyboardInterrupt:
+        print('design: interrupted, nothing written', file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

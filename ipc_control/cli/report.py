@@ -1,0 +1,79 @@
+"""
+The ``report`` command: reproduce the paper on the nonlinear robot and write the report.
+
+``python -m ipc_control.cli.report [--out DIR]`` (``make report``). Writes ``reproduction.md``,
+``reproduction.json`` and ``reproduction_*.png`` into DIR (default: the source tree's ``docs/``
+when run from a source checkout or a symlink install, else ``./docs``), shows progress bars
+for the long parts on stderr, and prints where it wrote and how long it took. Exit status:
+0 done, 1 a design, the configuration or a write failed, 130 interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+from pathlib import Path
+import sys
+import time
+from typing import Sequence
+
+from ipc_control.study.report import write_report
+from ipc_control.study.reproduction import reproduce
+from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.physical import default_config_dir, load_physical_params
+from tqdm import tqdm
+
+SOURCE_ROOT = Path(__file__).resolve().parent.parent
+IN_SOURCE_TREE = (SOURCE_ROOT / 'package.xml').is_file()
+DEFAULT_OUT = SOURCE_ROOT / 'docs' if IN_SOURCE_TREE else Path('docs')
+PARAMS_NAME = 'physical.yaml'
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='report', description='Reproduce the paper on the nonlinear pybullet robot '
+        '(paper gain, LMI, LQR and extended LMI designs) and write a Markdown report with '
+        'JSON and PNG figures.')
+    parser.add_argument('--out', type=Path, default=DEFAULT_OUT,
+                        help=f'folder to write into (default: {DEFAULT_OUT})')
+    parser.add_argument('--physical-params', type=Path, default=None,
+                        help="plant data YAML (default: the source tree's or the installed "
+                        f'config/{PARAMS_NAME})')
+    parser.add_argument('--quiet', action='store_true', help='no progress bars')
+    return parser
+
+
+def _default_params() -> Path:
+    source = SOURCE_ROOT / 'config' / PARAMS_NAME
+    return source if source.is_file() else default_config_dir() / PARAMS_NAME
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Run the reproduction and write the report; return the exit status."""
+    options = _parser().parse_args(args)
+    progress = functools.partial(tqdm, file=sys.stderr, leave=False, disable=options.quiet)
+    start = time.perf_counter()
+    try:
+        params = load_physical_params(options.physical_params or _default_params())
+        reproduction = reproduce(params, progress=progress)
+        files = write_report(reproduction, options.out)
+    except IpcLmiError as err:
+        print(f'report: {err}', file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as err:
+        print(f'report: cannot write the report into {options.out}: {err}', file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print('report: interrupted', file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(f'report: {files.markdown}')
+    print(f'data:   {files.json}')
+    for path in files.figures.values():
+        print(f'figure: {path}')
+    print(f'done in {time.perf_counter() - start:.1f} s')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

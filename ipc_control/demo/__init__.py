@@ -1,0 +1,1 @@
+"""The headless demo: the node processes, the scripted scenario and its checks."""

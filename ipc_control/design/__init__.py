@@ -1,0 +1,1 @@
+"""Controller design: the linear model, the LMI synthesis, its inputs and checks, gain files."""

@@ -1,0 +1,199 @@
+"""
+The ``design`` executable's YAML configuration: read once, checked field by field.
+
+Layout (``config/design.yaml`` is the paper's case)::
+
+    plant:                       # exactly one of:
+      preset: paper              #   the paper's numeric A, B
+      physical_params_file: f    #   a file like physical.yaml (relative to this config)
+      physical_params: {...}     #   the same fields inline
+    q: [100.0, 1.0, 2000.0, 1.0] # diagonal of Q, or a 4x4 matrix (symmetric PSD)
+    r: 1.0                       # R > 0
+    x0: [0.0, 0.0, 0.1, 0.0]     # initial state of the gamma bound
+    rate_hz: 200.0               # control rate of the sampled-loop check (optional)
+    options:                     # optional, all entries optional
+      decay_rate: 0.0            # 1/s, every pole left of -decay_rate
+      v_max: null                # V, |V| <= v_max on the ellipsoid through x0
+      robust_ranges: {}          # {field: [low, high]} factors on physical parameters
+
+Every error is a ConfigError that names the file and the field.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+from ipc_control.design.lmi import DEFAULT_RATE_HZ, DesignOptions, vertices_from_ranges
+from ipc_control.design.lmi_inputs import cost_matrices
+from ipc_control.design.model import linearise, PAPER_A, PAPER_B
+from ipc_lmi.contract import STATE_NAMES
+from ipc_lmi.errors import ConfigError, DesignInputError
+from ipc_lmi.physical import load_physical_params, PhysicalParams, read_yaml_file
+import numpy as np
+
+N_STATES = len(STATE_NAMES)
+PLANT_PRESETS = {'paper': (PAPER_A, PAPER_B)}
+PLANT_KEYS = ('preset', 'physical_params_file', 'physical_params')
+TOP_KEYS = ('plant', 'q', 'r', 'x0', 'rate_hz', 'options')
+OPTION_KEYS = ('decay_rate', 'v_max', 'robust_ranges')
+
+
+@dataclass(frozen=True)
+class DesignConfig:
+    """A checked design configuration, ready for the LMI designer."""
+
+    source: str
+    plant: str                       # a description, e.g. 'preset paper'
+    a: np.ndarray
+    b: np.ndarray
+    q: np.ndarray                    # (4, 4)
+    r: float
+    x0: np.ndarray
+    rate_hz: float
+    options: DesignOptions
+    robust_ranges: dict[str, tuple[float, float]]
+
+
+class _Fields:
+    """Read fields of one mapping, every error naming the config file and the field."""
+
+    def __init__(self, source: str, data: Any, where: str = '') -> None:
+        self.source = source
+        self.where = where
+        if not isinstance(data, Mapping):
+            raise self.error('', f'expected a mapping of names to values, got {data!r}')
+        self.data = data
+
+    def error(self, name: str, message: str) -> ConfigError:
+        field_name = f'{self.where}{name}' if name else self.where.rstrip('.') or 'top level'
+        return ConfigError(f'design config {self.source}: field {field_name!r}: {message}')
+
+    def reject_unknown(self, known: tuple[str, ...]) -> None:
+        for name in self.data:
+            if name not in known:
+                raise self.error(str(name), f'unknown field; expected one of {", ".join(known)}')
+
+    def require(self, name: str) -> Any:
+        if name not in self.data:
+            raise self.error(name, 'missing')
+        return self.data[name]
+
+    def number(self, name: str, value: Any) -> float:
+        if isinstance(value, str):
+            raise self.error(name, f'expected a number, got the text {value!r} (YAML reads '
+                             '1e3 as text: write 1000.0 or 1.0e+3)')
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(name, f'expected a number, got {value!r}')
+        if not math.isfinite(value):
+            raise self.error(name, f'must be finite, got {value!r}')
+        return float(value)
+
+    def numbers(self, name: str, value: Any, length: int) -> list[float]:
+        if not isinstance(value, list) or len(value) != length:
+            raise self.error(name, f'expected a list of {length} numbers, got {value!r}')
+        return [self.number(name, item) for item in value]
+
+
+def _plant(fields_: _Fields, base: Path) -> tuple[str, np.ndarray, np.ndarray,
+                                                  PhysicalParams | None]:
+    plant = _Fields(fields_.source, fields_.require('plant'), 'plant.')
+    plant.reject_unknown(PLANT_KEYS)
+    given = [key for key in PLANT_KEYS if key in plant.data]
+    if len(given) != 1:
+        raise fields_.error('plant', f'give exactly one of {", ".join(PLANT_KEYS)}')
+    key = given[0]
+    value = plant.data[key]
+    if key == 'preset':
+        if value not in PLANT_PRESETS:
+            raise plant.error(key, f'unknown preset {value!r}; known: {", ".join(PLANT_PRESETS)}')
+        a, b = PLANT_PRESETS[value]
+        return f'preset {value}', a.copy(), b.copy(), None
+    try:
+        if key == 'physical_params_file':
+            if not isinstance(value, str) or not value:
+                raise plant.error(key, f'expected a file name, got {value!r}')
+            path = Path(value) if Path(value).is_absolute() else base / value
+            params = load_physical_params(path)
+            description = f'physical parameters from {path}'
+        else:
+            params = PhysicalParams.from_mapping(value, source='physical parameters')
+            description = 'physical parameters (inline)'
+    except ConfigError as err:
+        raise plant.error(key, str(err)) from err
+    a, b = linearise(params)
+    return description, a, b, params
+
+
+def _costs(fields_: _Fields) -> tuple[np.ndarray, float, np.ndarray]:
+    raw_q = fields_.require('q')
+    if isinstance(raw_q, list) and raw_q and all(isinstance(row, list) for row in raw_q):
+        if len(raw_q) != N_STATES:
+            raise fields_.error('q', f'a matrix Q needs {N_STATES} rows, got {len(raw_q)}')
+        q = np.array([fields_.numbers('q', row, N_STATES) for row in raw_q])
+    else:
+        q = np.array(fields_.numbers('q', raw_q, N_STATES))
+    r = fields_.number('r', fields_.require('r'))
+    if r <= 0.0:
+        raise fields_.error('r', f'must be > 0 (R positive definite), got {r:g}')
+    try:
+        q_matrix, _ = cost_matrices(q, r, N_STATES)
+    except DesignInputError as err:
+        raise fields_.error('q', str(err)) from err
+    x0 = np.array(fields_.numbers('x0', fields_.require('x0'), N_STATES))
+    if not np.any(x0):
+        raise fields_.error('x0', 'must not be all zeros: gamma bounds the cost from x0')
+    return q_matrix, r, x0
+
+
+def _options(fields_: _Fields, params: PhysicalParams | None) -> tuple[
+        DesignOptions, dict[str, tuple[float, float]]]:
+    options = _Fields(fields_.source, fields_.data.get('options') or {}, 'options.')
+    options.reject_unknown(OPTION_KEYS)
+    decay = options.number('decay_rate', options.data.get('decay_rate', 0.0))
+    if decay < 0.0:
+        raise options.error('decay_rate', f'must be >= 0 (1/s), got {decay:g}')
+    v_max = options.data.get('v_max')
+    if v_max is not None:
+        v_max = options.number('v_max', v_max)
+        if v_max <= 0.0:
+            raise options.error('v_max', f'must be > 0 (V) or null, got {v_max:g}')
+    ranges_field = _Fields(fields_.source, options.data.get('robust_ranges') or {},
+                           'options.robust_ranges.')
+    ranges_field.reject_unknown(tuple(item.name for item in fields(PhysicalParams)))
+    ranges = {}
+    for name, bounds in ranges_field.data.items():
+        low, high = ranges_field.numbers(name, bounds, 2)
+        # The same rule as the gain service's robust_* parameters: the box holds the nominal.
+        if not 0.0 < low <= 1.0 <= high:
+            raise ranges_field.error(name, f'need factors 0 < low <= 1 <= high (the nominal '
+                                     f'plant inside the box), got [{low}, {high}]')
+        ranges[name] = (low, high)
+    vertices = ()
+    if ranges:
+        if params is None:
+            raise options.error('robust_ranges', 'scales physical parameters: give '
+                                'plant.physical_params_file or plant.physical_params')
+        vertices = tuple(vertices_from_ranges(params, ranges))
+    return DesignOptions(decay, v_max, vertices), ranges
+
+
+def parse_design_config(data: Any, source: str, base: Path) -> DesignConfig:
+    """Check parsed YAML ``data``; relative file names are taken from ``base``."""
+    top = _Fields(source, data)
+    top.reject_unknown(TOP_KEYS)
+    plant, a, b, params = _plant(top, base)
+    q, r, x0 = _costs(top)
+    rate_hz = top.number('rate_hz', top.data.get('rate_hz', DEFAULT_RATE_HZ))
+    if rate_hz <= 0.0:
+        raise top.error('rate_hz', f'must be > 0 (Hz), got {rate_hz:g}')
+    options, ranges = _options(top, params)
+    return DesignConfig(source, plant, a, b, q, r, x0, rate_hz, options, ranges)
+
+
+def load_design_config(path: str | Path) -> DesignConfig:
+    """Read and check a design configuration file."""
+    path = Path(path)
+    data = read_yaml_file(path, 'design config')
+    return parse_design_config(data, str(path), path.parent)

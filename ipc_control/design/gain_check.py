@@ -1,0 +1,87 @@
+"""
+Checks every gain must pass before it is returned by a design or applied by a controller.
+
+A gain ``K`` (``u = K x``) is accepted only if it is finite and bounded, ``A + B K`` is Hurwitz,
+and the loop sampled at the control rate stays stable: zero-order hold on the input and one
+sample of delay (the command computed from the state at step k is applied from step k + 1).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ipc_lmi.errors import GainRejectedError
+import numpy as np
+from scipy.linalg import expm
+
+# Larger entries mean a design that saturates on sensor noise; no sane gain here comes close.
+DEFAULT_GAIN_LIMIT = 1.0e4
+
+
+@dataclass(frozen=True)
+class GainCheck:
+    """Evidence that a gain is safe: continuous and sampled closed-loop spectra."""
+
+    continuous_eigenvalues: np.ndarray
+    sampled_spectral_radius: float
+    rate_hz: float
+
+
+def as_gain_row(gain: object, n_states: int = 4) -> np.ndarray:
+    """Convert a gain given as a sequence or array to a float row of ``n_states`` entries."""
+    try:
+        row = np.asarray(gain, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as err:
+        raise GainRejectedError(f'gain is not numeric: {gain!r}') from err
+    if row.size != n_states:
+        raise GainRejectedError(f'gain must have {n_states} entries, got {row.size}')
+    return row
+
+
+def discretise_zoh(a: np.ndarray, b: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation of ``xdot = A x + B u`` at ``rate_hz``."""
+    n, m = a.shape[0], b.shape[1]
+    block = np.zeros((n + m, n + m))
+    block[:n, :n] = a
+    block[:n, n:] = b
+    phi = expm(block / rate_hz)
+    return phi[:n, :n], phi[:n, n:]
+
+
+def sampled_loop_with_delay(a: np.ndarray, b: np.ndarray, gain: np.ndarray,
+                            rate_hz: float) -> np.ndarray:
+    """
+    Return the closed-loop matrix of the sampled loop with one sample of input delay.
+
+    State ``[x_k, u_{k-1}]``: ``x_{k+1} = Ad x_k + Bd u_{k-1}``, ``u_k = K x_k``.
+    """
+    ad, bd = discretise_zoh(a, b, rate_hz)
+    n, m = ad.shape[0], bd.shape[1]
+    loop = np.zeros((n + m, n + m))
+    loop[:n, :n] = ad
+    loop[:n, n:] = bd
+    loop[n:, :n] = gain.reshape(m, n)
+    return loop
+
+
+def check_gain(gain: object, a: np.ndarray, b: np.ndarray, rate_hz: float = 200.0,
+               gain_limit: float = DEFAULT_GAIN_LIMIT) -> GainCheck:
+    """Raise GainRejectedError unless ``gain`` is finite, bounded and stabilises (A, B)."""
+    row = as_gain_row(gain, a.shape[0])
+    if not np.all(np.isfinite(row)):
+        raise GainRejectedError(f'gain has non-finite entries: {row.tolist()}')
+    if np.max(np.abs(row)) > gain_limit:
+        raise GainRejectedError(
+            f'gain entry {np.max(np.abs(row)):.3g} exceeds the limit {gain_limit:.3g}')
+    if not (np.isfinite(rate_hz) and rate_hz > 0.0):
+        raise GainRejectedError(f'control rate must be > 0 Hz, got {rate_hz}')
+    eigenvalues = np.linalg.eigvals(a + b @ row.reshape(1, -1))
+    if np.max(eigenvalues.real) >= 0.0:
+        raise GainRejectedError(
+            f'A + B K is not Hurwitz: largest real part {np.max(eigenvalues.real):.4g}')
+    radius = float(np.max(np.abs(np.linalg.eigvals(
+        sampled_loop_with_delay(a, b, row, rate_hz)))))
+    if radius >= 1.0:
+        raise GainRejectedError(
+            f'loop sampled at {rate_hz:g} Hz with one sample of delay is unstable '
+            f'(spectral radius {radius:.4f})')
+    return GainCheck(eigenvalues, radius, rate_hz)

@@ -1,0 +1,119 @@
+"""
+The gain file: YAML with ``K: [k1, k2, k3, k4]`` (u = K x) and the design's metadata.
+
+Written by ``design`` (atomically: a temporary file in the same folder, then a rename, so a
+reader never sees half a file) and read by ``controller``. Reading checks that the file exists,
+parses, and holds four finite numbers under ``K``; everything else is metadata.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import os
+from pathlib import Path
+import tempfile
+from typing import Any, Mapping, TYPE_CHECKING
+
+from ipc_lmi.contract import STATE_NAMES
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import read_yaml_file
+import numpy as np
+import yaml
+
+if TYPE_CHECKING:  # the controller reads gain files: keep cvxpy out of its start-up
+    from ipc_control.design.lmi import DesignResult
+
+HEADER = ('# State-feedback gain u = K x, state [x, xdot, theta, thetadot] (m, m/s, rad, rad/s),\n'
+          '# u in volts. Written by `ros2 run ipc_lmi design`; read by the controller.\n')
+
+
+@dataclass(frozen=True)
+class GainFile:
+    """A gain read from a file, with everything else the file holds."""
+
+    K: np.ndarray
+    metadata: dict[str, Any]
+    path: Path
+
+
+def _plain(value: Any) -> Any:
+    """Convert numpy values to the plain Python numbers and lists that YAML writes."""
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    if isinstance(value, Mapping):
+        return {str(key): _plain(item) for key, item in value.items()}
+    if isinstance(value, complex):
+        return [value.real, value.imag]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def gain_document(result: DesignResult, metadata: Mapping[str, Any] | None = None
+                  ) -> dict[str, Any]:
+    """Return the mapping written to a gain file for ``result`` plus extra ``metadata``."""
+    options = result.options
+    document = {
+        'K': result.K,
+        'state': list(STATE_NAMES),
+        'gamma': result.gamma,
+        'Q': result.Q,
+        'R': result.R,
+        'x0': result.x0,
+        'eigenvalues': [complex(value) for value in result.eigenvalues],
+        'sampled_spectral_radius': result.sampled_spectral_radius,
+        'solver': result.solver,
+        'status': result.status,
+        'solve_time_s': result.solve_time_s,
+        'options': {'decay_rate': options.decay_rate, 'v_max': options.v_max,
+                    'n_vertices': len(options.vertices)},
+        'P': result.P,
+    }
+    for key, value in (metadata or {}).items():
+        if key in document:
+            raise ValueError(f'metadata key {key!r} would overwrite the design result')
+        document[key] = value
+    return _plain(document)
+
+
+def write_gain_file(path: str | Path, result: DesignResult,
+                    metadata: Mapping[str, Any] | None = None) -> Path:
+    """Write the gain file atomically; raise ConfigError if the folder is not writable."""
+    path = Path(path)
+    text = HEADER + '# eigenvalues are [real, imaginary] pairs of A + B K.\n' + yaml.safe_dump(
+        gain_document(result, metadata), sort_keys=False, default_flow_style=None, width=99)
+    temporary = None
+    try:
+        with tempfile.NamedTemporaryFile('w', dir=path.parent, prefix=f'.{path.name}.',
+                                         suffix='.tmp', delete=False) as handle:
+            temporary = Path(handle.name)
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    except OSError as err:
+        if temporary is not None:
+            temporary.unlink(missing_ok=True)
+        raise ConfigError(f'cannot write gain file {path}: {err.strerror or err}') from err
+    return path
+
+
+def read_gain_file(path: str | Path, n_states: int = len(STATE_NAMES)) -> GainFile:
+    """Read a gain file; raise ConfigError saying what is missing or malformed."""
+    path = Path(path)
+    data = read_yaml_file(path, 'gain file')
+    if not isinstance(data, dict):
+        raise ConfigError(f'gain file {path}: expected a mapping with a key K, got {data!r}')
+    if 'K' not in data:
+        raise ConfigError(f'gain file {path}: no key K (the gain [k1, k2, k3, k4])')
+    raw = data['K']
+    if not isinstance(raw, list) or len(raw) != n_states:
+        raise ConfigError(f'gain file {path}: K must be a list of {n_states} numbers, got {raw!r}')
+    for item in raw:
+        if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(
+                item):
+            raise ConfigError(f'gain file {path}: K must hold finite numbers, got {raw!r}')
+    metadata = {key: value for key, value in data.items() if key != 'K'}
+    return GainFile(np.array(raw, dtype=float), metadata, path)

@@ -1,0 +1,454 @@
+"""
+The ``controller`` node: ``u = K (x - x_ref)`` from ``joint_states`` to ``motor_voltage``.
+
+Three ways to run the loop, chosen from the parameters at start-up:
+
+* ``lockstep:=true``: each received ``joint_states`` is answered with exactly one command
+  (the plant's deterministic mode);
+* ``use_sim_time:=true``: a ROS timer at ``rate_hz`` on the node's clock, which follows
+  ``/clock``;
+* otherwise a dedicated loop thread that sleeps until absolute deadlines on the monotonic
+  clock (a ROS timer jitters by milliseconds on a loaded machine), while the single-threaded
+  executor in the main thread handles subscriptions, services and parameters.
+
+The control law, gain holder, safety monitor and timing statistics are plain modules; this node
+only converts messages and parameters. See ``docs/controller.md``.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from ipc_control.design.gain_check import check_gain
+from ipc_control.design.gain_file import read_gain_file
+from ipc_control.design.model import linearise
+from ipc_control.loop.control_law import compute_command, GainHolder
+from ipc_control.loop.periodic import PeriodicLoop
+from ipc_control.loop.safety import (
+    FAULT_WATCHDOG, JointStateParser, SafetyLimits, SafetyMonitor, State)
+from ipc_control.loop.stats import DeadlineGrid, LoopStats
+from ipc_lmi.errors import ConfigError, GainRejectedError, IpcLmiError
+from ipc_lmi.physical import default_config_dir, load_physical_params
+from ipc_lmi.ros_common import (
+    CONTROL_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS, install_shutdown_signals, key_values,
+    LATCHED_QOS, spin_until_signal)
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.logging import get_logger
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray, Header
+from std_srvs.srv import Trigger
+
+NODE_NAME = 'controller'
+GAIN_FILE_NAME = 'gain.yaml'
+PHYSICAL_FILE_NAME = 'physical.yaml'
+# A shorter GIL switch interval lets the loop thread take the interpreter from the executor
+# thread within ~0.5 ms of its deadline instead of the default 5 ms.
+GIL_SWITCH_INTERVAL_S = 0.0005
+WATCHDOG_CHECKS_PER_TIMEOUT = 4
+MAX_RATE_HZ = 1000.0
+MAX_V_MAX = 24.0
+# Lower bounds of the safety limits: 0 is refused (a zero watchdog period busy-loops, a zero
+# limit faults at once), so the descriptors and SafetyLimits (> 0) agree.
+MIN_THETA_LIMIT = 1e-3      # rad
+MAX_X_LIMIT = 100.0         # m
+MIN_X_LIMIT = 1e-3          # m
+MIN_STALE_TIMEOUT = 1e-3    # s
+MAX_STALE_TIMEOUT = 10.0    # s
+MIN_WATCHDOG_TIMEOUT = 0.01  # s (wall)
+MAX_WATCHDOG_TIMEOUT = 60.0  # s (wall)
+# Like ros2_control's controller_manager: a real-time loop thread if the system allows it.
+DEFAULT_REALTIME_PRIORITY = 50
+MAX_REALTIME_PRIORITY = 99
+LOG_THROTTLE_S = 1.0  # at most one log line a second for repeating warnings
+# Layout of ~/command_info (when publish_command_info is true).
+COMMAND_INFO_FIELDS = ('gain_version', 'voltage', 'x_ref', 'x', 'xdot', 'theta', 'thetadot',
+                       'state_stamp')
+
+
+class ControllerNode(Node):
+    """State feedback at a fixed rate with live gains, a live set-point and latched safety."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self._declare_parameters()
+        value = self._value
+        self._rate_hz = value('rate_hz')
+        self._v_max = value('v_max')
+        if not self._v_max > 0.0:
+            raise ConfigError(f'v_max must be > 0 V, got {self._v_max}')
+        self._x_ref = value('x_ref')
+        self._lockstep = value('lockstep')
+        self._sim_time = value('use_sim_time')
+        self._watchdog_timeout = value('watchdog_timeout')
+        limits = SafetyLimits(value('theta_limit'), value('x_limit'), value('stale_timeout'))
+        if abs(self._x_ref) >= limits.x_limit:
+            raise ConfigError(f'x_ref {self._x_ref} m must lie inside x_limit {limits.x_limit} m')
+
+        physical_path = value('physical_params_file') or str(
+            default_config_dir() / PHYSICAL_FILE_NAME)
+        self._a, self._b = linearise(load_physical_params(physical_path))
+        gain_path = Path(value('gain_file') or default_config_dir() / GAIN_FILE_NAME)
+        gain_file = read_gain_file(gain_path)
+        try:
+            check_gain(gain_file.K, self._a, self._b, self._rate_hz)
+        except GainRejectedError as err:
+            raise ConfigError(f'gain file {gain_path}: {err}') from err
+        self._holder = GainHolder(gain_file.K, source=f'file {gain_path}')
+        self.get_logger().info(
+            f'gain version 0 from {gain_path}: K={_fmt(self._holder.snapshot().gain)}; '
+            f'model {physical_path}, loop {self._rate_hz:g} Hz, v_max {self._v_max:g} V')
+
+        self._priority = value('realtime_priority')
+        if self._lockstep:
+            self._mode = 'lockstep'
+        elif self._sim_time:
+            self._mode = 'ros_timer'
+        else:
+            self._mode = 'loop_thread'
+        # Only a loop on the plant's own clock knows that an old state means the plant ran on.
+        self._monitor = SafetyMonitor(limits, latch_stale=self._mode == 'ros_timer')
+        self._parser = JointStateParser()
+        self._stats = LoopStats(1.0 / self._rate_hz, value('stats_window'))
+        # The newest valid state, its arrival time on the loop clock and its header stamp (s).
+        self._latest: tuple[State, float, float] | None = None
+        self._last_state_wall: float | None = None
+        self._states_received = 0
+        self._saturated_cycles = 0
+        self._gains_accepted = 0
+        self._gains_rejected = 0
+        self._last_gain_rejection = ''
+        self._grid: DeadlineGrid | None = None
+        self._loop: PeriodicLoop | None = None
+
+        self._command_pub = self.create_publisher(Float64, 'motor_voltage', CONTROL_QOS)
+        self._info_pub = None
+        if value('publish_command_info'):
+            self._info_pub = self.create_publisher(
+                Float64MultiArray, '~/command_info', INFO_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        state_callback = self._on_state_lockstep if self._lockstep else self._on_state
+        self.create_subscription(JointState, 'joint_states', state_callback, CONTROL_QOS)
+        self.create_subscription(Float64MultiArray, 'gain', self._on_gain, LATCHED_QOS)
+        self.create_service(Trigger, 'rearm', self._on_rearm)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self._watchdog_timeout / WATCHDOG_CHECKS_PER_TIMEOUT,
+                          self._on_watchdog, clock=steady)
+        self.create_timer(value('diagnostics_period'), self._publish_diagnostics, clock=steady)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+        if self._mode == 'ros_timer':
+            self.create_timer(1.0 / self._rate_hz, self._on_timer)
+        elif self._mode == 'loop_thread':
+            self._loop = PeriodicLoop(1.0 / self._rate_hz, self._cycle, self._stats,
+                                      realtime_priority=self._priority)
+        self.get_logger().info(f'control loop mode: {self._mode}')
+
+    # ---------------------------------------------------------------- parameters
+    def _declare_parameters(self) -> None:
+        self.declare_parameter('gain_file', '', descriptor(
+            'path of the gain YAML (K: [k1, k2, k3, k4]) loaded at start-up; empty = the '
+            "package's config/gain.yaml", read_only=True))
+        self.declare_parameter('physical_params_file', '', descriptor(
+            'physical parameters YAML of the model every incoming gain is checked against; '
+            "empty = the package's config/physical.yaml", read_only=True))
+        self.declare_parameter('rate_hz', 200.0, descriptor(
+            'control loop rate (Hz); also the rate of the sampled stability check of gains',
+            read_only=True, float_range=(1.0, MAX_RATE_HZ)))
+        self.declare_parameter('v_max', 10.0, descriptor(
+            'saturation of the commanded voltage (V): |V| <= v_max', read_only=True,
+            float_range=(0.0, MAX_V_MAX)))
+        self.declare_parameter('lockstep', False, descriptor(
+            "answer each joint_states with one motor_voltage (the plant's deterministic "
+            'mode) instead of running a timer', read_only=True))
+        self.declare_parameter('theta_limit', 0.5, descriptor(
+            'pendulum angle (rad) beyond which the loop commands 0 V and latches a fault',
+            read_only=True, float_range=(MIN_THETA_LIMIT, math.pi)))
+        self.declare_parameter('x_limit', 1.0, descriptor(
+            'cart travel (m, |x|) beyond which the loop commands 0 V and latches a fault',
+            read_only=True, float_range=(MIN_X_LIMIT, MAX_X_LIMIT)))
+        x_limit = self._value('x_limit')
+        self.declare_parameter('x_ref', 0.0, descriptor(
+            'cart set-point (m), changeable at run time; |x_ref| < x_limit',
+            float_range=(-x_limit, x_limit)))
+        self.declare_parameter('stale_timeout', 0.1, descriptor(
+            'state age (s) beyond which a cycle commands 0 V; latched fault when the plant time '
+            'advanced this much unseen (state stamps; node clock with use_sim_time)',
+            read_only=True, float_range=(MIN_STALE_TIMEOUT, MAX_STALE_TIMEOUT)))
+        self.declare_parameter('watchdog_timeout', 1.0, descriptor(
+            'wall-clock seconds without joint_states after which a fault is latched in every '
+            'mode (catches a dead plant when sim time or lockstep stop with it)',
+            read_only=True, float_range=(MIN_WATCHDOG_TIMEOUT, MAX_WATCHDOG_TIMEOUT)))
+        self.declare_parameter('diagnostics_period', 1.0, descriptor(
+            'period (s, wall clock) of /diagnostics', read_only=True,
+            float_range=(0.05, 60.0)))
+        self.declare_parameter('stats_window', 2000, descriptor(
+            'number of cycles the loop timing statistics cover', read_only=True,
+            integer_range=(10, 1000000)))
+        self.declare_parameter('realtime_priority', DEFAULT_REALTIME_PRIORITY, descriptor(
+            'SCHED_FIFO priority of the control loop thread only (loop_thread mode; executor '
+            'and DDS threads keep normal scheduling), 0 = normal scheduling; needs root or '
+            'CAP_SYS_NICE, otherwise the loop runs normally with a warning',
+            read_only=True, integer_range=(0, MAX_REALTIME_PRIORITY)))
+        self.declare_parameter('publish_command_info', False, descriptor(
+            'also publish ~/command_info (Float64MultiArray: ' + ', '.join(COMMAND_INFO_FIELDS)
+            + ') with every command, for benchmarks and tests', read_only=True))
+
+    def _value(self, name: str) -> object:
+        return self.get_parameter(name).value
+
+    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        for param in parameters:
+            if param.name == 'x_ref':
+                value = param.value
+                limit = self._monitor.limits.x_limit
+                if not (isinstance(value, float) and math.isfinite(value)):
+                    return SetParametersResult(successful=False, reason=(
+                        f'x_ref must be a finite double (m), got {value!r}; '
+                        f'kept x_ref={self._x_ref}'))
+                if abs(value) >= limit:
+                    return SetParametersResult(successful=False, reason=(
+                        f'x_ref {value} m is outside x_limit {limit} m; '
+                        f'kept x_ref={self._x_ref}'))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        for param in parameters:
+            if param.name == 'x_ref':
+                self.get_logger().info(f'x_ref {self._x_ref} -> {param.value} m')
+                self._x_ref = param.value  # one float assignment: the loop reads it per cycle
+
+    # ---------------------------------------------------------------- loop
+    def start(self) -> None:
+        """Start the loop thread (loop_thread mode); other modes run from the executor."""
+        if self._loop is not None:
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+            # Only the loop thread is real-time: a busy executor or DDS thread at FIFO priority
+            # could starve the rest of the machine.
+            scheduling = self._loop.start()
+            if 'refused' in scheduling:
+                self.get_logger().warning(f'loop thread: {scheduling}')
+            else:
+                self.get_logger().info(f'loop thread: {scheduling}; other threads: normal')
+
+    def stop(self) -> None:
+        """Stop the loop thread before the node is destroyed."""
+        if self._loop is not None:
+            self._loop.stop()
+
+    def _loop_now(self) -> float:
+        if self._mode == 'ros_timer':
+            return self.get_clock().now().nanoseconds * 1e-9
+        return time.monotonic()
+
+    def _cycle(self, now: float) -> None:
+        """Do one cycle's work: safety check, control law, publish. ``now`` on the loop clock."""
+        latest = self._latest
+        if latest is None:
+            return  # no state yet: nothing to act on, nothing is commanded
+        state, received, stamp = latest
+        snapshot = self._holder.snapshot()
+        age = 0.0 if self._lockstep else now - received
+        if self._monitor.check(state, age, now):
+            command = compute_command(snapshot, state, self._x_ref, self._v_max)
+            voltage = command.voltage
+            if command.saturated:
+                self._saturated_cycles += 1
+        else:
+            voltage = 0.0
+            self._report_fault()
+        self._command_pub.publish(Float64(data=voltage))
+        if self._info_pub is not None:
+            self._info_pub.publish(Float64MultiArray(
+                data=[float(snapshot.version), voltage, self._x_ref, *state, stamp]))
+
+    def _report_fault(self) -> None:
+        fault = self._monitor.take_new_fault()
+        if fault is not None:
+            self.get_logger().error(f'FAULT {fault.kind}: {fault.message}; commanding 0 V '
+                                    'until re-armed (service rearm)')
+
+    def _on_timer(self) -> None:
+        wall = time.monotonic()
+        now = self._loop_now()
+        if self._grid is None:
+            self._grid = DeadlineGrid(1.0 / self._rate_hz, now)
+        scheduled, skipped = self._grid.next_slot(now)
+        self._cycle(now)
+        self._stats.record(scheduled, now, time.monotonic() - wall, skipped)
+
+    # ---------------------------------------------------------------- callbacks
+    def _store_state(self, msg: JointState) -> bool:
+        state = self._parser.parse(msg.name, msg.position, msg.velocity)
+        if state is None:
+            return False
+        self._last_state_wall = time.monotonic()
+        self._states_received += 1
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        now = self._loop_now()
+        previous = self._latest
+        if previous is not None and self._monitor.note_stamp_gap(stamp - previous[2]):
+            self.get_logger().warning(
+                f'plant time advanced {(stamp - previous[2]) * 1e3:.0f} ms between two states '
+                'received (a stalled plant catching up, or states lost)',
+                throttle_duration_sec=LOG_THROTTLE_S)
+        self._latest = (state, now, stamp)
+        return True
+
+    def _on_state(self, msg: JointState) -> None:
+        self._store_state(msg)
+
+    def _on_state_lockstep(self, msg: JointState) -> None:
+        # A dropped message is not answered: the plant then holds its last command and counts
+        # a lockstep miss, which is what it does for any missing answer.
+        wall = time.monotonic()
+        if self._store_state(msg):
+            self._cycle(wall)
+            self._stats.record(None, wall, time.monotonic() - wall)
+
+    def _on_gain(self, msg: Float64MultiArray) -> None:
+        keep = self._holder.snapshot()
+        try:
+            check = check_gain(list(msg.data), self._a, self._b, self._rate_hz)
+        except GainRejectedError as err:
+            self._gains_rejected += 1
+            self._last_gain_rejection = str(err)
+            self.get_logger().warning(
+                f'rejected gain {list(msg.data)}: {err}; kept version {keep.version} '
+                f'K={_fmt(keep.gain)}')
+            return
+        new = self._holder.swap(msg.data, source='gain topic')
+        self._gains_accepted += 1
+        self.get_logger().info(
+            f'applied gain version {new.version}: K={_fmt(new.gain)} (was {_fmt(keep.gain)}); '
+            f'sampled spectral radius {check.sampled_spectral_radius:.4f}')
+
+    def _on_watchdog(self) -> None:
+        last = self._last_state_wall
+        if last is None:
+            return
+        age = time.monotonic() - last
+        if age <= self._watchdog_timeout:
+            return
+        self._monitor.trip(FAULT_WATCHDOG, f'no joint_states for {age:.2f} s (wall clock), '
+                           f'watchdog_timeout {self._watchdog_timeout:g} s', self._loop_now())
+        self._report_fault()
+        if self._mode == 'ros_timer':
+            # Without states the sim-time timer no longer runs. In lockstep nothing is sent: an
+            # unsolicited command would be taken as the answer to the plant's next state; that
+            # state is answered with 0 V because the fault is latched.
+            self._command_pub.publish(Float64(data=0.0))
+
+    def _on_rearm(self, request: Trigger.Request, response: Trigger.Response) -> (
+            Trigger.Response):
+        latest = self._latest
+        state, age = None, math.inf
+        if latest is not None:
+            state = latest[0]
+            if self._lockstep:
+                fresh = (self._last_state_wall is not None and
+                         time.monotonic() - self._last_state_wall <= self._watchdog_timeout)
+                age = 0.0 if fresh else math.inf
+            else:
+                age = self._loop_now() - latest[1]
+        response.success, response.message = self._monitor.rearm(state, age)
+        if response.success:
+            self.get_logger().info(f'rearm: {response.message}')
+        else:
+            self.get_logger().warning(f'rearm refused: {response.message}')
+        return response
+
+    # ---------------------------------------------------------------- diagnostics
+    def _publish_diagnostics(self) -> None:
+        summary = self._stats.summary()
+        snapshot = self._holder.snapshot()
+        fault = self._monitor.fault
+        drops = self._parser.drops
+        if self._loop is not None and not self._loop.is_running():
+            level, message = DiagnosticStatus.ERROR, 'loop thread stopped: no commands'
+        elif fault is not None:
+            level, message = DiagnosticStatus.ERROR, f'FAULT {fault.kind}: {fault.message}'
+        elif self._latest is None:
+            level, message = DiagnosticStatus.WARN, 'waiting for joint_states'
+        elif summary.window_missed:
+            level, message = DiagnosticStatus.WARN, f'{summary.window_missed} missed cycles'
+        else:
+            level, message = DiagnosticStatus.OK, 'running'
+        ms = 1e3
+        values = {
+            'mode': self._mode,
+            'rate_hz': summary.rate_hz,
+            'nominal_rate_hz': self._rate_hz,
+            'lateness_p50_ms': summary.lateness.p50 * ms,
+            'lateness_p99_ms': summary.lateness.p99 * ms,
+            'lateness_max_ms': summary.lateness.peak * ms,
+            'period_jitter_p99_ms': summary.period_jitter.p99 * ms,
+            'missed_cycles': summary.missed_total,
+            'missed_cycles_window': summary.window_missed,
+            'cycles': summary.cycles_total,
+            'compute_p50_us': summary.compute.p50 * 1e6,
+            'compute_p99_us': summary.compute.p99 * 1e6,
+            'compute_max_us': summary.compute.peak * 1e6,
+            'gain': list(snapshot.gain),
+            'gain_version': snapshot.version,
+            'gain_source': snapshot.source,
+            'gains_accepted': self._gains_accepted,
+            'gains_rejected': self._gains_rejected,
+            'last_gain_rejection': self._last_gain_rejection,
+            'x_ref': self._x_ref,
+            'v_max': self._v_max,
+            'saturated_cycles': self._saturated_cycles,
+            'stale_holds': self._monitor.stale_holds,
+            'plant_time_gaps': self._monitor.stamp_gaps,
+            'largest_plant_time_gap_ms': self._monitor.largest_stamp_gap * 1e3,
+            'fault': fault.kind if fault is not None else 'none',
+            'fault_reason': fault.message if fault is not None else '',
+            'faults_total': self._monitor.faults_total,
+            'states_received': self._states_received,
+            'states_dropped_malformed': drops.malformed,
+            'states_dropped_non_finite': drops.non_finite,
+            'last_drop_reason': self._parser.last_drop_reason,
+        }
+        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: control loop',
+                                  message=message, hardware_id='ipc_lmi',
+                                  values=key_values(values))
+        self._diag_pub.publish(DiagnosticArray(
+            header=Header(stamp=self.get_clock().now().to_msg()), status=[status]))
+
+
+def _fmt(gain: tuple[float, ...]) -> str:
+    return '[' + ', '.join(f'{k:.4f}' for k in gain) + ']'
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the controller until SIGINT; exit 1 (commanding nothing) on a bad configuration."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    install_shutdown_signals()
+    node = None
+    try:
+        node = ControllerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.start()
+        spin_until_signal(executor)
+    except (IpcLmiError, ParameterException) as err:
+        get_logger(NODE_NAME).fatal(f'{err}; not commanding anything')
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

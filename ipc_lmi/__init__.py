@@ -1,0 +1,1 @@
+"""Base of the ipc_lmi package: the wire contract, errors and physical parameters."""

@@ -1,0 +1,85 @@
+"""
+The plant's health report: level, one-line message and key/value pairs for /diagnostics.
+
+Pure: it reads a ``PlantCore`` and the rates of the last window; the node turns the result
+into a ``diagnostic_msgs/DiagnosticStatus``. Levels follow diagnostic_msgs (OK, WARN, ERROR).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ipc_sim.plant.core import PlantCore
+from ipc_sim.plant.pacing import Rates
+
+OK = 0
+WARN = 1
+ERROR = 2
+
+# Counters whose growth during a window makes the report a warning.
+WARN_ON_GROWTH = ('dropped', 'clipped', 'timeouts', 'lockstep_misses', 'deadline_misses',
+                  'disturbances_dropped')
+
+
+@dataclass(frozen=True)
+class Health:
+    """One report."""
+
+    level: int
+    message: str
+    values: list[tuple[str, str]]
+
+
+def mode_name(lockstep: bool, real_time_factor: float) -> str:
+    """Describe the stepping mode in words."""
+    if lockstep:
+        return 'lockstep'
+    if real_time_factor > 0.0:
+        return f'real time x{real_time_factor:g}'
+    return 'as fast as possible'
+
+
+def plant_health(core: PlantCore, rates: Rates, mode: str,
+                 previous: dict[str, int]) -> Health:
+    """Return the report; ``previous`` holds the counters of the last report."""
+    counters = core.counters.as_dict()
+    grown = [name for name in WARN_ON_GROWTH if counters[name] > previous.get(name, 0)]
+    problems = []
+    level = OK
+    if core.fallen:
+        level = ERROR
+        problems.append('pendulum fallen')
+    if core.at_limit:
+        level = max(level, WARN)
+        problems.append('cart at its travel limit')
+    if core.timed_out and not core.holding:
+        level = max(level, WARN)
+        problems.append('motor_voltage timed out: 0 V applied')
+    if grown:
+        level = max(level, WARN)
+        problems.append('new ' + ', '.join(grown))
+    if core.holding:
+        summary = 'holding the initial state until the first motor_voltage'
+    else:
+        summary = 'running'
+    message = '; '.join([f'{summary} ({mode})', *problems])
+    x, xdot, theta, thetadot = core.state
+    values = [
+        ('mode', mode),
+        ('holding', str(core.holding)),
+        ('sim_time_s', f'{core.sim_time:.6f}'),
+        ('real_time_factor_achieved', f'{rates.real_time_factor:.3f}'),
+        ('publish_rate_hz_achieved', f'{rates.publish_rate_hz:.1f}'),
+        ('window_wall_s', f'{rates.wall_seconds:.3f}'),
+        ('publish_period_s', f'{core.period:.6g}'),
+        ('physics_rate_hz', f'{1.0 / core.time_step:.6g}'),
+        ('voltage_held_v', f'{core.voltage:.6g}'),
+        ('applied_force_n', f'{core.applied_force:.6g}'),
+        ('timed_out', str(core.timed_out)),
+        ('at_limit', str(core.at_limit)),
+        ('fallen', str(core.fallen)),
+        ('disturbance_active', str(core.disturbance_active)),
+        ('x_m', f'{x:.6g}'), ('xdot_m_s', f'{xdot:.6g}'),
+        ('theta_rad', f'{theta:.6g}'), ('thetadot_rad_s', f'{thetadot:.6g}'),
+    ]
+    values += [(name, str(count)) for name, count in counters.items()]
+    return Health(level, message, values)

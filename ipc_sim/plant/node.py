@@ -1,0 +1,480 @@
+"""
+The ``plant`` node: the pybullet robot on ROS, driving simulation time.
+
+Publishes ``joint_states`` (stamped with sim time) and ``/clock`` every publish period and
+``/diagnostics`` about once a wall second; takes ``motor_voltage`` (zero-order hold),
+``disturbance`` (``force.x`` N at the rod's centre of mass) and the ``reset`` service.
+
+Threads: an executor thread runs every ROS callback; callbacks only put what they received in
+an ``Inbox``. The main thread runs the simulation loop (``PlantCore``), takes the inbox at each
+period boundary and publishes. Per period:
+
+1. publish the state at sim time t_k (``joint_states``, then ``/clock``);
+2. wait: real time -> until t_(k+1) is due on the monotonic clock; as fast as possible -> not
+   at all; lockstep -> until a ``motor_voltage`` received after step 1 (or ``lockstep_timeout``
+   wall seconds: the last command is kept and a miss counted);
+3. apply what came (commands, disturbances, resets, parameter changes);
+4. advance one publish period of physics with the command now held.
+
+See docs/plant.md for the modes, the parameters and the diagnostics.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+import math
+from pathlib import Path
+import sys
+import threading
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Wrench
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import default_config_dir, load_physical_params
+from ipc_lmi.ros_common import DIAGNOSTICS_QOS
+from ipc_sim.plant.core import check_settings, PlantCore, PlantSettings
+from ipc_sim.plant.health import mode_name, plant_health
+from ipc_sim.plant.inbox import Inbox, Item, Kind
+from ipc_sim.plant.pacing import Pacer, RateWindow
+from ipc_sim.robot import MAX_PHYSICS_RATE_HZ, MIN_PHYSICS_RATE_HZ, Robot
+from ipc_sim.robot_description import CART_JOINT, DEFAULT_TRAVEL_LIMIT, PENDULUM_JOINT
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
+import rclpy
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+NODE_NAME = 'plant'
+
+# Named QoS profiles. Reliable so that default (reliable) subscribers match; keep-last, so a
+# slow reader never stalls the plant.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+
+DIAGNOSTICS_PERIOD = 1.0    # wall s between /diagnostics reports
+WAIT_SLICE = 0.1            # wall s: longest uninterrupted wait, so SIGINT and reports go on
+SHUTDOWN_TIMEOUT = 2.0     # wall s to wait for the callback thread at exit
+MAX_REAL_TIME_FACTOR = 1000.0
+HOLD_PACE = 1.0             # real-time factor of a hold when the plant runs unpaced
+MAX_HOLD_SUBSCRIBERS = 100
+HOLD_READER_POLL = 0.02     # wall s between checks for new subscribers in a lockstep hold
+# A waiting ROS callback gets the interpreter after at most this long (s) while the
+# simulation loop computes (CPython's default switch interval is 5 ms).
+SWITCH_INTERVAL = 0.0005
+DIAGNOSTIC_LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
+HARDWARE_ID = 'ipc_robot (pybullet)'
+
+# Parameters handed to PlantCore (PlantSettings fields); the rest belong to the node.
+CORE_PARAMETERS = ('publish_rate_hz', 'supply_voltage', 'command_timeout',
+                   'disturbance_duration', 'initial_state', 'wait_for_command')
+
+
+def _range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+def _descriptor(kind: int, description: str, low: float | None = None,
+                high: float | None = None, read_only: bool = False,
+                integer_range: tuple[int, int] | None = None) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(type=kind, description=description, read_only=read_only)
+    if low is not None and high is not None:
+        descriptor.floating_point_range = _range(low, high)
+    if integer_range is not None:
+        descriptor.integer_range = [IntegerRange(
+            from_value=integer_range[0], to_value=integer_range[1], step=1)]
+    return descriptor
+
+
+_DOUBLE = ParameterType.PARAMETER_DOUBLE
+_BOOL = ParameterType.PARAMETER_BOOL
+# How to write a value of each type on the command line (for start-up type errors).
+TYPE_HINTS = {
+    ParameterType.PARAMETER_INTEGER: 'write an integer, e.g. 3',
+    _DOUBLE: 'write doubles with a decimal point, e.g. 1.0',
+    ParameterType.PARAMETER_DOUBLE_ARRAY:
+        'write a list of doubles with decimal points, e.g. [0.0, 0.0, 0.1, 0.0]',
+    _BOOL: 'write true or false',
+    ParameterType.PARAMETER_STRING: 'write a string; quote one that looks like a number',
+}
+PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
+    'initial_state': ([0.0, 0.0, 0.0, 0.0], _descriptor(
+        ParameterType.PARAMETER_DOUBLE_ARRAY,
+        '[x, xdot, theta, thetadot] (m, m/s, rad, rad/s) at start and after reset; '
+        'theta > 0 tilts the top toward +x. Live: used at the next reset (at once while '
+        'holding).')),
+    'real_time_factor': (1.0, _descriptor(
+        _DOUBLE, 'sim seconds per wall second: 1.0 = wall clock, larger = faster, '
+        f'0 or negative = as fast as possible; from -{MAX_REAL_TIME_FACTOR:g} to '
+        f'{MAX_REAL_TIME_FACTOR:g}. Ignored in lockstep. Live.',
+        -MAX_REAL_TIME_FACTOR, MAX_REAL_TIME_FACTOR)),
+    'wait_for_command': (True, _descriptor(
+        _BOOL, 'hold the robot at initial_state (still publishing, sim time running) until '
+        'the first motor_voltage, and again after reset. Live: false ends a hold.')),
+    'hold_until_subscribers': (0, _descriptor(
+        ParameterType.PARAMETER_INTEGER, 'with wait_for_command: keep holding, ignoring '
+        'commands, until joint_states has at least this many subscribers (e.g. controller + '
+        'recorder), so a recording misses nothing of the run. 0 = no such wait.',
+        read_only=True, integer_range=(0, MAX_HOLD_SUBSCRIBERS))),
+    'lockstep': (False, _descriptor(
+        _BOOL, 'deterministic mode: after each published state wait for a motor_voltage '
+        'received after it before advancing one publish period. Live.')),
+    'lockstep_timeout': (1.0, _descriptor(
+        _DOUBLE, 'wall seconds lockstep waits for a command; then it keeps the last '
+        'command, counts a miss and advances. Live.', 0.001, 60.0)),
+    'publish_rate_hz': (200.0, _descriptor(
+        _DOUBLE, 'joint_states and /clock per sim second (Hz); must divide physics_rate_hz '
+        'into a whole number of steps. Live.', 1.0, 10000.0)),
+    'physics_rate_hz': (1000.0, _descriptor(
+        _DOUBLE, 'physics steps per sim second (Hz).', MIN_PHYSICS_RATE_HZ,
+        MAX_PHYSICS_RATE_HZ, read_only=True)),
+    'supply_voltage': (12.0, _descriptor(
+        _DOUBLE, 'supply limit (V): commands beyond +-supply_voltage are clipped and '
+        'counted. Live.', 0.1, 100.0)),
+    'command_timeout': (0.05, _descriptor(
+        _DOUBLE, 'sim seconds without a good motor_voltage after which 0 V is applied '
+        '(counted) until commands return. Live.', 0.001, 10.0)),
+    'disturbance_duration': (0.1, _descriptor(
+        _DOUBLE, 'sim seconds a disturbance force (topic disturbance, force.x N at the '
+        "rod's centre of mass) acts. Live.", 0.001, 10.0)),
+    'travel_limit': (DEFAULT_TRAVEL_LIMIT, _descriptor(
+        _DOUBLE, 'cart stops at +-travel_limit (m); reaching one is reported on '
+        '/diagnostics.', 0.1, 100.0, read_only=True)),
+    'physical_params_file': ('', _descriptor(
+        ParameterType.PARAMETER_STRING, 'YAML file of the physical parameters (masses, rod '
+        'half-length, motor alpha/beta, gravity); empty = share/ipc_lmi/config/'
+        'physical.yaml. The URDF is built from it.', read_only=True)),
+    'gui': (False, _descriptor(_BOOL, 'open the pybullet GUI (needs a display).',
+                               read_only=True)),
+}
+
+
+class PlantNode(Node):
+    """The simulated robot as a ROS node; ``run`` is its simulation loop."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        for name, (default, descriptor) in PARAMETERS.items():
+            self._declare(name, default, descriptor)
+        value = self._value
+        path = value('physical_params_file') or str(default_config_dir() / 'physical.yaml')
+        self._params_path = Path(path)
+        params = load_physical_params(self._params_path)
+        settings = PlantSettings(**{name: self._setting(name, value(name))
+                                    for name in CORE_PARAMETERS})
+        # Check everything that can be wrong before pybullet starts.
+        check_settings(settings, value('physics_rate_hz'), value('travel_limit'))
+        self._robot = Robot(params, value('physics_rate_hz'), value('gui'),
+                            value('travel_limit'))
+        self._core = PlantCore(self._robot, settings)
+        self._real_time_factor = value('real_time_factor')
+        self._lockstep = value('lockstep')
+        self._lockstep_timeout = value('lockstep_timeout')
+        self._hold_until_subscribers = value('hold_until_subscribers')
+        self._ignored_in_hold = 0
+        self._inbox = Inbox()
+        self._resets = 0
+        self._pacer = Pacer()
+        self._paced_at: float | None = None  # factor the pacer runs at; None = unpaced
+        self._rates = RateWindow()
+        self._reported: dict[str, int] = {}
+        self._state_msg = JointState()
+        self._state_msg.name = [CART_JOINT, PENDULUM_JOINT]
+        self._clock_msg = Clock()
+        # No QoS event handlers on the publishers (a mismatched reader is warned on its own
+        # side): each handler is one more entity in every executor wait, which costs the
+        # lockstep round trip about 20 us apiece.
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
+        self._state_pub = self.create_publisher(JointState, 'joint_states', STATE_QOS,
+                                                event_callbacks=quiet)
+        self._clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS,
+                                                event_callbacks=quiet)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                      DIAGNOSTICS_QOS, event_callbacks=quiet)
+        self.create_subscription(Float64, 'motor_voltage', self._on_voltage, COMMAND_QOS)
+        self.create_subscription(Wrench, 'disturbance', self._on_disturbance, COMMAND_QOS)
+        self.create_service(Trigger, 'reset', self._on_reset)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._queue_parameters)
+        self.get_logger().info(
+            f'plant ready: physics {self._robot.physics_rate_hz:g} Hz, publish '
+            f'{settings.publish_rate_hz:g} Hz, {mode_name(self._lockstep, self._real_time_factor)}'
+            f', params {self._params_path}; '
+            + ('holding until the first motor_voltage' if self._core.holding else 'running'))
+
+    # -- parameters -------------------------------------------------------------------------
+    def _declare(self, name: str, default: Any, descriptor: ParameterDescriptor) -> None:
+        """Declare one parameter; a start-up value of the wrong type is a ConfigError."""
+        hint = TYPE_HINTS[descriptor.type]
+        try:
+            parameter = self.declare_parameter(name, default, descriptor)
+        except InvalidParameterTypeException as err:
+            raise ConfigError(f'{err} ({hint})') from err
+        # An untyped override (e.g. an empty list) declares the parameter without a value.
+        if parameter.type_ is Parameter.Type.NOT_SET:
+            raise ConfigError(f'{name} was given no value (an empty list has no type); {hint}')
+
+    def _value(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    @staticmethod
+    def _setting(name: str, value: Any) -> Any:
+        return tuple(float(v) for v in value) if name == 'initial_state' else value
+
+    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Check a set of changes as a whole against the current settings (executor thread)."""
+        try:
+            changes = {p.name: self._setting(p.name, p.value) for p in parameters}
+            for name, value in changes.items():
+                if isinstance(value, float) and not math.isfinite(value):
+                    raise ConfigError(f'{name} must be finite, got {value!r}')
+            core = {k: v for k, v in changes.items() if k in CORE_PARAMETERS}
+            check_settings(replace(self._core.settings, **core), self._robot.physics_rate_hz,
+                           self._robot.travel_limit)
+        except (ConfigError, TypeError, ValueError) as err:
+            return SetParametersResult(successful=False,
+                                       reason=f'{err}; kept the previous value(s)')
+        return SetParametersResult(successful=True)
+
+    def _queue_parameters(self, parameters: list[Parameter]) -> None:
+        self._inbox.put(Kind.PARAMETERS,
+                        {p.name: self._setting(p.name, p.value) for p in parameters})
+
+    def _apply_parameters(self, changes: dict[str, Any]) -> None:
+        core = {k: v for k, v in changes.items() if k in CORE_PARAMETERS}
+        if core:
+            self._core.update(**core)
+        self._real_time_factor = changes.get('real_time_factor', self._real_time_factor)
+        self._lockstep = changes.get('lockstep', self._lockstep)
+        self._lockstep_timeout = changes.get('lockstep_timeout', self._lockstep_timeout)
+        self.get_logger().info('parameters now: ' + ', '.join(
+            f'{k}={list(v) if isinstance(v, tuple) else v}' for k, v in changes.items()))
+
+    # -- callbacks (executor thread): hand over only -----------------------------------------
+    def _on_voltage(self, msg: Float64) -> None:
+        self._inbox.put(Kind.COMMAND, msg.data)
+
+    def _on_disturbance(self, msg: Wrench) -> None:
+        self._inbox.put(Kind.DISTURBANCE, msg.force.x)
+
+    def _on_reset(self, request: Trigger.Request,
+                  response: Trigger.Response) -> Trigger.Response:
+        # Answered at once: this thread must not wait for the loop, which in lockstep waits
+        # for a command that only this thread can hand over.
+        self._inbox.put(Kind.RESET, None)
+        then = ('holding until the next motor_voltage' if self._core.settings.wait_for_command
+                else 'running on')
+        response.success = True
+        response.message = (
+            f'reset queued: back to initial_state {list(self._core.settings.initial_state)} at '
+            f'the next period boundary (in lockstep after the answer to the state already out);'
+            f' then {then}')
+        return response
+
+    # -- simulation loop (main thread) ------------------------------------------------------
+    def run(self) -> None:
+        """Run the simulation loop until the context shuts down."""
+        self._rates.restart(self._core.sim_time)
+        while self.context.ok():
+            mark = self._inbox.commands_received
+            holding_in_lockstep = self._lockstep and self._core.holding
+            readers = self._state_pub.get_subscription_count() if holding_in_lockstep else 0
+            self._publish_state()
+            if self._lockstep:
+                self._paced_at = None
+                self._wait_lockstep(mark, readers)
+            else:
+                self._wait_paced()
+            self._take_inbox()
+            self._do_resets()
+            self._core.advance()
+            if self._rates.elapsed() >= DIAGNOSTICS_PERIOD:
+                self._publish_diagnostics()
+
+    def _wait_paced(self) -> None:
+        factor = self._real_time_factor
+        if factor <= 0.0:
+            if not self._core.holding:
+                self._paced_at = None
+                return
+            factor = HOLD_PACE
+        core = self._core
+        if self._paced_at != factor:
+            self._pacer.start(factor, core.sim_time)
+            self._paced_at = factor
+        next_time = core.sim_time + core.period
+        if self._pacer.check(next_time, core.period):
+            core.record_deadline_miss()
+        while self.context.ok():
+            remaining = self._pacer.deadline(next_time) - time.monotonic()
+            if remaining <= 0.0:
+                return
+            time.sleep(min(remaining, WAIT_SLICE))
+
+    def _wait_lockstep(self, mark: int, readers: int) -> None:
+        """
+        Wait for the answer to the state just published (a command counted after ``mark``).
+
+        Also while holding, so that at most one state ever waits for its answer (a second
+        answer in flight would be taken for the answer to the next state, and every later
+        command would lag one period): the held state goes out again only after
+        ``lockstep_timeout`` or when a new ``joint_states`` subscriber (``readers`` was the
+        count at the publish) has appeared, which never saw it. Resets wait for the answer too.
+        """
+        start = time.monotonic()
+        while self.context.ok() and self._lockstep:
+            if self._inbox.commands_received > mark:
+                return
+            # Read each time round: a new lockstep_timeout applies to this wait already.
+            remaining = start + self._lockstep_timeout - time.monotonic()
+            if remaining <= 0.0:
+                if not self._core.holding:
+                    self._core.record_lockstep_miss()
+                return
+            slice_ = WAIT_SLICE
+            if self._core.holding:
+                if self._state_pub.get_subscription_count() > readers:
+                    return
+                slice_ = HOLD_READER_POLL
+            if self._inbox.wait(min(remaining, slice_)):
+                self._take_inbox()
+            if self._rates.elapsed() >= DIAGNOSTICS_PERIOD:
+                self._publish_diagnostics()
+
+    def _take_inbox(self) -> None:
+        for item in self._inbox.take_all():
+            self._handle(item)
+
+    def _handle(self, item: Item) -> None:
+        if item.kind is Kind.COMMAND:
+            if self._waiting_for_subscribers():
+                self._ignored_in_hold += 1  # still an answer in lockstep; the hold goes on
+                return
+            self._core.command(item.payload)
+        elif item.kind is Kind.DISTURBANCE:
+            self._core.disturb(item.payload)
+        elif item.kind is Kind.RESET:
+            self._resets += 1  # done at the period boundary, after the commands before it
+        elif item.kind is Kind.PARAMETERS:
+            self._apply_parameters(item.payload)
+
+    def _waiting_for_subscribers(self) -> bool:
+        return (self._core.holding and self._hold_until_subscribers > 0
+                and self._state_pub.get_subscription_count() < self._hold_until_subscribers)
+
+    def _do_resets(self) -> None:
+        """Carry out the resets asked for since the last boundary (several count as one)."""
+        if self._resets:
+            self._resets = 0
+            self._core.reset()
+            self.get_logger().info(
+                f'reset to initial_state {list(self._core.settings.initial_state)} at sim time '
+                f'{self._core.sim_time:.3f} s; '
+                + ('holding until the next motor_voltage' if self._core.holding
+                   else 'running'))
+
+    def _publish_state(self) -> None:
+        core = self._core
+        nanoseconds = core.sim_time_ns
+        x, xdot, theta, thetadot = core.state.tolist()
+        msg = self._state_msg
+        stamp = msg.header.stamp
+        stamp.sec, stamp.nanosec = divmod(nanoseconds, 1_000_000_000)
+        msg.position = [x, theta]
+        msg.velocity = [xdot, thetadot]
+        msg.effort = [core.applied_force, 0.0]
+        self._state_pub.publish(msg)
+        self._clock_msg.clock = stamp
+        self._clock_pub.publish(self._clock_msg)
+        self._rates.tick(core.sim_time)
+
+    def _publish_diagnostics(self) -> None:
+        health = plant_health(self._core, self._rates.take(),
+                              mode_name(self._lockstep, self._real_time_factor),
+                              self._reported)
+        self._reported = self._core.counters.as_dict()
+        if self._hold_until_subscribers:
+            health.values.append(('commands ignored waiting for subscribers',
+                                  str(self._ignored_in_hold)))
+        status = DiagnosticStatus(level=DIAGNOSTIC_LEVELS[health.level],
+                                  name=f'{self.get_name()}: simulation',
+                                  message=health.message, hardware_id=HARDWARE_ID,
+                                  values=[KeyValue(key=k, value=v) for k, v in health.values])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self._state_msg.header.stamp
+        self._diagnostics_pub.publish(array)
+
+    def close(self) -> None:
+        """Release pybullet."""
+        self._robot.close()
+
+
+def _spin(executor: SingleThreadedExecutor, stop: threading.Event) -> None:
+    """Run ROS callbacks until ``stop`` is set or the context shuts down."""
+    try:
+        while not stop.is_set() and executor.context.ok():
+            # No timeout: a timeout makes rclpy build a timer for every wait; ``stop`` comes
+            # with ``executor.wake()``.
+            executor.spin_once()
+    except ExternalShutdownException:
+        pass
+    except RuntimeError:
+        # SIGINT shuts the context down at any moment, also between the check above and the
+        # wait (rclpy then raises its RCLError, a RuntimeError): that is the normal end.
+        if executor.context.ok():
+            raise
+
+
+def main(args: list[str] | None = None) -> int:
+    """Start the plant; SIGINT ends it cleanly (exit code 0)."""
+    rclpy.init(args=args)
+    sys.setswitchinterval(SWITCH_INTERVAL)
+    node = None
+    executor = SingleThreadedExecutor()
+    stop = threading.Event()
+    spinner = threading.Thread(target=_spin, args=(executor, stop), name='ros_callbacks',
+                               daemon=True)
+    code = 0
+    try:
+        node = PlantNode()
+        executor.add_node(node)
+        spinner.start()
+        node.run()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigError, ParameterException) as err:
+        # rclpy's parameter errors end with the parameter's name.
+        print(f'plant: {err}', file=sys.stderr)
+        code = 1
+    finally:
+        # The callback thread must be out of rclpy before the executor, the node and the
+        # context go: one still inside it crashes or aborts the process.
+        stop.set()
+        executor.wake()
+        if spinner.is_alive():
+            spinner.join(timeout=SHUTDOWN_TIMEOUT)
+        executor.shutdown(timeout_sec=SHUTDOWN_TIMEOUT)
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
