@@ -47,6 +47,16 @@ def test_defaults_are_the_papers_problem() -> None:
     ({'robust_rod_mass': [0.8]}, '2 entries'),
     ({'robust_rod_mass': [1.1, 1.2]}, '0 < low <= 1 <= high'),
     ({'robust_motor_alpha': [0.0, 1.2]}, '0 < low <= 1 <= high'),
+    # Issue 14 item 2/3: values that crashed the gain service or were accepted.
+    ({'robust_rod_mass': [0.5, 1e160]}, 'plausible range of factors'),
+    ({'robust_rod_mass': [0.5, 1e300]}, 'plausible range of factors'),
+    ({'robust_rod_half_length': [0.5, 1e300]}, 'plausible range of factors'),
+    ({'robust_rod_half_length': [1e-300, 1.0]}, 'plausible range of factors'),
+    ({'robust_rod_mass': [1e-300, 1.0]}, 'plausible range of factors'),
+    ({'robust_cart_mass': [1e-300, 1.0]}, 'plausible range of factors'),
+    ({'x0': [0.0, 0.0, 1e300, 0.0]}, 'x0 entry 2'),
+    ({'x0': [0.0, 0.0, 1e154, 0.0]}, 'x0 entry 2'),
+    ({'x0': [11.0, 0.0, 0.0, 0.0]}, 'x0 entry 0'),
 ])
 def test_bad_inputs_name_the_parameter(changes, message) -> None:
     with pytest.raises(DesignInputError, match=message.replace('.', r'\.')):
@@ -77,3 +87,8 @@ def test_robust_ranges_make_a_polytope_and_bound_an_input() -> None:
     options = made.options(load_physical_params(default_config_dir() / 'physical.yaml'))
     assert len(options.vertices) == 4 and options.v_max == 12.0
     assert 'robust_rod_mass=[0.8, 1.2]' in made.describe()
+
+
+def test_plausible_robust_factors_are_accepted() -> None:
+    """The edges of the plausible range are factors a user may mean (a 10x heavier rod)."""
+    assert request(robust_rod_mass=[0.1, 10.0]).robust == (('rod_mass', 0.1, 10.0),)

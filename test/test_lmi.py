@@ -375,3 +375,44 @@ def test_solver_crash_is_reported(monkeypatch: pytest.MonkeyPatch, options: Desi
     monkeypatch.setattr(cp.Problem, 'solve', crash)
     with pytest.raises(error, match='stopped without a solution'):
         designer.solve(PAPER_Q, PAPER_R, X0)
+
+
+@pytest.mark.parametrize('x0, message', [
+    ([0.0, 0.0, 1e154, 0.0], 'plausible range'),   # its square overflowed: gamma = inf
+    ([0.0, 0.0, 1e300, 0.0], 'plausible range'),
+    ([1e-300, 0.0, 0.0, 0.0], 'too small'),         # its square underflowed: gamma = 0
+])
+def test_implausible_x0_is_refused_before_solving(x0: list[float], message: str) -> None:
+    """Issue 14 item 3: this x0 used to give gamma = inf and a wrong, published gain."""
+    with pytest.raises(DesignInputError, match=message):
+        LmiDesigner(PAPER_A, PAPER_B).solve([100.0, 1.0, 2000.0, 1.0], 1.0, x0)
+
+
+@pytest.mark.parametrize('q, r', [([1e13, 1.0, 1.0, 1.0], 1.0), (PAPER_Q, 1e13),
+                                  (PAPER_Q, 1e-13)])
+def test_implausible_weights_are_refused(q: object, r: float) -> None:
+    with pytest.raises(DesignInputError, match='plausible range'):
+        LmiDesigner(PAPER_A, PAPER_B).solve(q, r, X0)
+
+
+def test_non_finite_solution_is_never_returned(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A solver answer that turns into inf in x coordinates raises instead of returning."""
+    designer = LmiDesigner(PAPER_A, PAPER_B)
+    original = LmiDesigner._solution
+
+    def overflowing(self, from_z, scale):
+        return original(self, from_z * 1e300, scale)
+
+    monkeypatch.setattr(LmiDesigner, '_solution', overflowing)
+    with np.errstate(over='ignore', invalid='ignore'):
+        with pytest.raises(SolverFailureError, match='not finite'):
+            designer.solve(PAPER_Q, PAPER_R, X0)
+
+
+@pytest.mark.parametrize('ranges', [
+    {'rod_mass': (0.5, 1e300)}, {'rod_half_length': (1e-300, 1.0)}, {'cart_mass': (1e-300, 1.0)}])
+def test_implausible_robust_corner_is_refused_before_linearising(ranges: dict) -> None:
+    """These ranges raised OverflowError / ZeroDivisionError inside linearise()."""
+    params = load_physical_params(PHYSICAL_FILE)
+    with pytest.raises(DesignInputError, match='plausible range'):
+        vertices_from_ranges(params, ranges)

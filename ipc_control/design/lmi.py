@@ -21,7 +21,8 @@ import warnings
 import cvxpy as cp
 from ipc_control.design.gain_check import check_gain, GainCheck
 from ipc_control.design.lmi_inputs import (
-    check_stabilisable, check_weighted_on_axis, cost_matrices, initial_state, plant_matrices)
+    check_plausible_params, check_stabilisable, check_weighted_on_axis, cost_matrices,
+    initial_state, plant_matrices)
 from ipc_control.design.lmi_problem import build_lmi_problem, LmiProblem
 from ipc_control.design.model import linearise
 from ipc_lmi.errors import (
@@ -302,7 +303,13 @@ class LmiDesigner:
         certificate_z = gamma * np.linalg.inv(s)
         gain = (gain_z @ from_z).ravel()
         certificate = from_z.T @ certificate_z @ from_z
-        return gain, (certificate + certificate.T) / 2.0, float(gamma) * scale ** 2
+        gamma_x = float(gamma) * scale ** 2
+        # Nothing leaves the designer unless gamma, P and K are finite numbers.
+        if not (np.all(np.isfinite(gain)) and np.all(np.isfinite(certificate))
+                and math.isfinite(gamma_x) and gamma_x > 0.0):
+            raise SolverFailureError(
+                f'the design is not finite (gamma {gamma_x:.4g}); nothing is returned')
+        return gain, (certificate + certificate.T) / 2.0, gamma_x
 
     def _checked(self, gain: np.ndarray, certificate: np.ndarray, gamma: float,
                  x0: np.ndarray) -> GainCheck:
@@ -320,7 +327,7 @@ class LmiDesigner:
                     f'{self._plant_name(index)}: slowest pole {slowest:.4g} misses the decay '
                     f'rate {self._options.decay_rate:g} 1/s (numerical trouble)')
         bound = float(x0 @ certificate @ x0)
-        if bound > gamma * (1.0 + CERTIFICATE_TOLERANCE):
+        if not math.isfinite(bound) or bound > gamma * (1.0 + CERTIFICATE_TOLERANCE):
             raise SolverFailureError(
                 f'certificate inconsistent: x0^T P x0 = {bound:.6g} > gamma = {gamma:.6g}')
         if self._options.v_max is not None:
@@ -372,4 +379,11 @@ def vertices_from_ranges(params: PhysicalParams,
             raise DesignInputError(
                 f'range of {name} must satisfy 0 < low <= high, got ({low:g}, {high:g})')
         corners.append([(name, low), (name, high)])
-    return [linearise(params.scaled(**dict(corner))) for corner in itertools.product(*corners)]
+    vertices = []
+    for corner in itertools.product(*corners):
+        scaled = params.scaled(**dict(corner))
+        # Checked before linearising: 1e300 kg or a 1e-300 m rod over- or underflows there.
+        check_plausible_params(scaled, 'robust corner ' + ', '.join(
+            f'{name} x{factor:g}' for name, factor in corner))
+        vertices.append(linearise(scaled))
+    return vertices

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 from ipc_lmi.errors import DesignInputError
+from ipc_lmi.physical import PhysicalParams
 import numpy as np
 
 # Relative tolerance for symmetry and semi-definiteness of Q (entries of order 1e3 in the paper).
@@ -19,6 +20,23 @@ PSD_TOLERANCE = 1.0e-10
 PBH_TOLERANCE = 1.0e-9
 # Eigenvalues with real part above -this (relative to ||A||) count as unstable or marginal.
 MARGINAL_TOLERANCE = 1.0e-9
+# Magnitude ranges checked before any arithmetic. Beyond them an input is no quantity of a
+# lab-scale plant in SI units, and the LMI data would leave the solver's accuracy or overflow
+# (x0 x0^T with an entry of 1e154 is inf; a norm of 1e-300 squared is 0).
+MAX_INITIAL_STATE_ENTRY = 1.0e6
+MIN_INITIAL_STATE_NORM = 1.0e-6
+MAX_WEIGHT = 1.0e12          # largest |Q| entry and R
+MIN_R = 1.0e-12              # smallest R
+# Physical parameters a design may be made for (SI units): a robot from a 1 g, 1 mm toy to a
+# one-tonne, 100 m crane. Outside, the linearisation itself under- or overflows.
+PLAUSIBLE_PHYSICAL_RANGES = {
+    'cart_mass': (1.0e-3, 1.0e3),          # kg
+    'rod_mass': (1.0e-3, 1.0e3),           # kg
+    'rod_half_length': (1.0e-3, 1.0e2),    # m
+    'motor_alpha': (1.0e-3, 1.0e3),        # N/V
+    'motor_beta': (1.0e-3, 1.0e4),         # N s/m
+    'gravity': (1.0e-1, 1.0e2),            # m/s^2
+}
 
 
 def as_array(value: Any, name: str) -> np.ndarray:
@@ -57,7 +75,11 @@ def cost_matrices(q: Any, r: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
         q_matrix = np.diag(as_matrix(q_array, 'Q (diagonal)', (n, 1)).ravel())
     else:
         q_matrix = as_matrix(q_array, 'Q', (n, n))
-    scale = max(1.0, float(np.max(np.abs(q_matrix))))
+    largest = float(np.max(np.abs(q_matrix)))
+    if largest > MAX_WEIGHT:
+        raise DesignInputError(f'Q has an entry of magnitude {largest:.3g}; the plausible '
+                               f'range is |Q_ij| <= {MAX_WEIGHT:g}')
+    scale = max(1.0, largest)
     if np.max(np.abs(q_matrix - q_matrix.T)) > SYMMETRY_TOLERANCE * scale:
         raise DesignInputError('Q must be symmetric')
     q_matrix = (q_matrix + q_matrix.T) / 2.0
@@ -72,6 +94,9 @@ def cost_matrices(q: Any, r: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
     r_matrix = as_matrix(r_array.reshape(1, 1), 'R', (1, 1))
     if r_matrix[0, 0] <= 0.0:
         raise DesignInputError(f'R must be positive definite (> 0), got {r_matrix[0, 0]:.4g}')
+    if not MIN_R <= r_matrix[0, 0] <= MAX_WEIGHT:
+        raise DesignInputError(f'R = {r_matrix[0, 0]:.4g} is outside the plausible range '
+                               f'[{MIN_R:g}, {MAX_WEIGHT:g}]')
     return q_matrix, r_matrix
 
 
@@ -80,7 +105,24 @@ def initial_state(x0: Any, n: int) -> np.ndarray:
     vector = as_matrix(x0, 'x0', (n, 1)).ravel()
     if not np.any(vector):
         raise DesignInputError('x0 must not be zero: the bound gamma >= x0^T P x0 needs a start')
+    largest = float(np.max(np.abs(vector)))
+    if largest > MAX_INITIAL_STATE_ENTRY:
+        raise DesignInputError(f'x0 has an entry of magnitude {largest:.3g}; the plausible '
+                               f'range is |x0_i| <= {MAX_INITIAL_STATE_ENTRY:g}')
+    # The largest entry bounds the norm within a factor sqrt(n), so no square is formed here.
+    if largest < MIN_INITIAL_STATE_NORM:
+        raise DesignInputError(f'x0 is too small (largest entry {largest:.3g}); the plausible '
+                               f'range is a norm >= {MIN_INITIAL_STATE_NORM:g}')
     return vector
+
+
+def check_plausible_params(params: PhysicalParams, what: str = 'physical parameters') -> None:
+    """Raise DesignInputError unless every field is inside PLAUSIBLE_PHYSICAL_RANGES."""
+    for name, (low, high) in PLAUSIBLE_PHYSICAL_RANGES.items():
+        value = getattr(params, name)
+        if not low <= value <= high:
+            raise DesignInputError(f'{what}: {name} = {value:.4g} is outside the plausible '
+                                   f'range [{low:g}, {high:g}]')
 
 
 def _smallest_singular_value(matrix: np.ndarray) -> float:

@@ -27,6 +27,14 @@ ROBUST_PARAMETERS = tuple(ROBUST_PREFIX + name for name in ROBUST_FIELDS)
 COST_PARAMETERS = ('q', 'q_full', 'r', 'x0')
 OPTION_PARAMETERS = ('decay_rate', 'v_max_bound', *ROBUST_PARAMETERS)
 DESIGN_PARAMETERS = COST_PARAMETERS + OPTION_PARAMETERS
+# A robust box wider than a factor of 10 either way is no longer a tolerance on this robot,
+# and far beyond it the linearisation over- or underflows (a 1e-300 m rod).
+MIN_ROBUST_FACTOR = 0.1
+MAX_ROBUST_FACTOR = 10.0
+# Plausible x0 for this robot, [x (m), xdot (m/s), theta (rad), thetadot (rad/s)]: a start the
+# linear design describes at all (theta within a quarter turn of upright; speeds a 12 V motor
+# and a falling rod reach; see docs/reliability.md).
+X0_LIMITS = (10.0, 10.0, math.pi / 2.0, 50.0)
 
 
 def _doubles(name: str, value: Any, length: int | None) -> tuple[float, ...]:
@@ -91,6 +99,11 @@ class DesignRequest:
         x0 = _doubles('x0', values['x0'], N_STATES)
         if not any(x0):
             raise DesignInputError('x0 must not be all zeros: gamma bounds the cost from x0')
+        for index, (entry, limit) in enumerate(zip(x0, X0_LIMITS)):
+            if abs(entry) > limit:
+                raise DesignInputError(
+                    f'x0 entry {index} = {entry:g} is outside the plausible range '
+                    f'|x0| <= {_fmt(X0_LIMITS)} (m, m/s, rad, rad/s)')
         decay_rate = _double('decay_rate', values['decay_rate'])
         if decay_rate < 0.0:
             raise DesignInputError(f'decay_rate must be >= 0 1/s, got {decay_rate:g}')
@@ -109,6 +122,10 @@ class DesignRequest:
                 raise DesignInputError(
                     f'{name} must be [low, high] factors with 0 < low <= 1 <= high (the '
                     f'nominal plant inside the box), got {_fmt((low, high))}')
+            if not (MIN_ROBUST_FACTOR <= low and high <= MAX_ROBUST_FACTOR):
+                raise DesignInputError(
+                    f'{name} = {_fmt((low, high))} is outside the plausible range of factors '
+                    f'[{MIN_ROBUST_FACTOR:g}, {MAX_ROBUST_FACTOR:g}]')
             robust.append((field_name, low, high))
         return cls(q, q_full, r, x0, decay_rate, v_max_bound, tuple(robust))
 
