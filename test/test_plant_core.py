@@ -268,17 +268,30 @@ def test_pacer_deadlines_come_from_one_anchor() -> None:
     assert pacer.deadline(10.0 + 1000 * PERIOD) == pytest.approx(100.0 + 1000 * PERIOD / 2.0)
 
 
-def test_pacer_counts_late_periods_and_resyncs_after_a_stall() -> None:
+def test_pacer_slips_instead_of_building_a_backlog() -> None:
     clock = FakeClock()
-    pacer = Pacer(clock, resync_after=0.25)
+    pacer = Pacer(clock)
     pacer.start(1.0, sim_time=0.0)
     clock.now += 0.004
     assert not pacer.check(0.005, PERIOD)      # on time
-    clock.now += 0.01
-    assert pacer.check(0.005, PERIOD)          # 9 ms late: more than a period
-    clock.now += 1.0
-    assert pacer.check(0.01, PERIOD)           # a stall: late, and the schedule restarts
-    assert pacer.deadline(0.01) == pytest.approx(clock.now)
+    assert pacer.deadline(0.010) == pytest.approx(100.010)
+    clock.now += 0.0055
+    assert not pacer.check(0.005, PERIOD)      # 4.5 ms late: within a period, no slip
+    clock.now += 0.0035
+    assert pacer.check(0.005, PERIOD)          # 8 ms late: a miss, and the schedule slips
+    assert pacer.deadline(0.005) == pytest.approx(clock.now)
+    assert pacer.deadline(0.010) == pytest.approx(clock.now + PERIOD)
+
+
+def test_a_stall_never_leaves_more_than_one_period_due() -> None:
+    """After any stall, each following period is due one period after the previous."""
+    clock = FakeClock()
+    pacer = Pacer(clock)
+    pacer.start(1.0, sim_time=0.0)
+    clock.now += 1.0                             # a 1 s stall
+    assert pacer.check(PERIOD, PERIOD)
+    due_now = [k for k in range(2, 200) if pacer.deadline(k * PERIOD) <= clock.now]
+    assert due_now == []                         # nothing beyond the current period is due
 
 
 def test_rate_window_measures_publish_rate_and_real_time_factor() -> None:
@@ -307,3 +320,19 @@ def test_inbox_keeps_order_counts_commands_and_wakes_a_waiter() -> None:
     timer.start()
     assert inbox.wait(10.0)
     timer.join()
+
+
+def test_health_reports_a_slipping_paced_run_and_not_a_lockstep_one() -> None:
+    core = _core(FakeRobot())
+    clock = FakeClock()
+    window = RateWindow(clock)
+    window.restart(0.0)
+    for k in range(1, 161):                     # 0.8 s of sim time in 1 s of wall time
+        window.tick(k * PERIOD)
+    clock.now += 1.0
+    rates = window.take()
+    slipping = plant_health(core, rates, 'real time x1', {}, requested_factor=1.0)
+    assert slipping.level == WARN and 'slipping: real-time factor 0.800' in slipping.message
+    assert slipping.slip is not None
+    assert plant_health(core, rates, 'real time x0.8', {}, requested_factor=0.8).slip is None
+    assert plant_health(core, rates, 'lockstep', {}, requested_factor=None).slip is None

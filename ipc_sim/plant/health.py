@@ -18,6 +18,8 @@ ERROR = 2
 # Counters whose growth during a window makes the report a warning.
 WARN_ON_GROWTH = ('dropped', 'clipped', 'timeouts', 'lockstep_misses', 'deadline_misses',
                   'disturbances_dropped')
+# A paced window whose sim time ran this much slower than asked is reported as slipping.
+SLIP_TOLERANCE = 0.05
 
 
 @dataclass(frozen=True)
@@ -27,6 +29,18 @@ class Health:
     level: int
     message: str
     values: list[tuple[str, str]]
+    slip: str | None = None   # set when paced sim time fell behind wall time in the window
+
+
+def slip_message(requested_factor: float | None, rates: Rates) -> str | None:
+    """Say how much a paced run slipped in the window, or None when it kept up (or unpaced)."""
+    if requested_factor is None or requested_factor <= 0.0:
+        return None
+    if rates.real_time_factor >= requested_factor * (1.0 - SLIP_TOLERANCE):
+        return None
+    return (f'slipping: real-time factor {rates.real_time_factor:.3f} achieved of '
+            f'{requested_factor:g} requested over {rates.wall_seconds:.2f} s (the machine is '
+            f'busy: sim time waits for the controller instead of rushing)')
 
 
 def mode_name(lockstep: bool, real_time_factor: float) -> str:
@@ -39,8 +53,13 @@ def mode_name(lockstep: bool, real_time_factor: float) -> str:
 
 
 def plant_health(core: PlantCore, rates: Rates, mode: str,
-                 previous: dict[str, int]) -> Health:
-    """Return the report; ``previous`` holds the counters of the last report."""
+                 previous: dict[str, int], requested_factor: float | None = None) -> Health:
+    """
+    Return the report; ``previous`` holds the counters of the last report.
+
+    ``requested_factor`` is the real-time factor the plant was paced at in the window (None
+    in lockstep or unpaced); a window that fell short of it is a warning that says so.
+    """
     counters = core.counters.as_dict()
     grown = [name for name in WARN_ON_GROWTH if counters[name] > previous.get(name, 0)]
     problems = []
@@ -57,6 +76,10 @@ def plant_health(core: PlantCore, rates: Rates, mode: str,
     if grown:
         level = max(level, WARN)
         problems.append('new ' + ', '.join(grown))
+    slip = slip_message(requested_factor, rates)
+    if slip is not None:
+        level = max(level, WARN)
+        problems.append(slip)
     if core.holding:
         summary = 'holding the initial state until the first motor_voltage'
     else:
@@ -82,4 +105,4 @@ def plant_health(core: PlantCore, rates: Rates, mode: str,
         ('theta_rad', f'{theta:.6g}'), ('thetadot_rad_s', f'{thetadot:.6g}'),
     ]
     values += [(name, str(count)) for name, count in counters.items()]
-    return Health(level, message, values)
+    return Health(level, message, values, slip)

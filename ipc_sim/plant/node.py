@@ -191,6 +191,7 @@ class PlantNode(Node):
         self._resets = 0
         self._pacer = Pacer()
         self._paced_at: float | None = None  # factor the pacer runs at; None = unpaced
+        self._answered_last = False  # the last paced state got its command in time
         self._rates = RateWindow()
         self._reported: dict[str, int] = {}
         self._state_msg = JointState()
@@ -299,14 +300,23 @@ class PlantNode(Node):
                 self._paced_at = None
                 self._wait_lockstep(mark, readers)
             else:
-                self._wait_paced()
+                self._wait_paced(mark)
             self._take_inbox()
             self._do_resets()
             self._core.advance()
             if self._rates.elapsed() >= DIAGNOSTICS_PERIOD:
                 self._publish_diagnostics()
 
-    def _wait_paced(self) -> None:
+    def _wait_paced(self, mark: int) -> None:
+        """
+        Wait until the next period is due; late, give the controller one period to answer.
+
+        The pacer slips rather than build a backlog; and a state that is still unanswered at
+        its deadline (the machine is busy) waits up to one more period for its answer while
+        the controller has been answering, so the plant never integrates a period on a
+        command older than the last state. Sim time then runs slower than wall time: the
+        achieved real-time factor on /diagnostics says by how much.
+        """
         factor = self._real_time_factor
         if factor <= 0.0:
             if not self._core.holding:
@@ -320,11 +330,20 @@ class PlantNode(Node):
         next_time = core.sim_time + core.period
         if self._pacer.check(next_time, core.period):
             core.record_deadline_miss()
+        answer_due = not core.holding and self._answered_last
         while self.context.ok():
             remaining = self._pacer.deadline(next_time) - time.monotonic()
             if remaining <= 0.0:
-                return
+                break
             time.sleep(min(remaining, WAIT_SLICE))
+        grace_end = time.monotonic() + core.period / factor
+        while answer_due and self.context.ok() and self._inbox.commands_received <= mark:
+            remaining = grace_end - time.monotonic()
+            if remaining <= 0.0:
+                break
+            if self._inbox.wait(min(remaining, WAIT_SLICE)):
+                self._take_inbox()
+        self._answered_last = self._inbox.commands_received > mark
 
     def _wait_lockstep(self, mark: int, readers: int) -> None:
         """
@@ -404,10 +423,13 @@ class PlantNode(Node):
         self._rates.tick(core.sim_time)
 
     def _publish_diagnostics(self) -> None:
+        paced_at = None if self._lockstep else self._paced_at
         health = plant_health(self._core, self._rates.take(),
                               mode_name(self._lockstep, self._real_time_factor),
-                              self._reported)
+                              self._reported, requested_factor=paced_at)
         self._reported = self._core.counters.as_dict()
+        if health.slip is not None:
+            self.get_logger().warning(health.slip)
         if self._hold_until_subscribers:
             health.values.append(('commands ignored waiting for subscribers',
                                   str(self._ignored_in_hold)))

@@ -4,8 +4,10 @@ Wall-clock pacing of simulation time, and the rates a run achieved. No ROS.
 ``Pacer`` turns a sim time into the monotonic wall time at which it is due for a real-time
 factor: deadlines come from one anchor (``wall0 + (sim - sim0) / factor``), so rounding and
 late wake-ups never add up to drift. A period that starts more than one period late is a
-deadline miss; one that falls more than ``resync_after`` behind re-anchors, so the plant does
-not rush through a backlog after a stall.
+deadline miss, and the schedule then restarts from now: the plant slips (sim time runs slower
+than wall time for that period) instead of integrating a backlog of several control periods
+with no new command in between, which is what drops a balancing robot on a busy machine.
+The achieved real-time factor (``RateWindow``) shows how much it slipped.
 
 ``RateWindow`` measures, over a wall-time window, how fast states went out and how much sim
 time passed per wall second (the real-time factor achieved).
@@ -16,17 +18,14 @@ from dataclasses import dataclass
 import time
 from typing import Callable
 
-RESYNC_AFTER = 0.25   # wall s behind schedule before the schedule restarts from now
-
 Clock = Callable[[], float]
 
 
 class Pacer:
     """Deadlines of sim times at a real-time factor on a monotonic clock."""
 
-    def __init__(self, clock: Clock = time.monotonic, resync_after: float = RESYNC_AFTER) -> None:
+    def __init__(self, clock: Clock = time.monotonic) -> None:
         self._clock = clock
-        self._resync_after = resync_after
         self._factor = 1.0
         self._wall0 = clock()
         self._sim0 = 0.0
@@ -52,12 +51,13 @@ class Pacer:
         """
         Return True if ``sim_time`` starts more than one period (wall) after it was due.
 
-        Far behind (more than ``resync_after``), the schedule restarts from now.
+        A late period also restarts the schedule from now (the plant slips): at most one
+        control period of sim time is ever due at once.
         """
-        lateness = self._clock() - self.deadline(sim_time)
-        if lateness > self._resync_after:
+        late = self._clock() - self.deadline(sim_time) > period / self._factor
+        if late:
             self.start(self._factor, sim_time)
-        return lateness > period / self._factor
+        return late
 
 
 @dataclass(frozen=True)
