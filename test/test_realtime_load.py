@@ -1,6 +1,8 @@
 """
-Real time under load: plant and controller on the wall clock keep the robot up beside two
-CPU-bound processes (`python3 -c 'while True: pass'` twice, normal priority).
+Real time under load: plant and controller on the wall clock keep the robot up.
+
+Two CPU-bound processes run beside them (`python3 -c 'while True: pass'` twice, normal
+priority).
 
 The plant slips instead of integrating a backlog when it falls behind (docs/plant.md), so a
 busy machine costs sim time, not balance. The test asserts behaviour with honest margins (no
