@@ -4,9 +4,10 @@ from __future__ import annotations
 import math
 
 from ipc_control.loop.safety import (
-    FAULT_STALE, FAULT_THETA, FAULT_WATCHDOG, FAULT_X, JointStateParser, SafetyLimits,
-    SafetyMonitor)
+    derive_state_bounds, FAULT_STALE, FAULT_THETA, FAULT_WATCHDOG, FAULT_X, JointStateParser,
+    SafetyLimits, SafetyMonitor)
 from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import default_config_dir, load_physical_params
 import pytest
 
 LIMITS = SafetyLimits(theta_limit=0.5, x_limit=1.0, stale_timeout=0.05)
@@ -112,3 +113,92 @@ def test_trip_latches_an_external_fault() -> None:
     assert not monitor.trip(FAULT_WATCHDOG, 'again', now=6.0)
     assert monitor.fault.message == 'no joint_states for 2 s'
     assert not monitor.check(GOOD, 0.0, now=7.0)
+
+
+# ---------------------------------------------------------------- plausibility (issue 14 item 4)
+PARAMS = load_physical_params(default_config_dir() / 'physical.yaml')
+BOUNDS = derive_state_bounds(PARAMS)
+PERIOD = 0.005  # s, the plant's 200 Hz state period
+
+
+def plausible_parser() -> JointStateParser:
+    parser = JointStateParser(BOUNDS)
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 0.0) is not None
+    return parser
+
+
+def test_bounds_follow_from_the_robot() -> None:
+    """Terminal speed (22.6 N + 30 N push) / 8.43 N s/m = 6.2 m/s, times the factor of 2."""
+    force = PARAMS.motor_alpha * 12.0 + 30.0
+    assert BOUNDS.value[1] == pytest.approx(2.0 * force / PARAMS.motor_beta, rel=1e-12)
+    # The rod's free fall from upright to inverted alone reaches sqrt(3 g / l) = 9.8 rad/s.
+    assert BOUNDS.value[3] > 2.0 * math.sqrt(3.0 * PARAMS.gravity / PARAMS.rod_half_length)
+
+
+@pytest.mark.parametrize('position, velocity, reason', [
+    ([0.0, 0.0], [0.0, 1e300], 'thetadot = 1e+300 beyond'),    # gave +10 V in 5 of 5 trials
+    ([0.0, 0.45], [0.0, 0.0], 'theta = 0.45 is'),              # kept 10 V for 6 cycles
+    ([0.0, 4.0], [0.0, 0.0], 'theta = 4 beyond'),
+    ([0.0, 0.0], [30.0, 0.0], 'xdot = 30 beyond'),
+    ([0.0, 0.0], [0.0, 20.0], 'thetadot changed by 20'),
+    ([0.2, 0.0], [0.0, 0.0], 'x = 0.2 is'),
+])
+def test_implausible_states_are_dropped_and_counted(position, velocity, reason) -> None:
+    parser = plausible_parser()
+    assert parser.parse(NAMES, position, velocity, PERIOD) is None
+    assert parser.drops.implausible == 1 and reason in parser.last_drop_reason
+
+
+def test_a_real_fall_is_plausible() -> None:
+    """The nonlinear rod falling from 0.05 rad with a saturated push of the cart passes."""
+    parser = JointStateParser(BOUNDS)
+    theta, omega, x, v, step = 0.05, 0.0, 0.0, 0.0, 1e-4
+    assert parser.parse(NAMES, [x, theta], [v, omega], 0.0) is not None
+    for k in range(1, 300 * 50 + 1):   # 1.5 s at 10 kHz, sampled every 5 ms
+        accel = 3.39 * 10.0 - 15.14 * v
+        alpha = 3.0 / (4.0 * PARAMS.rod_half_length) * (
+            PARAMS.gravity * math.sin(theta) - accel * math.cos(theta))
+        v, x = v + accel * step, x + v * step
+        omega, theta = omega + alpha * step, theta + omega * step
+        if abs(theta) > 1.5:
+            break
+        if k % 50 == 0:
+            assert parser.parse(NAMES, [x, theta], [v, omega], k * step) is not None, (
+                parser.last_drop_reason)
+    assert parser.drops.total == 0
+
+
+def test_a_spike_costs_two_states_and_a_reset_one() -> None:
+    parser = plausible_parser()
+    assert parser.parse(NAMES, [0.0, 0.45], [0.0, 0.0], 1 * PERIOD) is None   # spike
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 2 * PERIOD) is None    # back from it
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 3 * PERIOD) is not None
+    # A reset puts the robot elsewhere at once: the first state after it is dropped only.
+    assert parser.parse(NAMES, [0.5, 0.3], [0.0, 0.0], 4 * PERIOD) is None
+    assert parser.parse(NAMES, [0.5, 0.3], [0.0, 0.0], 5 * PERIOD) is not None
+    assert parser.drops.implausible == 3
+
+
+def test_duplicates_and_reordered_states_are_dropped() -> None:
+    parser = plausible_parser()
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 2 * PERIOD) is not None
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 2 * PERIOD) is None
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 1 * PERIOD) is None
+    assert parser.drops.out_of_order == 2
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 3 * PERIOD) is not None
+    # A plant whose time restarts (from 3 s to 0 s): one state dropped, then followed.
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 3.0) is not None
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 0.0) is None
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], PERIOD) is not None
+
+
+def test_stale_holds_before_it_latches() -> None:
+    limits = SafetyLimits(theta_limit=0.5, x_limit=1.0, stale_timeout=0.015,
+                          stale_latch_timeout=0.1)
+    monitor = SafetyMonitor(limits, latch_stale=True)
+    assert not monitor.check(GOOD, 0.02, 1.0) and monitor.fault is None
+    assert monitor.stale_holds == 1
+    assert monitor.check(GOOD, 0.0, 1.01)
+    assert not monitor.check(GOOD, 0.11, 1.2) and monitor.fault.kind == FAULT_STALE
+    with pytest.raises(ConfigError, match='stale_latch_timeout'):
+        SafetyLimits(theta_limit=0.5, x_limit=1.0, stale_timeout=0.1, stale_latch_timeout=0.05)

@@ -1,12 +1,15 @@
 """
 Safety of the control loop: state validation, latched faults and re-arming. No ROS in here.
 
-A state is used only if both joints are present with finite position and velocity; anything
-else is dropped and counted. The :class:`SafetyMonitor` latches a fault, after which the loop
-commands 0 V, when the pendulum is beyond ``theta_limit``, the cart beyond ``x_limit``, or the
-state is stale on a loop clock that is the plant's own; the fault stays until ``rearm`` finds a
-fresh state inside the limits. A state that is only old on the wall clock gives 0 V without
-latching (the node's watchdog latches when states stay away).
+A state is used only if both joints are present with finite position and velocity, every
+component is inside :class:`StateBounds` and it is consistent with the previous state under the
+robot's largest possible accelerations (:func:`derive_state_bounds`); anything else is dropped
+and counted, and a dropped state is never used. The :class:`SafetyMonitor` latches a fault,
+after which the loop commands 0 V, when the pendulum is beyond ``theta_limit``, the cart
+beyond ``x_limit``, or the state is stale on a loop clock that is the plant's own; the fault
+stays until ``rearm`` finds a fresh state inside the limits. A state older than ``stale_timeout`` gives 0 V for the cycle
+without latching; it latches only when older than ``stale_latch_timeout`` on the plant's own
+clock (the node's watchdog latches on the wall clock when states stay away).
 """
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ import threading
 from typing import Sequence
 
 from ipc_lmi.errors import ConfigError
+from ipc_lmi.physical import PhysicalParams
 
 CART_JOINT = 'cart_joint'
 PENDULUM_JOINT = 'pendulum_joint'
@@ -31,17 +35,28 @@ State = tuple[float, float, float, float]
 
 @dataclass(frozen=True)
 class SafetyLimits:
-    """Limits beyond which the loop stops commanding: angle (rad), travel (m), state age (s)."""
+    """
+    Limits beyond which the loop stops commanding: angle (rad), travel (m), state age (s).
+
+    A state older than ``stale_timeout`` gives 0 V for the cycle; one older than
+    ``stale_latch_timeout`` (default: the same) latches, where staleness latches at all.
+    """
 
     theta_limit: float
     x_limit: float
     stale_timeout: float
+    stale_latch_timeout: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ('theta_limit', 'x_limit', 'stale_timeout'):
+        if self.stale_latch_timeout is None:
+            object.__setattr__(self, 'stale_latch_timeout', self.stale_timeout)
+        for name in ('theta_limit', 'x_limit', 'stale_timeout', 'stale_latch_timeout'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
                 raise ConfigError(f'safety limit {name} must be finite and > 0, got {value!r}')
+        if self.stale_latch_timeout < self.stale_timeout:
+            raise ConfigError(f'stale_latch_timeout {self.stale_latch_timeout} s must be >= '
+                              f'stale_timeout {self.stale_timeout} s')
 
 
 @dataclass(frozen=True)
@@ -53,17 +68,107 @@ class Fault:
     time: float
 
 
+# The plausibility bounds assume at most this supply voltage and this push (N, at the rod's
+# centre of mass, the plant's disturbance): a 30 N push already topples the robot (issue 10).
+DEFAULT_SUPPLY_VOLTAGE = 12.0
+DEFAULT_MAX_PUSH = 30.0
+# Every derived bound is multiplied by this: the derivation is a worst case on the rigid-body
+# model, the factor covers what it leaves out (integration error, contact at the stops).
+BOUND_SAFETY_FACTOR = 2.0
+# Absolute allowance on every consistency test (float rounding of stamps and states).
+CONSISTENCY_SLACK = 1.0e-6
+# A stamp this much older than the last one means the plant's time restarted (a restarted
+# plant, or a fast-mode run from zero): the state is dropped and becomes the new reference.
+RESTART_BACKSTEP_S = 1.0
+
+
+@dataclass(frozen=True)
+class StateBounds:
+    """
+    What a state of this robot can be: |x_i| <= ``value[i]`` and |d x_i / dt| <= ``rate[i]``.
+
+    Order ``[x, xdot, theta, thetadot]``; ``rate`` of a position is the velocity bound and of
+    a velocity the acceleration bound.
+    """
+
+    value: tuple[float, float, float, float]
+    rate: tuple[float, float, float, float]
+
+    def violation(self, state: State) -> str | None:
+        """Return why ``state`` is outside the value bounds, None if it is inside."""
+        for name, entry, bound in zip(STATE_LABELS, state, self.value):
+            if abs(entry) > bound:
+                return f'{name} = {entry:.4g} beyond the plausible {bound:.4g}'
+        return None
+
+    def inconsistency(self, previous: State, state: State, step: float) -> str | None:
+        """
+        Return why ``state`` cannot follow ``previous`` after ``step`` s, None if it can.
+
+        A velocity changes by at most its acceleration bound times the step; a position must
+        match the trapezoid of the two velocities to within ``a h^2 / 4`` (the trapezoid
+        rule's error for a derivative whose own rate is bounded by ``a``).
+        """
+        for index in (1, 3):
+            change = abs(state[index] - previous[index])
+            allowed = self.rate[index] * step + CONSISTENCY_SLACK
+            if change > allowed:
+                return (f'{STATE_LABELS[index]} changed by {change:.4g} in {step * 1e3:.1f} ms, '
+                        f'more than the plausible {allowed:.4g}')
+        for index in (0, 2):
+            predicted = previous[index] + 0.5 * step * (previous[index + 1] + state[index + 1])
+            error = abs(state[index] - predicted)
+            allowed = self.rate[index + 1] * step * step / 4.0 + CONSISTENCY_SLACK
+            if error > allowed:
+                return (f'{STATE_LABELS[index]} = {state[index]:.4g} is {error:.4g} away from '
+                        f'what its velocity gives in {step * 1e3:.1f} ms (plausible '
+                        f'{allowed:.4g})')
+        return None
+
+
+STATE_LABELS = ('x', 'xdot', 'theta', 'thetadot')
+
+
+def derive_state_bounds(params: PhysicalParams, supply_voltage: float = DEFAULT_SUPPLY_VOLTAGE,
+                        max_push: float = DEFAULT_MAX_PUSH, x_bound: float = 100.0) -> StateBounds:
+    """
+    Return the state bounds of the robot ``params`` (derivation in docs/reliability.md).
+
+    Largest force on the cart ``F = alpha V_s + P``; speed at most the terminal speed
+    ``F / beta`` where the back-EMF balances it; the rod's rate at most its free fall from
+    upright to inverted, ``sqrt(3 g / l)``, plus what a cart speed change of twice that speed
+    gives it, ``3 dv / (4 l)``; the cart's acceleration at most all forces (drive, push,
+    back-EMF at top speed, the rod's centripetal pull ``m l w^2``) on the cart alone; the rod's
+    at most gravity, the push and that cart acceleration through the pivot, over ``J``. Each
+    bound times ``BOUND_SAFETY_FACTOR``. ``x_bound`` is the travel beyond which no state is
+    plausible (the largest ``x_limit``).
+    """
+    m, big_m, half = params.rod_mass, params.cart_mass, params.rod_half_length
+    g, beta = params.gravity, params.motor_beta
+    force = params.motor_alpha * supply_voltage + max_push
+    speed = force / beta
+    spin = math.sqrt(3.0 * g / half) + 3.0 * (2.0 * speed) / (4.0 * half)
+    cart_acc = (force + beta * speed + m * half * spin ** 2) / big_m
+    rod_acc = (m * g * half + max_push * half + m * half * cart_acc) / (
+        params.rod_inertia_about_pivot)
+    k = BOUND_SAFETY_FACTOR
+    return StateBounds(value=(x_bound, k * speed, math.pi, k * spin),
+                       rate=(k * speed, k * cart_acc, k * spin, k * rod_acc))
+
+
 @dataclass
 class DropCounters:
     """State messages dropped, by cause."""
 
     malformed: int = 0
     non_finite: int = 0
+    implausible: int = 0      # outside the bounds or inconsistent with the previous state
+    out_of_order: int = 0     # a stamp not after the previous one (duplicate, reordered)
 
     @property
     def total(self) -> int:
         """Return the number of dropped messages."""
-        return self.malformed + self.non_finite
+        return self.malformed + self.non_finite + self.implausible + self.out_of_order
 
 
 class JointStateParser:
@@ -71,21 +176,49 @@ class JointStateParser:
     Turn the name, position and velocity arrays of a joint state into ``[x, xdot, th, thdot]``.
 
     ``parse`` returns None for a message it cannot use and counts why (``drops``), with the
-    reason of the last drop in ``last_drop_reason``.
+    reason of the last drop in ``last_drop_reason``. With ``bounds`` and a stamp, a state must
+    also be plausible on its own and after the previous well-formed one (the reference is the
+    previous well-formed state even when that one was dropped: one spike costs two states, and
+    after a reset the first state is dropped and the next one accepted).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, bounds: StateBounds | None = None) -> None:
         self.drops = DropCounters()
         self.last_drop_reason = ''
+        self.bounds = bounds
         self._names: Sequence[str] = ()
         self._indices = (0, 0)
+        self._reference: tuple[State, float] | None = None
 
-    def _drop(self, reason: str, non_finite: bool = False) -> None:
-        if non_finite:
-            self.drops.non_finite += 1
-        else:
-            self.drops.malformed += 1
+    def _drop(self, reason: str, counter: str = 'malformed') -> None:
+        setattr(self.drops, counter, getattr(self.drops, counter) + 1)
         self.last_drop_reason = reason
+
+    def _implausible(self, state: State, stamp: float | None) -> tuple[str, str] | None:
+        """Return (counter, reason) if the state is not plausible; update the reference."""
+        bounds = self.bounds
+        if bounds is None:
+            return None
+        found = bounds.violation(state)
+        if found is not None:
+            return 'implausible', f'implausible state {_short(state)}: {found}'
+        if stamp is None:
+            return None
+        reference, self._reference = self._reference, (state, stamp)
+        if reference is None:
+            return None
+        step = stamp - reference[1]
+        if step <= 0.0:
+            if step < -RESTART_BACKSTEP_S:
+                return 'out_of_order', (f'plant time went back {-step:.3g} s: taken as a '
+                                        'restart, this state is the new reference')
+            self._reference = reference  # a late duplicate must not become the reference
+            return 'out_of_order', (f'stamp {stamp:.6f} s not after the previous '
+                                    f'{reference[1]:.6f} s (duplicate or reordered)')
+        found = bounds.inconsistency(reference[0], state, step)
+        if found is not None:
+            return 'implausible', f'implausible state {_short(state)}: {found}'
+        return None
 
     def _lookup(self, names: Sequence[str]) -> tuple[int, int] | None:
         if names == self._names:
@@ -98,8 +231,8 @@ class JointStateParser:
         return indices
 
     def parse(self, names: Sequence[str], position: Sequence[float],
-              velocity: Sequence[float]) -> State | None:
-        """Return the state, or None (counted) if the message is malformed or non-finite."""
+              velocity: Sequence[float], stamp: float | None = None) -> State | None:
+        """Return the state, or None (counted) if it is malformed, non-finite or implausible."""
         indices = self._lookup(names)
         if indices is None:
             self._drop(f'joint names {list(names)} lack {CART_JOINT} or {PENDULUM_JOINT}')
@@ -112,9 +245,18 @@ class JointStateParser:
         state = (float(position[cart]), float(velocity[cart]),
                  float(position[pendulum]), float(velocity[pendulum]))
         if not all(math.isfinite(value) for value in state):
-            self._drop(f'non-finite state {list(state)}', non_finite=True)
+            self._drop(f'non-finite state {_short(state)}', 'non_finite')
+            return None
+        found = self._implausible(state, stamp)
+        if found is not None:
+            self._drop(found[1], found[0])
             return None
         return state
+
+
+def _short(state: State) -> str:
+    """Format a state for a log line: 4 significant digits (1e300 stays short)."""
+    return '[' + ', '.join(f'{value:.4g}' for value in state) + ']'
 
 
 class SafetyMonitor:
@@ -168,7 +310,7 @@ class SafetyMonitor:
 
     def _stale_message(self, state_age: float) -> str:
         return (f'stale state: last joint_states {state_age * 1e3:.0f} ms ago, limit '
-                f'{self.limits.stale_timeout * 1e3:.0f} ms')
+                f'{self.limits.stale_latch_timeout * 1e3:.0f} ms')
 
     def check(self, state: State, state_age: float, now: float) -> bool:
         """Return True if the loop may command from ``state``; False means 0 V this cycle."""
@@ -178,7 +320,7 @@ class SafetyMonitor:
         if found is None and state_age <= self.limits.stale_timeout:
             return True
         if found is None:
-            if not self.latch_stale:
+            if not self.latch_stale or state_age <= self.limits.stale_latch_timeout:
                 self.stale_holds += 1
                 return False
             found = FAULT_STALE, self._stale_message(state_age)
