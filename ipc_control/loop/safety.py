@@ -7,9 +7,10 @@ robot's largest possible accelerations (:func:`derive_state_bounds`); anything e
 and counted, and a dropped state is never used. The :class:`SafetyMonitor` latches a fault,
 after which the loop commands 0 V, when the pendulum is beyond ``theta_limit``, the cart
 beyond ``x_limit``, or the state is stale on a loop clock that is the plant's own; the fault
-stays until ``rearm`` finds a fresh state inside the limits. A state older than ``stale_timeout`` gives 0 V for the cycle
-without latching; it latches only when older than ``stale_latch_timeout`` on the plant's own
-clock (the node's watchdog latches on the wall clock when states stay away).
+stays until ``rearm`` finds a fresh state inside the limits. A state older than
+``stale_timeout`` gives 0 V for the cycle without latching; it latches only when older than
+``stale_latch_timeout`` on the plant's own clock (the node's watchdog latches on the wall clock
+when states stay away).
 """
 from __future__ import annotations
 
