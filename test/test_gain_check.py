@@ -72,3 +72,23 @@ def test_bad_rate_is_rejected(rate_hz: float) -> None:
 def test_as_gain_row_accepts_column_and_nested_forms() -> None:
     for form in (PAPER_K.tolist(), PAPER_K.reshape(1, 4), PAPER_K.reshape(4, 1)):
         np.testing.assert_array_equal(as_gain_row(form), PAPER_K)
+
+
+def test_a_gain_without_margin_is_refused() -> None:
+    """Issue 14 item 5: K_x = 0.0003 is Hurwitz, but its slowest pole (~ -3e-5 1/s) never
+    brings the cart back; the default margins refuse it, an explicit zero margin would not."""
+    slow = [0.0003, 16.5, 64.4, 9.2]
+    with pytest.raises(GainRejectedError, match='min_decay_rate'):
+        check_gain(slow, PAPER_A, PAPER_B, RATE_HZ)
+    with pytest.raises(GainRejectedError, match='max_spectral_radius'):
+        check_gain(slow, PAPER_A, PAPER_B, RATE_HZ, min_decay_rate=0.0)
+    check = check_gain(slow, PAPER_A, PAPER_B, RATE_HZ, min_decay_rate=0.0,
+                       max_spectral_radius=1.0)
+    assert -1e-3 < np.max(check.continuous_eigenvalues.real) < 0.0
+
+
+def test_the_papers_gain_has_the_margins() -> None:
+    """Slowest pole -1.17 1/s and radius exp(-1.17 / 200) = 0.9942, inside both defaults."""
+    check = check_gain(PAPER_K, PAPER_A, PAPER_B, RATE_HZ, min_decay_rate=1.0,
+                       max_spectral_radius=0.995)
+    assert check.sampled_spectral_radius == pytest.approx(np.exp(-1.17 / RATE_HZ), abs=1e-4)

@@ -1,9 +1,11 @@
 """
 Checks every gain must pass before it is returned by a design or applied by a controller.
 
-A gain ``K`` (``u = K x``) is accepted only if it is finite and bounded, ``A + B K`` is Hurwitz,
-and the loop sampled at the control rate stays stable: zero-order hold on the input and one
-sample of delay (the command computed from the state at step k is applied from step k + 1).
+A gain ``K`` (``u = K x``) is accepted only if it is finite and bounded, ``A + B K`` is Hurwitz
+with a margin (its slowest pole at most ``-min_decay_rate``), and the loop sampled at the
+control rate stays stable with a margin (spectral radius at most ``max_spectral_radius``): zero-
+order hold on the input and one sample of delay (the command computed from the state at step k
+is applied from step k + 1).
 """
 from __future__ import annotations
 
@@ -15,6 +17,12 @@ from scipy.linalg import expm
 
 # Larger entries mean a design that saturates on sensor noise; no sane gain here comes close.
 DEFAULT_GAIN_LIMIT = 1.0e4
+# Stability margins. A gain whose slowest pole is at -7e-5 1/s (K_x = 0.0003) is "stable" but
+# the cart never returns: every gain must bring each mode down by e within 10 s. The paper's
+# slowest pole is -1.17 1/s (radius 0.9942 sampled at 200 Hz); 0.9999 is that 10 s decay
+# sampled at 1 kHz, the fastest loop rate.
+DEFAULT_MIN_DECAY_RATE = 0.1        # 1/s
+DEFAULT_MAX_SPECTRAL_RADIUS = 0.9999
 
 
 @dataclass(frozen=True)
@@ -64,8 +72,10 @@ def sampled_loop_with_delay(a: np.ndarray, b: np.ndarray, gain: np.ndarray,
 
 
 def check_gain(gain: object, a: np.ndarray, b: np.ndarray, rate_hz: float = 200.0,
-               gain_limit: float = DEFAULT_GAIN_LIMIT) -> GainCheck:
-    """Raise GainRejectedError unless ``gain`` is finite, bounded and stabilises (A, B)."""
+               gain_limit: float = DEFAULT_GAIN_LIMIT,
+               min_decay_rate: float = DEFAULT_MIN_DECAY_RATE,
+               max_spectral_radius: float = DEFAULT_MAX_SPECTRAL_RADIUS) -> GainCheck:
+    """Raise GainRejectedError unless ``gain`` is finite, bounded and stabilises with margin."""
     row = as_gain_row(gain, a.shape[0])
     if not np.all(np.isfinite(row)):
         raise GainRejectedError(f'gain has non-finite entries: {row.tolist()}')
@@ -75,13 +85,21 @@ def check_gain(gain: object, a: np.ndarray, b: np.ndarray, rate_hz: float = 200.
     if not (np.isfinite(rate_hz) and rate_hz > 0.0):
         raise GainRejectedError(f'control rate must be > 0 Hz, got {rate_hz}')
     eigenvalues = np.linalg.eigvals(a + b @ row.reshape(1, -1))
-    if np.max(eigenvalues.real) >= 0.0:
+    slowest = float(np.max(eigenvalues.real))
+    if slowest >= 0.0:
+        raise GainRejectedError(f'A + B K is not Hurwitz: largest real part {slowest:.4g}')
+    if slowest > -min_decay_rate:
         raise GainRejectedError(
-            f'A + B K is not Hurwitz: largest real part {np.max(eigenvalues.real):.4g}')
+            f'slowest closed-loop pole {slowest:.4g} 1/s is slower than the margin '
+            f'-{min_decay_rate:g} 1/s (min_decay_rate)')
     radius = float(np.max(np.abs(np.linalg.eigvals(
         sampled_loop_with_delay(a, b, row, rate_hz)))))
     if radius >= 1.0:
         raise GainRejectedError(
             f'loop sampled at {rate_hz:g} Hz with one sample of delay is unstable '
             f'(spectral radius {radius:.4f})')
+    if radius > max_spectral_radius:
+        raise GainRejectedError(
+            f'loop sampled at {rate_hz:g} Hz with one sample of delay has spectral radius '
+            f'{radius:.6f}, above the margin {max_spectral_radius:g} (max_spectral_radius)')
     return GainCheck(eigenvalues, radius, rate_hz)
