@@ -75,8 +75,11 @@ def test_as_gain_row_accepts_column_and_nested_forms() -> None:
 
 
 def test_a_gain_without_margin_is_refused() -> None:
-    """Issue 14 item 5: K_x = 0.0003 is Hurwitz, but its slowest pole (~ -3e-5 1/s) never
-    brings the cart back; the default margins refuse it, an explicit zero margin would not."""
+    """
+    Refuse K_x = 0.0003 (issue 14 item 5): Hurwitz, but its slowest pole never returns the cart.
+
+    The pole is at about -3e-5 1/s; the default margins refuse it, zero margins would not.
+    """
     slow = [0.0003, 16.5, 64.4, 9.2]
     with pytest.raises(GainRejectedError, match='min_decay_rate'):
         check_gain(slow, PAPER_A, PAPER_B, RATE_HZ)
