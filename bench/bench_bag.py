@@ -27,6 +27,10 @@ import time
 
 from ipc_control.bag.recorder import BagRecorder, FLUSH_PERIOD_S
 from ipc_control.design.model import PAPER_K
+from ipc_lmi.contract import (
+    DIAG_X_REF, DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, FLOAT64_ARRAY_TYPE, FLOAT64_TYPE,
+    GAIN_TOPIC, JOINT_NAMES, JOINT_STATE_TYPE, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC,
+    resolved_name)
 import numpy as np
 from rosbags.typesys import get_typestore, Stores
 
@@ -44,6 +48,10 @@ THETA0 = 0.1
 DECAY = 2.0
 OMEGA = 3.5
 
+JOINTS = resolved_name(JOINT_STATES_TOPIC)
+VOLTAGE = resolved_name(MOTOR_VOLTAGE_TOPIC)
+GAIN = resolved_name(GAIN_TOPIC)
+
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
 
@@ -54,7 +62,7 @@ def joint_state(stamp_ns: int, x: float, theta: float) -> bytes:
             stamp=T['builtin_interfaces/msg/Time'](sec=stamp_ns // NS_PER_S,
                                                    nanosec=stamp_ns % NS_PER_S),
             frame_id=''),
-        name=['cart_joint', 'pendulum_joint'], position=np.array([x, theta]),
+        name=list(JOINT_NAMES), position=np.array([x, theta]),
         velocity=np.array([0.0, 0.0]), effort=np.array([0.0, 0.0]))
     return bytes(TS.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
 
@@ -72,7 +80,7 @@ def gain(k: np.ndarray) -> bytes:
 def diagnostics(stamp_ns: int) -> bytes:
     status = T['diagnostic_msgs/msg/DiagnosticStatus'](
         level=0, name='controller', message='ok', hardware_id='bench',
-        values=[T['diagnostic_msgs/msg/KeyValue'](key='x_ref', value='0.0')])
+        values=[T['diagnostic_msgs/msg/KeyValue'](key=DIAG_X_REF, value='0.0')])
     msg = T['diagnostic_msgs/msg/DiagnosticArray'](
         header=T['std_msgs/msg/Header'](
             stamp=T['builtin_interfaces/msg/Time'](sec=stamp_ns // NS_PER_S, nanosec=0),
@@ -85,10 +93,8 @@ def write_bag(path: Path, storage: str, minutes: int) -> dict[str, float]:
     """Write the synthetic run; return messages, write time (only the recorder's calls), size."""
     recorder = BagRecorder(path, storage, {'recorder': 'bench.bench_bag'})
     recorder.create()
-    for topic, msgtype in (('/joint_states', 'sensor_msgs/msg/JointState'),
-                           ('/motor_voltage', 'std_msgs/msg/Float64'),
-                           ('/gain', 'std_msgs/msg/Float64MultiArray'),
-                           ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')):
+    for topic, msgtype in ((JOINTS, JOINT_STATE_TYPE), (VOLTAGE, FLOAT64_TYPE),
+                           (GAIN, FLOAT64_ARRAY_TYPE), (DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE)):
         recorder.add_topic(topic, msgtype, [])
     per_flush = int(FLUSH_PERIOD_S * RATE_HZ)
     write_s = 0.0
@@ -103,12 +109,12 @@ def write_bag(path: Path, storage: str, minutes: int) -> dict[str, float]:
             theta = THETA0 * math.exp(-DECAY * t) * math.cos(OMEGA * t)
             recv = EPOCH_NS + stamp
             if i == 0:
-                batch.append(('/gain', recv + STATE_DELAY_NS // 2, gain(k_gain)))
-            batch.append(('/joint_states', recv + STATE_DELAY_NS, joint_state(stamp, 0.0, theta)))
-            batch.append(('/motor_voltage', recv + COMMAND_DELAY_NS,
+                batch.append((GAIN, recv + STATE_DELAY_NS // 2, gain(k_gain)))
+            batch.append((JOINTS, recv + STATE_DELAY_NS, joint_state(stamp, 0.0, theta)))
+            batch.append((VOLTAGE, recv + COMMAND_DELAY_NS,
                           float64(float(k_gain[2] * theta))))
             if i % int(RATE_HZ) == 0:
-                batch.append(('/diagnostics', recv + COMMAND_DELAY_NS + 1, diagnostics(stamp)))
+                batch.append((DIAGNOSTICS_TOPIC, recv + COMMAND_DELAY_NS + 1, diagnostics(stamp)))
             k += 1
             if k % per_flush == 0:
                 start = time.perf_counter()

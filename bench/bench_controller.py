@@ -36,6 +36,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_control.loop.periodic import PeriodicLoop
 from ipc_control.loop.stats import LoopStats
+from ipc_lmi.contract import DIAGNOSTICS_TOPIC, MOTOR_VOLTAGE_TOPIC
 import numpy as np
 import rclpy
 from rclpy.node import Node
@@ -69,8 +70,8 @@ class Observer(Node):
         super().__init__('bench_controller_observer')
         self.command_times: list[float] = []
         self.diagnostics: list[tuple[float, dict[str, str]]] = []
-        self.create_subscription(Float64, 'motor_voltage', self._on_command, 100)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_command, 100)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, 10)
 
     def _on_command(self, msg: Float64) -> None:
         self.command_times.append(time.monotonic())

@@ -32,19 +32,18 @@ import time
 
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_control.loop.control_law import saturate
+from ipc_lmi.contract import (
+    COMMAND_INFO_INDEX, COMMAND_INFO_RESOLVED, GAIN_SERVICE_NODE, GAIN_TOPIC)
+from ipc_lmi.ros_common import INFO_QOS, LATCHED_QOS
 import numpy as np
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 
 RESULTS = Path(__file__).resolve().parent / 'results'
 BENCH_DOMAINS = range(101, 120)  # tests 1..100, acceptance 120..219, demo 220..232
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-INFO = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 Q_CYCLE = ([100.0, 1.0, 2000.0, 1.0], [150.0, 1.0, 2000.0, 1.0])
 PAUSE_S = (0.2, 0.4)
 START_TIMEOUT_S = 60.0
@@ -52,7 +51,8 @@ CHANGE_TIMEOUT_S = 5.0
 V_MAX = 10.0
 VOLTAGE_TOLERANCE = 1e-9
 TARGET_P95_MS = 50.0
-VERSION, VOLTAGE, X_REF, X, THETADOT = 0, 1, 2, 3, 6
+VERSION, VOLTAGE, X_REF, X, THETADOT = (
+    COMMAND_INFO_INDEX[name] for name in ('gain_version', 'voltage', 'x_ref', 'x', 'thetadot'))
 
 
 class Observer(Node):
@@ -62,10 +62,10 @@ class Observer(Node):
         super().__init__('bench_gain_latency_observer')
         self.records: list[tuple[float, np.ndarray]] = []
         self.gains: list[tuple[float, np.ndarray]] = []
-        self.create_subscription(Float64MultiArray, 'controller/command_info', self._on_info,
-                                 INFO)
-        self.create_subscription(Float64MultiArray, 'gain', self._on_gain, LATCHED)
-        self.params = AsyncParameterClient(self, 'gain_service')
+        self.create_subscription(Float64MultiArray, COMMAND_INFO_RESOLVED, self._on_info,
+                                 INFO_QOS)
+        self.create_subscription(Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
+        self.params = AsyncParameterClient(self, GAIN_SERVICE_NODE)
 
     def _on_info(self, msg: Float64MultiArray) -> None:
         self.records.append((time.monotonic(), np.array(msg.data)))

@@ -34,6 +34,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.demo.processes import claim_domain, NodeProcess
+from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -74,10 +75,10 @@ class Bench(Node):
         self.reports: list[dict[str, str]] = []
         self.states = 0
         self._answer = answer
-        self._voltage = self.create_publisher(Float64, 'motor_voltage', QUEUE)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self._voltage = self.create_publisher(Float64, MOTOR_VOLTAGE_TOPIC, QUEUE)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, 10)
         if subscribe:
-            self.create_subscription(JointState, 'joint_states', self._on_state, QUEUE)
+            self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, QUEUE)
 
     def _on_state(self, msg: JointState) -> None:
         self.states += 1

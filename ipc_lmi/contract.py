@@ -4,8 +4,115 @@ The wire contract of ipc_lmi: every name and layout that crosses a process bound
 Topic and service names, joint names, the state layout, the ``command_info`` fields, the
 diagnostics keys and the QoS of each stream live here and only here. It imports no ROS, so
 the bag reader and the analysis use it as well as the nodes (``ipc_lmi.ros_common`` turns the
-QoS descriptions into rclpy profiles).
+QoS descriptions into rclpy profiles). ``test/test_contract.py`` fails when one of these names
+is written as a literal anywhere else in the package.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
+# -- state layout: x = [x, xdot, theta, thetadot] (m, m/s, rad, rad/s) everywhere -------------
 STATE_NAMES = ('x', 'xdot', 'theta', 'thetadot')
+N_STATES = len(STATE_NAMES)
+X_INDEX, XDOT_INDEX, THETA_INDEX, THETADOT_INDEX = range(N_STATES)
+# A gain K has one entry per state (u = K x).
+GAIN_SIZE = N_STATES
+
+# -- joints of sensor_msgs/JointState on joint_states ------------------------------------------
+CART_JOINT = 'cart_joint'            # position m, velocity m/s, effort = cart force N
+PENDULUM_JOINT = 'pendulum_joint'    # position rad (0 upright), velocity rad/s, effort 0
+JOINT_NAMES = (CART_JOINT, PENDULUM_JOINT)
+
+# -- node names (the defaults; a user may remap them) ------------------------------------------
+PLANT_NODE = 'plant'
+CONTROLLER_NODE = 'controller'
+GAIN_SERVICE_NODE = 'gain_service'
+RECORD_NODE = 'record'
+
+# -- topics: relative names so namespaces and remapping work; two are global by convention -----
+JOINT_STATES_TOPIC = 'joint_states'
+MOTOR_VOLTAGE_TOPIC = 'motor_voltage'
+GAIN_TOPIC = 'gain'
+DISTURBANCE_TOPIC = 'disturbance'
+COMMAND_INFO_TOPIC = '~/command_info'    # private to the controller
+DIAGNOSTICS_TOPIC = '/diagnostics'
+CLOCK_TOPIC = '/clock'
+
+# -- services (std_srvs/srv/Trigger) -----------------------------------------------------------
+REARM_SERVICE = 'rearm'     # on the controller: clear a latched safety fault
+RESET_SERVICE = 'reset'     # on the plant: back to initial_state
+
+# -- message types of the topics ('package/msg/Type', as rosbag2 stores them) -------------------
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+FLOAT64_TYPE = 'std_msgs/msg/Float64'
+FLOAT64_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
+DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+WRENCH_TYPE = 'geometry_msgs/msg/Wrench'
+TOPIC_TYPES = {
+    JOINT_STATES_TOPIC: JOINT_STATE_TYPE,
+    MOTOR_VOLTAGE_TOPIC: FLOAT64_TYPE,
+    GAIN_TOPIC: FLOAT64_ARRAY_TYPE,
+    DISTURBANCE_TOPIC: WRENCH_TYPE,
+    COMMAND_INFO_TOPIC: FLOAT64_ARRAY_TYPE,
+    DIAGNOSTICS_TOPIC: DIAGNOSTICS_TYPE,
+    CLOCK_TOPIC: CLOCK_TYPE,
+}
+
+# -- the controller's ~/command_info (Float64MultiArray, one per command) -----------------------
+COMMAND_INFO_FIELDS = ('gain_version', 'voltage', 'x_ref', *STATE_NAMES, 'state_stamp')
+COMMAND_INFO_INDEX = {name: index for index, name in enumerate(COMMAND_INFO_FIELDS)}
+COMMAND_INFO_X_REF = COMMAND_INFO_INDEX['x_ref']
+
+# -- diagnostics keys that other processes read --------------------------------------------------
+DIAG_X_REF = 'x_ref'    # the controller's cart set-point (m), read by the bag reader
+
+
+def resolved_name(name: str, node: str = '') -> str:
+    """
+    Return ``name`` as ROS resolves it for node ``node`` in the root namespace, unremapped.
+
+    ``'joint_states'`` -> ``'/joint_states'``, ``'~/command_info'`` of ``controller`` ->
+    ``'/controller/command_info'``; a global name stays as it is.
+    """
+    if name.startswith('~/'):
+        return f'/{node}/{name[2:]}'
+    return name if name.startswith('/') else f'/{name}'
+
+
+def basename(topic: str) -> str:
+    """Return the last component of a topic name (``'/controller/command_info'`` -> ...)."""
+    return topic.rstrip('/').rsplit('/', 1)[-1]
+
+
+COMMAND_INFO_RESOLVED = resolved_name(COMMAND_INFO_TOPIC, CONTROLLER_NODE)
+
+
+# -- QoS as plain data; ipc_lmi.ros_common builds the rclpy QoSProfile of each once ---------------
+@dataclass(frozen=True)
+class QosSpec:
+    """A keep-last QoS profile without ROS: reliability, durability and history depth."""
+
+    depth: int
+    reliability: Literal['reliable', 'best_effort'] = 'reliable'
+    durability: Literal['volatile', 'transient_local'] = 'volatile'
+
+
+# The gain topic: the last gain stays available to a subscriber that joins later (latched).
+GAIN_QOS = QosSpec(depth=1, durability='transient_local')
+# State and command between controller and plant: only the newest sample matters to the loop.
+CONTROL_QOS = QosSpec(depth=1)
+# Per-command debug records: a reader that wants every record must not lose any.
+COMMAND_INFO_QOS = QosSpec(depth=1000)
+DIAGNOSTICS_QOS = QosSpec(depth=10)
+# The plant's side. Reliable so that default (reliable) subscribers match; keep-last, so a slow
+# reader never stalls the plant.
+PLANT_STATE_QOS = QosSpec(depth=10)
+PLANT_CLOCK_QOS = QosSpec(depth=1)
+PLANT_INPUT_QOS = QosSpec(depth=10)
+# The recorder: a deep reader queue rides out short stalls (5 s of a 200 Hz topic); best effort
+# accepts reliable and best-effort publishers alike (/clock is often best effort).
+RECORD_DEPTH = 1000
+RECORD_STREAM_QOS = QosSpec(depth=RECORD_DEPTH)
+RECORD_BEST_EFFORT_QOS = QosSpec(depth=RECORD_DEPTH, reliability='best_effort')

@@ -10,6 +10,7 @@ import signal
 from typing import Mapping
 
 from diagnostic_msgs.msg import KeyValue
+from ipc_lmi import contract
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 from rclpy.exceptions import ParameterNotDeclaredException
@@ -18,21 +19,28 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-# The gain topic: the last gain stays available to a subscriber that joins later.
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# State and command: only the newest sample matters to a control loop.
-CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-# Per-command debug records: a reader that wants every record must not lose any.
-INFO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
+
+def qos_profile(spec: contract.QosSpec) -> QoSProfile:
+    """Return the rclpy QoSProfile of a contract QoS description (keep-last)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=spec.depth,
+        reliability=(ReliabilityPolicy.RELIABLE if spec.reliability == 'reliable'
+                     else ReliabilityPolicy.BEST_EFFORT),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == 'transient_local'
+                    else DurabilityPolicy.VOLATILE))
+
+
+# The contract's profiles, built once (see ipc_lmi.contract for what each is for).
+LATCHED_QOS = qos_profile(contract.GAIN_QOS)
+CONTROL_QOS = qos_profile(contract.CONTROL_QOS)
+INFO_QOS = qos_profile(contract.COMMAND_INFO_QOS)
+DIAGNOSTICS_QOS = qos_profile(contract.DIAGNOSTICS_QOS)
+PLANT_STATE_QOS = qos_profile(contract.PLANT_STATE_QOS)
+PLANT_CLOCK_QOS = qos_profile(contract.PLANT_CLOCK_QOS)
+PLANT_INPUT_QOS = qos_profile(contract.PLANT_INPUT_QOS)
+RECORD_STREAM_QOS = qos_profile(contract.RECORD_STREAM_QOS)
+RECORD_BEST_EFFORT_QOS = qos_profile(contract.RECORD_BEST_EFFORT_QOS)
+
 # The longest an executor waits in C before Python's signal handlers get to run (s).
 SIGNAL_POLL_S = 0.1
 

@@ -19,10 +19,11 @@ from pathlib import Path
 import tempfile
 from typing import Sequence
 
+from ipc_lmi.contract import CART_JOINT, PENDULUM_JOINT
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import PhysicalParams
 from ipc_sim.robot_description import (
-    build_urdf, CART_JOINT, DEFAULT_TRAVEL_LIMIT, PENDULUM_JOINT, WHEEL_JOINTS, WHEEL_RADIUS)
+    build_urdf, DEFAULT_TRAVEL_LIMIT, WHEEL_JOINTS, WHEEL_RADIUS)
 import numpy as np
 import pybullet
 

@@ -31,12 +31,11 @@ import math
 from pathlib import Path
 import sys
 
+from ipc_lmi.contract import CART_JOINT, PENDULUM_JOINT
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import load_physical_params, PhysicalParams
 
 ROBOT_NAME = 'ipc_robot'
-CART_JOINT = 'cart_joint'
-PENDULUM_JOINT = 'pendulum_joint'
 WHEEL_JOINTS = ('front_wheel_joint', 'rear_wheel_joint')
 ROD_LINK = 'rod'
 

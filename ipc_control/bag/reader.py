@@ -24,6 +24,11 @@ from typing import Any, Callable, Iterable, Sequence
 
 import apsw
 from backports.zstd import ZstdError
+from ipc_lmi.contract import (
+    basename, CART_JOINT, COMMAND_INFO_RESOLVED, COMMAND_INFO_TOPIC, COMMAND_INFO_X_REF,
+    DIAG_X_REF, DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, DISTURBANCE_TOPIC, FLOAT64_ARRAY_TYPE,
+    FLOAT64_TYPE, GAIN_SIZE, GAIN_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC,
+    MOTOR_VOLTAGE_TOPIC, PENDULUM_JOINT, resolved_name, WRENCH_TYPE)
 from ipc_lmi.errors import BagError
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
@@ -32,19 +37,13 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 from tqdm import tqdm
 
-JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
-FLOAT64_TYPE = 'std_msgs/msg/Float64'
-FLOAT64_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
-DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
-WRENCH_TYPE = 'geometry_msgs/msg/Wrench'
-CART_JOINT = 'cart_joint'
-PENDULUM_JOINT = 'pendulum_joint'
-GAIN_SIZE = 4
-# Key of a DiagnosticStatus value that carries the controller's cart set-point (m).
-X_REF_KEY = 'x_ref'
-# The controller's optional ~/command_info (publish_command_info:=true) carries the set-point
-# of every command at this index (controller_node.COMMAND_INFO_FIELDS).
-COMMAND_INFO_X_REF_INDEX = 2
+# Keys of the streams in BagData.dropped and the reader's buffers: the topics' last components.
+JOINT_STATES = basename(JOINT_STATES_TOPIC)
+MOTOR_VOLTAGE = basename(MOTOR_VOLTAGE_TOPIC)
+GAIN = basename(GAIN_TOPIC)
+DIAGNOSTICS = basename(DIAGNOSTICS_TOPIC)
+COMMAND_INFO = basename(COMMAND_INFO_TOPIC)
+DISTURBANCE = basename(DISTURBANCE_TOPIC)
 
 NS_PER_S = 1.0e9
 CDR_LE = b'\x00\x01'
@@ -73,12 +72,12 @@ class TopicSpec:
 
 
 DEFAULT_TOPICS = (
-    TopicSpec('joint_states', '/joint_states', JOINT_STATE_TYPE, True),
-    TopicSpec('motor_voltage', '/motor_voltage', FLOAT64_TYPE, True),
-    TopicSpec('gain', '/gain', FLOAT64_ARRAY_TYPE, False),
-    TopicSpec('diagnostics', '/diagnostics', DIAGNOSTICS_TYPE, False),
-    TopicSpec('command_info', '/controller/command_info', FLOAT64_ARRAY_TYPE, False),
-    TopicSpec('disturbance', '/disturbance', WRENCH_TYPE, False),
+    TopicSpec(JOINT_STATES, resolved_name(JOINT_STATES_TOPIC), JOINT_STATE_TYPE, True),
+    TopicSpec(MOTOR_VOLTAGE, resolved_name(MOTOR_VOLTAGE_TOPIC), FLOAT64_TYPE, True),
+    TopicSpec(GAIN, resolved_name(GAIN_TOPIC), FLOAT64_ARRAY_TYPE, False),
+    TopicSpec(DIAGNOSTICS, DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, False),
+    TopicSpec(COMMAND_INFO, COMMAND_INFO_RESOLVED, FLOAT64_ARRAY_TYPE, False),
+    TopicSpec(DISTURBANCE, resolved_name(DISTURBANCE_TOPIC), WRENCH_TYPE, False),
 )
 
 
@@ -273,7 +272,7 @@ def decode_joint_states(t_recv_ns: np.ndarray, raws: Sequence[bytes],
         out.fill(idx, layout.names, sec + nsec / NS_PER_S, _doubles(block, layout.position),
                  _doubles(block, layout.velocity), _doubles(block, layout.effort))
     for i in slow:
-        msg = _deserialize(deserialize, raws[i], JOINT_STATE_TYPE, 'joint_states')
+        msg = _deserialize(deserialize, raws[i], JOINT_STATE_TYPE, JOINT_STATES)
         out.fill(i, list(msg.name), msg.header.stamp.sec + msg.header.stamp.nanosec / NS_PER_S,
                  msg.position, msg.velocity, msg.effort)
     return JointStates(t_stamp=out.t_stamp, t_recv=t_recv_ns / NS_PER_S, **out.columns)
@@ -282,7 +281,7 @@ def decode_joint_states(t_recv_ns: np.ndarray, raws: Sequence[bytes],
 def _template_agrees(layout: _JointStateLayout, raw: bytes,
                      deserialize: Callable[[bytes, str], Any]) -> bool:
     """Check the layout's reading of one message against rosbags' deserializer."""
-    msg = _deserialize(deserialize, raw, JOINT_STATE_TYPE, 'joint_states')
+    msg = _deserialize(deserialize, raw, JOINT_STATE_TYPE, JOINT_STATES)
     block = np.frombuffer(raw, dtype=np.uint8)[None, :]
     stamp = struct.unpack_from('<iI', raw, 4)
     return (tuple(msg.name) == layout.names
@@ -390,12 +389,12 @@ def _diagnostics(
     x_ref_t, x_ref_v = [], []
     events: dict[tuple[str, int, str], DiagnosticEvent] = {}
     for t, raw in zip(t_recv, raws):
-        msg = _deserialize(deserialize, raw, DIAGNOSTICS_TYPE, '/diagnostics')
+        msg = _deserialize(deserialize, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
         for status in msg.status:
             level = int.from_bytes(bytes(status.level), 'little') if isinstance(
                 status.level, (bytes, bytearray)) else int(status.level)
             for item in status.values:
-                if item.key == X_REF_KEY:
+                if item.key == DIAG_X_REF:
                     try:
                         value = float(item.value)
                     except ValueError:
@@ -417,10 +416,10 @@ def _command_info_x_ref(t_recv: np.ndarray, raws: Sequence[bytes],
                         deserialize: Callable[[bytes, str], Any]) -> Series | None:
     keep_t, keep_v = [], []
     for t, raw in zip(t_recv, raws):
-        data = _deserialize(deserialize, raw, FLOAT64_ARRAY_TYPE, 'command_info').data
-        if len(data) > COMMAND_INFO_X_REF_INDEX and math.isfinite(data[COMMAND_INFO_X_REF_INDEX]):
+        data = _deserialize(deserialize, raw, FLOAT64_ARRAY_TYPE, COMMAND_INFO).data
+        if len(data) > COMMAND_INFO_X_REF and math.isfinite(data[COMMAND_INFO_X_REF]):
             keep_t.append(t)
-            keep_v.append(float(data[COMMAND_INFO_X_REF_INDEX]))
+            keep_v.append(float(data[COMMAND_INFO_X_REF]))
     return Series(np.asarray(keep_t), np.asarray(keep_v)) if keep_t else None
 
 
@@ -428,7 +427,7 @@ def _gains(t_recv: np.ndarray, raws: Sequence[bytes],
            deserialize: Callable[[bytes, str], Any]) -> tuple[Series | None, int]:
     keep_t, keep_k, dropped = [], [], 0
     for t, raw in zip(t_recv, raws):
-        data = np.asarray(_deserialize(deserialize, raw, FLOAT64_ARRAY_TYPE, 'gain').data)
+        data = np.asarray(_deserialize(deserialize, raw, FLOAT64_ARRAY_TYPE, GAIN).data)
         if data.shape == (GAIN_SIZE,) and np.all(np.isfinite(data)):
             keep_t.append(t)
             keep_k.append(data)
@@ -444,7 +443,7 @@ def _disturbances(t_recv: np.ndarray, raws: Sequence[bytes],
     """Extract force.x (N) of each push; a non-finite force is dropped and counted."""
     keep_t, keep_f, dropped = [], [], 0
     for t, raw in zip(t_recv, raws):
-        force = float(_deserialize(deserialize, raw, WRENCH_TYPE, 'disturbance').force.x)
+        force = float(_deserialize(deserialize, raw, WRENCH_TYPE, DISTURBANCE).force.x)
         if math.isfinite(force):
             keep_t.append(t)
             keep_f.append(force)
@@ -492,35 +491,35 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
     stamps = {key: np.asarray(value[0], dtype=np.int64) for key, value in buckets.items()}
     # Receive times count from the first joint_states, so float64 seconds keep nanosecond
     # resolution (seconds since 1970 would only resolve 0.24 us).
-    origin = int(stamps['joint_states'][0]) if stamps['joint_states'].size else 0
+    origin = int(stamps[JOINT_STATES][0]) if stamps[JOINT_STATES].size else 0
     stamps = {key: value - origin for key, value in stamps.items()}
     raws = {key: value[1] for key, value in buckets.items()}
-    if not raws['joint_states']:
-        raise BagError(f'{selected["joint_states"][0].topic} holds no messages')
-    if not raws['motor_voltage']:
-        raise BagError(f'{selected["motor_voltage"][0].topic} holds no messages (the '
+    if not raws[JOINT_STATES]:
+        raise BagError(f'{selected[JOINT_STATES][0].topic} holds no messages')
+    if not raws[MOTOR_VOLTAGE]:
+        raise BagError(f'{selected[MOTOR_VOLTAGE][0].topic} holds no messages (the '
                        f'controller never commanded)')
-    joint_states = decode_joint_states(stamps['joint_states'], raws['joint_states'], deserialize)
-    voltage = Series(stamps['motor_voltage'] / NS_PER_S,
-                     decode_float64(raws['motor_voltage'], deserialize, 'motor_voltage'))
+    joint_states = decode_joint_states(stamps[JOINT_STATES], raws[JOINT_STATES], deserialize)
+    voltage = Series(stamps[MOTOR_VOLTAGE] / NS_PER_S,
+                     decode_float64(raws[MOTOR_VOLTAGE], deserialize, MOTOR_VOLTAGE))
     gain, x_ref, disturbance, events, dropped = None, None, None, [], {}
     x_ref_source = 'none'
-    if 'gain' in raws:
-        gain, dropped['gain'] = _gains(stamps['gain'] / NS_PER_S, raws['gain'], deserialize)
-    if 'diagnostics' in raws:
-        x_ref, events = _diagnostics(stamps['diagnostics'] / NS_PER_S, raws['diagnostics'],
+    if GAIN in raws:
+        gain, dropped[GAIN] = _gains(stamps[GAIN] / NS_PER_S, raws[GAIN], deserialize)
+    if DIAGNOSTICS in raws:
+        x_ref, events = _diagnostics(stamps[DIAGNOSTICS] / NS_PER_S, raws[DIAGNOSTICS],
                                      deserialize)
         if x_ref is not None:
-            x_ref_source = f'{selected["diagnostics"][0].topic} key {X_REF_KEY}'
-    if 'command_info' in raws:
-        info = _command_info_x_ref(stamps['command_info'] / NS_PER_S, raws['command_info'],
+            x_ref_source = f'{selected[DIAGNOSTICS][0].topic} key {DIAG_X_REF}'
+    if COMMAND_INFO in raws:
+        info = _command_info_x_ref(stamps[COMMAND_INFO] / NS_PER_S, raws[COMMAND_INFO],
                                    deserialize)
         if info is not None:
             x_ref = info
-            x_ref_source = f'{selected["command_info"][0].topic} (every command)'
-    if 'disturbance' in raws:
-        disturbance, dropped['disturbance'] = _disturbances(
-            stamps['disturbance'] / NS_PER_S, raws['disturbance'], deserialize)
+            x_ref_source = f'{selected[COMMAND_INFO][0].topic} (every command)'
+    if DISTURBANCE in raws:
+        disturbance, dropped[DISTURBANCE] = _disturbances(
+            stamps[DISTURBANCE] / NS_PER_S, raws[DISTURBANCE], deserialize)
     storage = 'mcap' if any(p.suffix == '.mcap' for p in _storage_files(path)) else 'sqlite3'
     return BagData(
         path=path, storage=storage, ros_distro=_ros_distro(reader), topics=topic_info,
@@ -528,7 +527,7 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
         topic_names={key: conns[0].topic for key, conns in selected.items()},
         joint_states=joint_states, voltage=voltage, gain=gain, x_ref=x_ref,
         x_ref_source=x_ref_source, recv_origin_ns=origin,
-        diagnostics_count=len(raws.get('diagnostics', [])), diagnostic_events=events,
+        diagnostics_count=len(raws.get(DIAGNOSTICS, [])), diagnostic_events=events,
         dropped=dropped, disturbance=disturbance)
 
 

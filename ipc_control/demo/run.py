@@ -23,6 +23,9 @@ from geometry_msgs.msg import Wrench
 from ipc_control.demo.processes import claim_domain, NodeProcess, run_executable
 from ipc_control.demo.scenario import (
     Action, default_scenario, judge_balance, judge_throughout, Scenario, ScenarioLog)
+from ipc_lmi.contract import (
+    CART_JOINT, COMMAND_INFO_RESOLVED, CONTROLLER_NODE, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC,
+    GAIN_SERVICE_NODE, GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PENDULUM_JOINT)
 from ipc_lmi.physical import default_config_dir
 from ipc_lmi.ros_common import install_shutdown_signals, LATCHED_QOS
 import numpy as np
@@ -49,8 +52,8 @@ STATE_LISTENERS = 3       # joint_states subscribers the plant waits for: contro
 PROGRESS_INTERVAL = 0.5   # s wall between progress bar updates
 # The contract's default topics, plus the set-point of every command (accurate cart-step
 # segments) and the pushes (disturbance segments).
-RECORDED_TOPICS = ('joint_states', 'motor_voltage', 'gain', '/diagnostics',
-                   '/controller/command_info', 'disturbance')
+RECORDED_TOPICS = (JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, GAIN_TOPIC, DIAGNOSTICS_TOPIC,
+                   COMMAND_INFO_RESOLVED, DISTURBANCE_TOPIC)
 
 
 class DemoDriver(Node):
@@ -65,18 +68,17 @@ class DemoDriver(Node):
         self.times: list[float] = []
         self.states: list[list[float]] = []
         self.gains: list[tuple[float, list[float]]] = []
-        self.create_subscription(JointState, 'joint_states', self._on_state, STATE_QOS)
-        self.create_subscription(Float64MultiArray, 'gain', self._on_gain, LATCHED_QOS)
-        self.push_pub = self.create_publisher(Wrench, 'disturbance', 10)
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, STATE_QOS)
+        self.create_subscription(Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
+        self.push_pub = self.create_publisher(Wrench, DISTURBANCE_TOPIC, 10)
         self.params = {name: AsyncParameterClient(self, name)
-                       for name in ('controller', 'gain_service')}
+                       for name in (CONTROLLER_NODE, GAIN_SERVICE_NODE)}
 
     def _on_state(self, msg: JointState) -> None:
         pos = dict(zip(msg.name, msg.position))
         vel = dict(zip(msg.name, msg.velocity))
         try:
-            state = [pos['cart_joint'], vel['cart_joint'],
-                     pos['pendulum_joint'], vel['pendulum_joint']]
+            state = [pos[CART_JOINT], vel[CART_JOINT], pos[PENDULUM_JOINT], vel[PENDULUM_JOINT]]
         except KeyError:
             return
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
@@ -151,7 +153,7 @@ def bring_up(driver: DemoDriver, processes: list[NodeProcess], run_dir: Path,
         return 'no gain from gain_service'
     if not recorder.wait_for_output('record: recording', max(end - time.monotonic(), 0.0)):
         return 'the recorder did not start'
-    if not driver.params['gain_service'].wait_for_services(
+    if not driver.params[GAIN_SERVICE_NODE].wait_for_services(
             timeout_sec=max(end - time.monotonic(), 0.0)):
         return 'no parameter services on gain_service'
     # Let DDS match the controller's publishers with the recorder before the first command.
@@ -165,11 +167,11 @@ def bring_up(driver: DemoDriver, processes: list[NodeProcess], run_dir: Path,
 def run_action(driver: DemoDriver, action: Action, log: ScenarioLog) -> None:
     """Carry out one scripted action and record whether it behaved as expected."""
     if action.kind == 'set_x_ref':
-        ok, reason = driver.set_params('controller', {'x_ref': float(action.value)})
+        ok, reason = driver.set_params(CONTROLLER_NODE, {'x_ref': float(action.value)})
         log.record(action.label, ok, reason or 'accepted')
     elif action.kind == 'retune':
         before = driver.gains[-1][1] if driver.gains else None
-        ok, reason = driver.set_params('gain_service', action.value)
+        ok, reason = driver.set_params(GAIN_SERVICE_NODE, action.value)
         deadline = time.monotonic() + PARAM_TIMEOUT
         while ok and time.monotonic() < deadline and driver.gains[-1][1] == before:
             rclpy.spin_once(driver, timeout_sec=0.01)
@@ -179,7 +181,7 @@ def run_action(driver: DemoDriver, action: Action, log: ScenarioLog) -> None:
         log.record(action.label, ok and changed, detail)
     elif action.kind == 'bad_retune':
         before = driver.gains[-1][1] if driver.gains else None
-        ok, reason = driver.set_params('gain_service', action.value)
+        ok, reason = driver.set_params(GAIN_SERVICE_NODE, action.value)
         unchanged = bool(driver.gains) and driver.gains[-1][1] == before
         log.record(action.label, (not ok) and bool(reason) and unchanged,
                    f'refused: {reason}' if not ok else 'ACCEPTED (should have been refused)')

@@ -28,12 +28,11 @@ from typing import Any, Mapping
 from ipc_control.design.lmi import DEFAULT_RATE_HZ, DesignOptions, vertices_from_ranges
 from ipc_control.design.lmi_inputs import cost_matrices
 from ipc_control.design.model import linearise, PAPER_A, PAPER_B
-from ipc_lmi.contract import STATE_NAMES
+from ipc_lmi.contract import N_STATES
 from ipc_lmi.errors import ConfigError, DesignInputError
 from ipc_lmi.physical import load_physical_params, PhysicalParams, read_yaml_file
 import numpy as np
 
-N_STATES = len(STATE_NAMES)
 PLANT_PRESETS = {'paper': (PAPER_A, PAPER_B)}
 PLANT_KEYS = ('preset', 'physical_params_file', 'physical_params')
 TOP_KEYS = ('plant', 'q', 'r', 'x0', 'rate_hz', 'options')

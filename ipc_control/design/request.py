@@ -14,11 +14,11 @@ import math
 from typing import Any, Mapping
 
 from ipc_control.design.lmi import DesignOptions, vertices_from_ranges
+from ipc_lmi.contract import N_STATES
 from ipc_lmi.errors import DesignInputError
 from ipc_lmi.physical import PhysicalParams
 import numpy as np
 
-N_STATES = 4
 # Parameters of the robust polytope: robust_<field> = [low, high] factors on a PhysicalParams
 # field; an empty list leaves that field at its nominal value.
 ROBUST_PREFIX = 'robust_'

@@ -13,8 +13,7 @@ import threading
 from typing import Sequence
 
 from ipc_control.design.gain_check import as_gain_row
-
-N_STATES = 4
+from ipc_lmi.contract import N_STATES
 
 
 @dataclass(frozen=True)

@@ -19,11 +19,9 @@ import math
 import threading
 from typing import Sequence
 
+from ipc_lmi.contract import CART_JOINT, PENDULUM_JOINT
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import PhysicalParams
-
-CART_JOINT = 'cart_joint'
-PENDULUM_JOINT = 'pendulum_joint'
 
 # Fault kinds, as reported in logs and diagnostics.
 FAULT_STALE = 'stale_state'

@@ -30,6 +30,9 @@ from ipc_control.loop.periodic import PeriodicLoop
 from ipc_control.loop.safety import (
     FAULT_WATCHDOG, JointStateParser, SafetyLimits, SafetyMonitor, State)
 from ipc_control.loop.stats import DeadlineGrid, LoopStats
+from ipc_lmi.contract import (
+    COMMAND_INFO_FIELDS, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_X_REF, DIAGNOSTICS_TOPIC,
+    GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, REARM_SERVICE)
 from ipc_lmi.errors import ConfigError, GainRejectedError, IpcLmiError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
@@ -48,7 +51,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
-NODE_NAME = 'controller'
+NODE_NAME = CONTROLLER_NODE
 GAIN_FILE_NAME = 'gain.yaml'
 PHYSICAL_FILE_NAME = 'physical.yaml'
 # A shorter GIL switch interval lets the loop thread take the interpreter from the executor
@@ -70,9 +73,6 @@ MAX_WATCHDOG_TIMEOUT = 60.0  # s (wall)
 DEFAULT_REALTIME_PRIORITY = 50
 MAX_REALTIME_PRIORITY = 99
 LOG_THROTTLE_S = 1.0  # at most one log line a second for repeating warnings
-# Layout of ~/command_info (when publish_command_info is true).
-COMMAND_INFO_FIELDS = ('gain_version', 'voltage', 'x_ref', 'x', 'xdot', 'theta', 'thetadot',
-                       'state_stamp')
 
 
 class ControllerNode(Node):
@@ -130,16 +130,17 @@ class ControllerNode(Node):
         self._grid: DeadlineGrid | None = None
         self._loop: PeriodicLoop | None = None
 
-        self._command_pub = self.create_publisher(Float64, 'motor_voltage', CONTROL_QOS)
+        self._command_pub = self.create_publisher(Float64, MOTOR_VOLTAGE_TOPIC, CONTROL_QOS)
         self._info_pub = None
         if value('publish_command_info'):
             self._info_pub = self.create_publisher(
-                Float64MultiArray, '~/command_info', INFO_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+                Float64MultiArray, COMMAND_INFO_TOPIC, INFO_QOS)
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         state_callback = self._on_state_lockstep if self._lockstep else self._on_state
-        self.create_subscription(JointState, 'joint_states', state_callback, CONTROL_QOS)
-        self.create_subscription(Float64MultiArray, 'gain', self._on_gain, LATCHED_QOS)
-        self.create_service(Trigger, 'rearm', self._on_rearm)
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, state_callback, CONTROL_QOS)
+        self.create_subscription(Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
+        self.create_service(Trigger, REARM_SERVICE, self._on_rearm)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self._watchdog_timeout / WATCHDOG_CHECKS_PER_TIMEOUT,
                           self._on_watchdog, clock=steady)
@@ -405,7 +406,7 @@ class ControllerNode(Node):
             'gains_accepted': self._gains_accepted,
             'gains_rejected': self._gains_rejected,
             'last_gain_rejection': self._last_gain_rejection,
-            'x_ref': self._x_ref,
+            DIAG_X_REF: self._x_ref,
             'v_max': self._v_max,
             'saturated_cycles': self._saturated_cycles,
             'stale_holds': self._monitor.stale_holds,

@@ -21,6 +21,7 @@ from ipc_control.design.lmi import DesignResult, LmiDesigner
 from ipc_control.design.model import linearise, PAPER_Q, PAPER_R
 from ipc_control.design.request import (
     DESIGN_PARAMETERS, DesignRequest, ROBUST_FIELDS, ROBUST_PREFIX)
+from ipc_lmi.contract import DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC
 from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
 from ipc_lmi.ros_common import (
@@ -37,7 +38,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout
 
-NODE_NAME = 'gain_service'
+NODE_NAME = GAIN_SERVICE_NODE
 PHYSICAL_FILE_NAME = 'physical.yaml'
 DEFAULT_X0 = [0.0, 0.0, 0.1, 0.0]  # the tilt the closed-loop checks start from (rad)
 MAX_RATE_HZ = 1000.0
@@ -80,8 +81,9 @@ class GainServiceNode(Node):
             f'initial design ({request.describe()}; model {physical_path}): '
             f'{self._summary(self._design.result)}')
 
-        self._gain_pub = self.create_publisher(Float64MultiArray, 'gain', LATCHED_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._gain_pub = self.create_publisher(Float64MultiArray, GAIN_TOPIC, LATCHED_QOS)
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self._publish_gain()
         self.create_timer(self.get_parameter('diagnostics_period').value,
                           self._publish_diagnostics,

@@ -23,7 +23,11 @@ from typing import Any, Sequence
 
 from ipc_control.bag.recorder import (
     BagRecorder, FLUSH_PERIOD_S, qos_from_values, recover, STORAGES)
+from ipc_lmi.contract import (
+    basename as _basename, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_TOPIC,
+    JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, RECORD_DEPTH, RECORD_NODE, TOPIC_TYPES)
 from ipc_lmi.errors import BagError
+from ipc_lmi.ros_common import LATCHED_QOS, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -32,31 +36,16 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
-DEFAULT_TOPICS = ('joint_states', 'motor_voltage', 'gain', '/diagnostics')
-CLOCK_TOPIC = '/clock'
-# Types of the project's topics, by the last component of the topic name.
-KNOWN_TYPES = {
-    'joint_states': 'sensor_msgs/msg/JointState',
-    'motor_voltage': 'std_msgs/msg/Float64',
-    'gain': 'std_msgs/msg/Float64MultiArray',
-    'diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    'clock': 'rosgraph_msgs/msg/Clock',
-    'disturbance': 'geometry_msgs/msg/Wrench',
-}
-# A deep reader queue rides out short stalls of this process (5 s of a 200 Hz topic).
-STREAM_DEPTH = 1000
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-# The gain is latched (design.md): RELIABLE + TRANSIENT_LOCAL, depth 1.
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# Best effort accepts reliable and best-effort publishers alike (/clock is often best effort).
-BEST_EFFORT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
-                             reliability=ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.VOLATILE)
-DEFAULT_QOS = {'gain': LATCHED_QOS, 'clock': BEST_EFFORT_QOS}
+DEFAULT_TOPICS = (JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, GAIN_TOPIC, DIAGNOSTICS_TOPIC)
+# Types of the project's topics, by the last component of the topic name (the controller's
+# command_info is typed from the ROS graph once it is there).
+KNOWN_TYPES = {_basename(topic): TOPIC_TYPES[topic] for topic in (
+    JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, GAIN_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC,
+    DISTURBANCE_TOPIC)}
+STREAM_DEPTH = RECORD_DEPTH
+# The gain is latched (contract): match it, or a late recorder misses the current gain.
+DEFAULT_QOS = {_basename(GAIN_TOPIC): LATCHED_QOS,
+               _basename(CLOCK_TOPIC): RECORD_BEST_EFFORT_QOS}
 DISCOVERY_PERIOD_S = 0.5
 
 
@@ -71,15 +60,11 @@ def message_class(msgtype: str) -> Any:
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
-def _basename(topic: str) -> str:
-    return topic.rstrip('/').rsplit('/', 1)[-1]
-
-
 class RecordNode(Node):
     """Subscribes raw to the requested topics and hands every message to a BagRecorder."""
 
     def __init__(self, recorder: BagRecorder, topics: Sequence[str]) -> None:
-        super().__init__('record')
+        super().__init__(RECORD_NODE)
         self._recorder = recorder
         self._subscriptions_by_topic: dict[str, Any] = {}
         self._pending: dict[str, str | None] = {}
@@ -139,7 +124,7 @@ class RecordNode(Node):
         """Match the publishers already there (like ros2 bag), else the topic's named profile."""
         offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
         if not offered:
-            return DEFAULT_QOS.get(_basename(topic), STREAM_QOS)
+            return DEFAULT_QOS.get(_basename(topic), RECORD_STREAM_QOS)
         reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
         latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
         return QoSProfile(

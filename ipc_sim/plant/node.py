@@ -30,15 +30,19 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Wrench
+from ipc_lmi.contract import (
+    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC,
+    MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE)
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import default_config_dir, load_physical_params
-from ipc_lmi.ros_common import DIAGNOSTICS_QOS
+from ipc_lmi.ros_common import (
+    DIAGNOSTICS_QOS, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS)
 from ipc_sim.plant.core import check_settings, PlantCore, PlantSettings
 from ipc_sim.plant.health import mode_name, plant_health
 from ipc_sim.plant.inbox import Inbox, Item, Kind
 from ipc_sim.plant.pacing import Pacer, RateWindow
 from ipc_sim.robot import MAX_PHYSICS_RATE_HZ, MIN_PHYSICS_RATE_HZ, Robot
-from ipc_sim.robot_description import CART_JOINT, DEFAULT_TRAVEL_LIMIT, PENDULUM_JOINT
+from ipc_sim.robot_description import DEFAULT_TRAVEL_LIMIT
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
 import rclpy
@@ -47,25 +51,12 @@ from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-NODE_NAME = 'plant'
-
-# Named QoS profiles. Reliable so that default (reliable) subscribers match; keep-last, so a
-# slow reader never stalls the plant.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+NODE_NAME = PLANT_NODE
 
 DIAGNOSTICS_PERIOD = 1.0    # wall s between /diagnostics reports
 WAIT_SLICE = 0.1            # wall s: longest uninterrupted wait, so SIGINT and reports go on
@@ -195,21 +186,23 @@ class PlantNode(Node):
         self._rates = RateWindow()
         self._reported: dict[str, int] = {}
         self._state_msg = JointState()
-        self._state_msg.name = [CART_JOINT, PENDULUM_JOINT]
+        self._state_msg.name = list(JOINT_NAMES)
         self._clock_msg = Clock()
         # No QoS event handlers on the publishers (a mismatched reader is warned on its own
         # side): each handler is one more entity in every executor wait, which costs the
         # lockstep round trip about 20 us apiece.
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        self._state_pub = self.create_publisher(JointState, 'joint_states', STATE_QOS,
+        self._state_pub = self.create_publisher(
+            JointState, JOINT_STATES_TOPIC, PLANT_STATE_QOS, event_callbacks=quiet)
+        self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, PLANT_CLOCK_QOS,
                                                 event_callbacks=quiet)
-        self._clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS,
-                                                event_callbacks=quiet)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                       DIAGNOSTICS_QOS, event_callbacks=quiet)
-        self.create_subscription(Float64, 'motor_voltage', self._on_voltage, COMMAND_QOS)
-        self.create_subscription(Wrench, 'disturbance', self._on_disturbance, COMMAND_QOS)
-        self.create_service(Trigger, 'reset', self._on_reset)
+        self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_voltage,
+                                 PLANT_INPUT_QOS)
+        self.create_subscription(Wrench, DISTURBANCE_TOPIC, self._on_disturbance,
+                                 PLANT_INPUT_QOS)
+        self.create_service(Trigger, RESET_SERVICE, self._on_reset)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._queue_parameters)
         self.get_logger().info(
