@@ -1,7 +1,7 @@
 """
 Benchmark: the controller's loop in real time (wall clock) against the plant for 60 s.
 
-``python -m bench.bench_controller [--seconds 60] [--controller-args "-p name:=value ..."]``
+``python -m bench.bench_controller [--seconds 60] [--busy-loops 2] [--controller-args "..."]``
 
 Starts ``plant`` (real_time_factor 1.0, tilted 0.1 rad) and ``controller`` (defaults, loop
 thread on the monotonic clock) as processes, as a user would, on a domain of its own. Figures:
@@ -16,10 +16,18 @@ thread on the monotonic clock) as processes, as a user would, on a domain of its
 - the machine's floor, measured first: the same ``PeriodicLoop`` and statistics with an empty
   step, at the controller's default SCHED_FIFO priority, in this process with no ROS running.
   On this shared VM the whole guest stalls for up to ~100 ms when it is saturated, whatever
-  the priority; the floor shows how much of the controller's figures is the machine.
+  the priority; the floor shows how much of the controller's figures is the machine. A quiet
+  run whose floor is itself off (p99 > 0.2 ms) is marked "machine busy": its figures say
+  more about the machine than about the controller, and its targets are not judged;
+- the load average (1 min) before and after.
 
-Targets (issue 4): rate within 0.5% of 200 Hz, p99 lateness < 1 ms, max < 10 ms, missed
-< 0.1%. Saves ``bench/results/controller.json``.
+``--busy-loops N`` starts N CPU-bound processes (``python3 -c 'while True: pass'``, normal
+priority) before the floor and the run, and ends them by PID after: the loaded row.
+
+Targets, quiet (issue 11): rate within 0.5 % of 200 Hz, lateness p99 <= 0.25 ms and max
+<= 2 ms, CPU per cycle <= 0.2 ms, the subscriber's command interval p99 <= 1 ms. Loaded (two
+busy loops): lateness p99 <= 1 ms, missed < 0.5 %, no fault. Saves
+``bench/results/controller.json`` (``controller_loaded.json`` with busy loops).
 """
 from __future__ import annotations
 
@@ -29,6 +37,8 @@ import os
 from pathlib import Path
 import platform
 import shlex
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -46,9 +56,13 @@ RESULTS = Path(__file__).resolve().parent / 'results'
 BENCH_DOMAINS = range(101, 120)  # tests 1..100, acceptance 120..219, demo 220..232
 RATE_HZ = 200.0
 TARGET_RATE_ERROR = 0.005
-TARGET_P99_MS = 1.0
-TARGET_MAX_MS = 10.0
-TARGET_MISSED = 0.001
+TARGET_P99_MS = 0.25
+TARGET_MAX_MS = 2.0
+TARGET_CPU_PER_CYCLE_US = 200.0
+TARGET_INTERVAL_P99_MS = 1.0
+LOADED_TARGET_P99_MS = 1.0
+LOADED_TARGET_MISSED = 0.005
+FLOOR_BUSY_P99_MS = 0.2  # a quiet floor above this is the machine, not the controller
 START_TIMEOUT_S = 60.0
 SETTLE_S = 3.0
 DIAGNOSTICS_WAIT_S = 5.0
@@ -104,8 +118,30 @@ def machine_floor(seconds: float) -> dict[str, float]:
             'missed_fraction': summary.missed_fraction}
 
 
-def run(seconds: float, controller_args: list[str]) -> dict[str, object]:
+def start_busy_loops(count: int) -> list[subprocess.Popen]:
+    """Start ``count`` CPU-bound Python processes at normal priority."""
+    return [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(count)]
+
+
+def stop_busy_loops(loops: list[subprocess.Popen]) -> None:
+    """End the busy loops this benchmark started, by PID."""
+    for proc in loops:
+        proc.kill()
+        proc.wait(timeout=10)
+
+
+def run(seconds: float, controller_args: list[str], busy_loops: int = 0) -> dict[str, object]:
     load_start = os.getloadavg()[0]
+    loops = start_busy_loops(busy_loops)
+    try:
+        return measure(seconds, controller_args, busy_loops, load_start)
+    finally:
+        stop_busy_loops(loops)
+
+
+def measure(seconds: float, controller_args: list[str], busy_loops: int,
+            load_start: float) -> dict[str, object]:
+    """Measure the floor, then plant + controller; ``busy_loops`` are already running."""
     floor = machine_floor(FLOOR_SECONDS)
     claim = claim_domain(BENCH_DOMAINS, purpose='bench_controller')
     os.environ['ROS_DOMAIN_ID'] = str(claim.domain)
@@ -149,7 +185,9 @@ def run(seconds: float, controller_args: list[str]) -> dict[str, object]:
     intervals_ms = np.diff(times) * 1e3
     result = {
         'command': f'python -m bench.bench_controller --seconds {seconds:g}' + (
+            f' --busy-loops {busy_loops}' if busy_loops else '') + (
             f' --controller-args "{shlex.join(controller_args)}"' if controller_args else ''),
+        'busy_loops': busy_loops,
         'machine': f'{platform.node()} ({os.cpu_count()} CPUs)',
         'load_average_1min': {'start': load_start, 'end': os.getloadavg()[0]},
         'span_s': t1 - t0,
@@ -180,13 +218,30 @@ def run(seconds: float, controller_args: list[str]) -> dict[str, object]:
         },
     }
     c = result['controller']
+    s = result['subscriber_view']
     result['machine_floor_empty_loop'] = floor
-    result['targets_met'] = {
-        'rate_within_0.5%': abs(c['rate_hz'] - RATE_HZ) <= TARGET_RATE_ERROR * RATE_HZ,
-        'p99_lateness_below_1ms': c['lateness_p99_ms'] < TARGET_P99_MS,
-        'max_lateness_below_10ms': c['lateness_max_ms'] < TARGET_MAX_MS,
-        'missed_below_0.1%': c['missed_fraction'] < TARGET_MISSED,
-    }
+    busy = busy_loops == 0 and floor['lateness_p99_ms'] > FLOOR_BUSY_P99_MS
+    result['machine_state'] = (
+        f'{busy_loops} busy loops' if busy_loops else
+        f'machine busy (floor p99 {floor["lateness_p99_ms"]:.3f} ms > {FLOOR_BUSY_P99_MS} ms)'
+        if busy else 'quiet')
+    if busy_loops:
+        result['targets_met'] = {
+            'p99_lateness_at_most_1ms': c['lateness_p99_ms'] <= LOADED_TARGET_P99_MS,
+            'missed_below_0.5%': c['missed_fraction'] < LOADED_TARGET_MISSED,
+            'no_fault': c['fault'] == 'none',
+        }
+    elif not busy:
+        result['targets_met'] = {
+            'rate_within_0.5%': abs(c['rate_hz'] - RATE_HZ) <= TARGET_RATE_ERROR * RATE_HZ,
+            'p99_lateness_at_most_0.25ms': c['lateness_p99_ms'] <= TARGET_P99_MS,
+            'max_lateness_at_most_2ms': c['lateness_max_ms'] <= TARGET_MAX_MS,
+            'cpu_per_cycle_at_most_0.2ms': c['cpu_per_cycle_us'] <= TARGET_CPU_PER_CYCLE_US,
+            'subscriber_interval_p99_at_most_1ms':
+                s['interval_p99_ms'] <= TARGET_INTERVAL_P99_MS,
+        }
+    else:
+        result['targets_met'] = {}   # not judged: the floor says the machine is the limit
     return result
 
 
@@ -196,9 +251,16 @@ def main() -> None:
     parser.add_argument('--seconds', type=float, default=60.0, help='measured span (s)')
     parser.add_argument('--controller-args', default='',
                         help='extra ROS arguments for the controller, e.g. "-p v_max:=8.0"')
-    parser.add_argument('--output', type=Path, default=RESULTS / 'controller.json')
+    parser.add_argument('--busy-loops', type=int, default=0, choices=range(0, 9),
+                        metavar='N', help='CPU-bound processes beside the run (0..8)')
+    parser.add_argument('--output', type=Path, default=None,
+                        help='result file (default bench/results/controller.json, '
+                        'controller_loaded.json with busy loops)')
     options = parser.parse_args()
-    result = run(options.seconds, shlex.split(options.controller_args))
+    if options.output is None:
+        name = 'controller_loaded.json' if options.busy_loops else 'controller.json'
+        options.output = RESULTS / name
+    result = run(options.seconds, shlex.split(options.controller_args), options.busy_loops)
     print(json.dumps(result, indent=2))
     options.output.parent.mkdir(parents=True, exist_ok=True)
     options.output.write_text(json.dumps(result, indent=2) + '\n')

@@ -11,14 +11,18 @@ then measures over ``--seconds`` of wall time:
   (DDS delivers every state; counts what arrived);
 - ``lockstep``: ``lockstep:=true``, this process answering every state with one 0 V
   ``motor_voltage`` (a trivial responder, the cheapest possible controller);
+- ``lockstep_controller``: ``lockstep:=true`` with the real ``controller`` process
+  (``lockstep:=true``) answering, tilted 0.1 rad: the speed of the deterministic mode that
+  the tests, the demo and the benchmarks use;
 - ``real_time``: the defaults (``real_time_factor:=1.0``, 1 kHz physics, 200 Hz publish), this
   process answering every state with 0 V: CPU use at the default rates.
 
 The achieved real-time factor and publish rate come from the plant's own ``/diagnostics``
 (sim seconds and states per wall second over its 1 s windows, median of the windows); CPU is
 the plant process's user + system time from ``/proc/<pid>/stat`` over the span, as a fraction
-of one core (all its threads). Target (issue 3): free-running >= 20x real time at 1 kHz physics
-and 200 Hz publish. Saves ``bench/results/plant.json``.
+of one core (all its threads). Targets: free-running >= 20x real time at 1 kHz physics and
+200 Hz publish (issue 3); lockstep with the real controller >= 15x (issue 11). Saves
+``bench/results/plant.json``.
 """
 from __future__ import annotations
 
@@ -46,18 +50,22 @@ DEFAULT_OUTPUT = RESULTS / 'plant.json'
 BENCH_DOMAINS = range(101, 120)  # tests 1..100, acceptance 120..219, demo 220..232
 PHYSICAL = Path(__file__).resolve().parent.parent / 'config' / 'physical.yaml'
 TARGET_FREE_RUNNING = 20.0
+TARGET_LOCKSTEP_CONTROLLER = 15.0
 DEFAULT_SECONDS = 5.0
 SETTLE_S = 2.0
 START_TIMEOUT_S = 60.0
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 QUEUE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
+# name: (plant parameters, this process subscribes, this process answers, controller args)
 CASES = {
-    'free_running': (['real_time_factor:=0.0', 'wait_for_command:=false'], False, False),
+    'free_running': (['real_time_factor:=0.0', 'wait_for_command:=false'], False, False, None),
     'free_running_subscribed': (['real_time_factor:=0.0', 'wait_for_command:=false'],
-                                True, False),
-    'lockstep': (['lockstep:=true'], True, True),
-    'real_time': (['real_time_factor:=1.0'], True, True),
+                                True, False, None),
+    'lockstep': (['lockstep:=true'], True, True, None),
+    'lockstep_controller': (['lockstep:=true', 'initial_state:=[0.0, 0.0, 0.1, 0.0]'],
+                            False, False, ['--ros-args', '-p', 'lockstep:=true']),
+    'real_time': (['real_time_factor:=1.0'], True, True, None),
 }
 
 
@@ -101,11 +109,13 @@ class Bench(Node):
 
 def run_case(name: str, seconds: float, log_dir: Path) -> dict[str, object]:
     """Start a plant for one case, measure, stop it; return the figures."""
-    params, subscribe, answer = CASES[name]
+    params, subscribe, answer, controller_args = CASES[name]
     args = ['--ros-args', '-p', f'physical_params_file:={PHYSICAL}']
     for param in params:
         args += ['-p', param]
     plant = NodeProcess('plant', args, log_dir)
+    controller = (None if controller_args is None
+                  else NodeProcess('controller', controller_args, log_dir))
     node = Bench(subscribe, answer)
     try:
         if answer:  # wake a plant that waits for its first command
@@ -138,6 +148,8 @@ def run_case(name: str, seconds: float, log_dir: Path) -> dict[str, object]:
         }
     finally:
         node.destroy_node()
+        if controller is not None:
+            controller.stop()
         plant.stop()
 
 
@@ -167,6 +179,7 @@ def main() -> int:
         rclpy.shutdown()
         claim.release()
     free = results.get('free_running', {}).get('real_time_factor', float('nan'))
+    paired = results.get('lockstep_controller', {}).get('real_time_factor', float('nan'))
     summary = {
         'benchmark': 'plant',
         'command': (f'python -m bench.bench_plant --seconds {args.seconds:g} --cases '
@@ -178,7 +191,9 @@ def main() -> int:
         'seconds_per_case': args.seconds,
         'cases': results,
         'target': {'free_running_real_time_factor_min': TARGET_FREE_RUNNING,
-                   'met': free >= TARGET_FREE_RUNNING},
+                   'met': free >= TARGET_FREE_RUNNING,
+                   'lockstep_controller_real_time_factor_min': TARGET_LOCKSTEP_CONTROLLER,
+                   'lockstep_controller_met': paired >= TARGET_LOCKSTEP_CONTROLLER},
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(summary, indent=2) + '\n')

@@ -24,6 +24,7 @@ RESULTS = ROOT / 'bench' / 'results'
 README = ROOT / 'README.md'
 BEGIN, END = '<!-- bench:begin -->', '<!-- bench:end -->'
 BENCH_TIMEOUT = 600.0  # s per benchmark script
+FLOOR_BUSY_P99_MS = 0.2  # bench_controller's rule: a quiet floor above this is the machine
 
 
 @dataclass(frozen=True)
@@ -69,29 +70,53 @@ BENCHMARKS = (
             'free_running_subscribed']['real_time_factor'], 'x{:.0f}'),
         Row('plant lockstep with a trivial responder', lambda r: r['cases'][
             'lockstep']['real_time_factor'], 'x{:.1f}'),
+        Row('plant lockstep with the real controller', lambda r: r['cases'][
+            'lockstep_controller']['real_time_factor'], 'x{:.1f}', '>= x15',
+            lambda r: r['cases']['lockstep_controller']['real_time_factor'] >= 15.0),
         Row('plant CPU at real time (default rates)', lambda r: 100 * r['cases'][
             'real_time']['cpu_cores'], '{:.0f} % of a core'),
     )),
     Benchmark('bench.bench_controller', (), 'controller.json', (
-        Row('controller loop rate, 60 s real time', lambda r: r['controller']['rate_hz'],
+        Row('controller loop rate, 60 s real time, quiet', lambda r: r['controller']['rate_hz'],
             '{:.2f} Hz', '200 Hz ± 0.5 %',
             lambda r: abs(r['controller']['rate_hz'] - 200.0) <= 1.0),
         Row('controller lateness p50', lambda r: r['controller']['lateness_p50_ms'],
             '{:.3f} ms'),
         Row('controller lateness p99', lambda r: r['controller']['lateness_p99_ms'],
-            '{:.3f} ms', '< 1 ms', lambda r: r['controller']['lateness_p99_ms'] < 1.0),
+            '{:.3f} ms', '<= 0.25 ms', lambda r: r['controller']['lateness_p99_ms'] <= 0.25),
         Row('controller lateness max', lambda r: r['controller']['lateness_max_ms'],
-            '{:.2f} ms', '< 10 ms', lambda r: r['controller']['lateness_max_ms'] < 10.0),
+            '{:.2f} ms', '<= 2 ms', lambda r: r['controller']['lateness_max_ms'] <= 2.0),
         Row('controller missed cycles', lambda r: 100 * r['controller']['missed_fraction'],
-            '{:.3f} %', '< 0.1 %', lambda r: r['controller']['missed_fraction'] < 1e-3),
+            '{:.3f} %'),
         Row('controller compute per cycle, p50', lambda r: r['controller'][
             'compute_p50_us'], '{:.0f} µs'),
-        Row('controller CPU per cycle', lambda r: r['controller']['cpu_per_cycle_us'],
-            '{:.0f} µs'),
+        Row('controller CPU per cycle (all its threads)', lambda r: r['controller'][
+            'cpu_per_cycle_us'], '{:.0f} µs', '<= 200 µs',
+            lambda r: r['controller']['cpu_per_cycle_us'] <= 200.0),
+        Row('subscriber command interval p99', lambda r: r['subscriber_view'][
+            'interval_p99_ms'], '{:.2f} ms', '<= 1 ms',
+            lambda r: r['subscriber_view']['interval_p99_ms'] <= 1.0),
         Row('machine floor: empty 200 Hz Python loop, same priority, lateness p99',
-            lambda r: r['machine_floor_empty_loop']['lateness_p99_ms'], '{:.3f} ms'),
-        Row('machine floor: empty loop missed cycles', lambda r: 100 * r[
-            'machine_floor_empty_loop']['missed_fraction'], '{:.3f} %'),
+            lambda r: r['machine_floor_empty_loop']['lateness_p99_ms'], '{:.3f} ms',
+            '<= 0.2 ms (else "machine busy")',
+            lambda r: r['machine_floor_empty_loop']['lateness_p99_ms'] <= 0.2),
+        Row('load average (1 min) at the start', lambda r: r['load_average_1min']['start'],
+            '{:.2f}'),
+    )),
+    Benchmark('bench.bench_controller', ('--busy-loops', '2'), 'controller_loaded.json', (
+        Row('controller lateness p99, two busy loops beside it', lambda r: r['controller'][
+            'lateness_p99_ms'], '{:.3f} ms', '<= 1 ms',
+            lambda r: r['controller']['lateness_p99_ms'] <= 1.0),
+        Row('controller lateness max, two busy loops', lambda r: r['controller'][
+            'lateness_max_ms'], '{:.2f} ms'),
+        Row('controller missed cycles, two busy loops', lambda r: 100 * r['controller'][
+            'missed_fraction'], '{:.3f} %', '< 0.5 %',
+            lambda r: r['controller']['missed_fraction'] < 0.005),
+        Row('controller fault, two busy loops', lambda r: 0 if r['controller'][
+            'fault'] == 'none' else 1, '{:d} faults', 'none',
+            lambda r: r['controller']['fault'] == 'none'),
+        Row('machine floor with two busy loops, lateness p99', lambda r: r[
+            'machine_floor_empty_loop']['lateness_p99_ms'], '{:.3f} ms'),
     )),
     Benchmark('bench.bench_gain_latency', (), 'gain_latency.json', (
         Row('parameter set -> first command with the new gain, median',
@@ -141,6 +166,15 @@ def table(rows: list[dict[str, str]]) -> str:
     return '\n'.join(lines)
 
 
+def machine_busy(result: dict[str, Any]) -> bool:
+    """Return True for a quiet run whose own floor measurement says the machine was busy."""
+    if 'machine_state' in result:
+        return str(result['machine_state']).startswith('machine busy')
+    floor = result.get('machine_floor_empty_loop')
+    return (isinstance(floor, dict) and not result.get('busy_loops')
+            and floor.get('lateness_p99_ms', 0.0) > FLOOR_BUSY_P99_MS)
+
+
 def collect(benchmarks: tuple[Benchmark, ...]) -> list[dict[str, str]]:
     """Read every result file and turn it into table rows."""
     rows = []
@@ -152,8 +186,20 @@ def collect(benchmarks: tuple[Benchmark, ...]) -> list[dict[str, str]]:
         command = result.get('command', f'python -m {benchmark.module}')
         if isinstance(result.get('environment'), dict):
             command = result['environment'].get('command', command)
+        busy = machine_busy(result)
         for row in benchmark.rows:
-            met = '' if row.met is None else ('yes' if row.met(result) else '**no**')
+            try:
+                row.get(result)
+            except KeyError:   # a result file from before this row existed
+                rows.append({'what': row.what, 'value': 'not measured', 'target': row.target,
+                             'met': '', 'command': command})
+                continue
+            if row.met is None:
+                met = ''
+            elif busy and not row.what.startswith('machine floor'):
+                met = 'machine busy'   # the floor was off: not judged
+            else:
+                met = 'yes' if row.met(result) else '**no**'
             rows.append({'what': row.what, 'value': row.fmt.format(row.get(result)),
                          'target': row.target, 'met': met, 'command': command})
     return rows
