@@ -27,6 +27,7 @@ import time
 
 from ipc_control.bag.recorder import BagRecorder, FLUSH_PERIOD_S
 from ipc_control.design.model import PAPER_K
+from ipc_lmi.arguments import positive_int
 from ipc_lmi.contract import (
     DIAG_X_REF, DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, FLOAT64_ARRAY_TYPE, FLOAT64_TYPE,
     GAIN_TOPIC, JOINT_NAMES, JOINT_STATE_TYPE, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC,
@@ -150,7 +151,7 @@ def analyse(path: Path, out: Path) -> dict[str, float]:
 def main() -> None:
     """Write, analyse, print and save the figures."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    parser.add_argument('--minutes', type=int, default=60)
+    parser.add_argument('--minutes', type=positive_int, default=60)
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     parser.add_argument('--keep', type=Path, help='keep the bag and report in this folder')
     args = parser.parse_args()

@@ -46,7 +46,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_control.loop.periodic import PeriodicLoop
 from ipc_control.loop.stats import LoopStats
+from ipc_lmi.arguments import positive_float
 from ipc_lmi.contract import DIAGNOSTICS_TOPIC, MOTOR_VOLTAGE_TOPIC
+from ipc_lmi.errors import ProcessError
 import numpy as np
 import rclpy
 from rclpy.node import Node
@@ -159,7 +161,7 @@ def measure(seconds: float, controller_args: list[str], busy_loops: int,
         while not observer.command_times and time.monotonic() < end:
             observer.spin_for(0.1)
         if not observer.command_times:
-            raise RuntimeError(f'no motor_voltage within {START_TIMEOUT_S} s; logs in {logs}')
+            raise ProcessError(f'no motor_voltage within {START_TIMEOUT_S} s; logs in {logs}')
         observer.spin_for(SETTLE_S)
         observer.command_times.clear()
         cpu0, t0 = cpu_seconds(controller.pid), time.monotonic()
@@ -168,7 +170,7 @@ def measure(seconds: float, controller_args: list[str], busy_loops: int,
         observer.diagnostics.clear()
         observer.spin_for(DIAGNOSTICS_WAIT_S)
         if not observer.diagnostics:
-            raise RuntimeError('no diagnostics from the controller')
+            raise ProcessError('no diagnostics from the controller')
         # The first report after the span: its window (seconds * rate cycles) is the span.
         diag = observer.diagnostics[0][1]
         times = np.array(observer.command_times)
@@ -248,7 +250,7 @@ def measure(seconds: float, controller_args: list[str], busy_loops: int,
 def main() -> None:
     """Run the benchmark, print the figures and save them."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[1])
-    parser.add_argument('--seconds', type=float, default=60.0, help='measured span (s)')
+    parser.add_argument('--seconds', type=positive_float, default=60.0, help='measured span (s)')
     parser.add_argument('--controller-args', default='',
                         help='extra ROS arguments for the controller, e.g. "-p v_max:=8.0"')
     parser.add_argument('--busy-loops', type=int, default=0, choices=range(0, 9),

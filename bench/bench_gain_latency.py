@@ -32,8 +32,10 @@ import time
 
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_control.loop.control_law import saturate
+from ipc_lmi.arguments import positive_int
 from ipc_lmi.contract import (
     COMMAND_INFO_INDEX, COMMAND_INFO_RESOLVED, GAIN_SERVICE_NODE, GAIN_TOPIC)
+from ipc_lmi.errors import ProcessError
 from ipc_lmi.ros_common import INFO_QOS, LATCHED_QOS
 import numpy as np
 import rclpy
@@ -102,12 +104,12 @@ def measure(observer: Observer, changes: int) -> list[dict[str, float]]:
         called = time.monotonic()
         future = observer.params.set_parameters([Parameter('q', value=q)])
         if not observer.spin_until(lambda: observer.version() > version, CHANGE_TIMEOUT_S):
-            raise RuntimeError(f'change {index}: no command with a new gain version')
+            raise ProcessError(f'change {index}: no command with a new gain version')
         first = next(t for t, r in observer.records[n_records:] if r[VERSION] > version)
         observer.spin_until(future.done, CHANGE_TIMEOUT_S)
         result = future.result().results[0]
         if not result.successful:
-            raise RuntimeError(f'change {index} refused: {result.reason}')
+            raise ProcessError(f'change {index} refused: {result.reason}')
         responded = time.monotonic()
         observer.spin_until(lambda: len(observer.gains) > n_gains, CHANGE_TIMEOUT_S)
         gain_time, gain = observer.gains[-1]
@@ -137,7 +139,7 @@ def run(changes: int) -> dict[str, object]:
     try:
         if not (observer.params.wait_for_services(timeout_sec=START_TIMEOUT_S) and
                 observer.spin_until(lambda: observer.version() >= 1, START_TIMEOUT_S)):
-            raise RuntimeError(f'the system did not come up; logs in {logs}')
+            raise ProcessError(f'the system did not come up; logs in {logs}')
         observer.spin_until(lambda: False, 2.0)
         rows = measure(observer, changes)
     finally:
@@ -167,7 +169,7 @@ def run(changes: int) -> dict[str, object]:
 def main() -> None:
     """Run the benchmark, print the figures and save them."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[1])
-    parser.add_argument('--changes', type=int, default=60, help='number of gain changes')
+    parser.add_argument('--changes', type=positive_int, default=60, help='number of gain changes')
     parser.add_argument('--output', type=Path, default=RESULTS / 'gain_latency.json')
     options = parser.parse_args()
     result = run(options.changes)

@@ -25,6 +25,7 @@ import cvxpy as cp
 from ipc_control.design.lmi import (
     LmiDesigner, lqr_gain, SOLVER, SOLVER_TOLERANCES, TOLERANCE_SETTINGS)
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_Q, PAPER_R
+from ipc_lmi.arguments import positive_int
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
@@ -138,7 +139,7 @@ def _table(figures: dict[str, object]) -> str:
 def main() -> None:
     """Run the benchmark, print the table, write the JSON."""
     parser = argparse.ArgumentParser(prog='python -m bench.bench_lmi', description=__doc__)
-    parser.add_argument('--solves', type=int, default=DEFAULT_SOLVES,
+    parser.add_argument('--solves', type=positive_int, default=DEFAULT_SOLVES,
                         help=f'number of DPP re-solves (at least {MIN_SOLVES})')
     parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
     args = parser.parse_args()

@@ -38,7 +38,9 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.demo.processes import claim_domain, NodeProcess
+from ipc_lmi.arguments import positive_float
 from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC
+from ipc_lmi.errors import ProcessError
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -122,7 +124,7 @@ def run_case(name: str, seconds: float, log_dir: Path) -> dict[str, object]:
             node.spin_for(START_TIMEOUT_S, until=lambda: node.states > 0)
             node._voltage.publish(Float64(data=0.0))
         if not node.spin_for(START_TIMEOUT_S, until=lambda: len(node.reports) > 0):
-            raise RuntimeError(f'{name}: no diagnostics from the plant: {plant.output()[-500:]}')
+            raise ProcessError(f'{name}: no diagnostics from the plant: {plant.output()[-500:]}')
         node.spin_for(SETTLE_S)
         first_report = len(node.reports)
         states0, cpu0, wall0 = node.states, cpu_seconds(plant.pid), time.monotonic()
@@ -130,7 +132,7 @@ def run_case(name: str, seconds: float, log_dir: Path) -> dict[str, object]:
         cpu1, wall1, states1 = cpu_seconds(plant.pid), time.monotonic(), node.states
         windows = node.reports[first_report:]
         if not windows:
-            raise RuntimeError(f'{name}: no diagnostics during the measurement')
+            raise ProcessError(f'{name}: no diagnostics during the measurement')
         last = windows[-1]
         span = wall1 - wall0
         return {
@@ -156,7 +158,7 @@ def run_case(name: str, seconds: float, log_dir: Path) -> dict[str, object]:
 def main() -> int:
     """Run every case and save the figures."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    parser.add_argument('--seconds', type=float, default=DEFAULT_SECONDS,
+    parser.add_argument('--seconds', type=positive_float, default=DEFAULT_SECONDS,
                         help='wall seconds measured per case (default 5)')
     parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
     parser.add_argument('--cases', nargs='+', choices=list(CASES), default=list(CASES),

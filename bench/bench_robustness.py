@@ -16,6 +16,7 @@ import time
 
 from ipc_control.design.model import PAPER_K
 from ipc_control.design.robustness import DEFAULT_SPREAD, robustness_sweep
+from ipc_lmi.arguments import positive_int
 from ipc_lmi.physical import load_physical_params
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -26,7 +27,7 @@ WIDE_SPREAD = {name: 0.5 for name in DEFAULT_SPREAD}
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
-    parser.add_argument('--samples', type=int, default=DEFAULT_SAMPLES)
+    parser.add_argument('--samples', type=positive_int, default=DEFAULT_SAMPLES)
     parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT)
     args = parser.parse_args()
     params = load_physical_params(ROOT / 'config' / 'physical.yaml')

@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 
 from ipc_control.analysis import metrics
+from ipc_lmi.errors import SignalError
 import numpy as np
 import pytest
 from scipy.optimize import brentq
@@ -167,5 +168,5 @@ def test_final_errors_average_the_last_window() -> None:
     (np.array([0.0, 1.0]), np.array([0.0, 1.0, 2.0])),
 ])
 def test_invalid_signals_are_refused(t: np.ndarray, y: np.ndarray) -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(SignalError):
         metrics.step_response(t, y, 0.0, 1.0)

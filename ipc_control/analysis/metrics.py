@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import math
 from typing import Any
 
+from ipc_lmi.errors import SignalError
 import numpy as np
 
 # Settling band: +-2 % of the step size (the paper never defines it; design.md erratum 6).
@@ -83,13 +84,13 @@ def _check_signal(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
     if t.ndim != 1 or t.shape != y.shape:
-        raise ValueError(f't and y must be 1-D of equal length, got {t.shape} and {y.shape}')
+        raise SignalError(f't and y must be 1-D of equal length, got {t.shape} and {y.shape}')
     if t.size < 2:
-        raise ValueError('a step response needs at least two samples')
+        raise SignalError('a step response needs at least two samples')
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
-        raise ValueError('t and y must be finite')
+        raise SignalError('t and y must be finite')
     if np.any(np.diff(t) <= 0.0):
-        raise ValueError('t must be strictly increasing')
+        raise SignalError('t must be strictly increasing')
     return t, y
 
 

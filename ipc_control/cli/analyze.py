@@ -21,6 +21,7 @@ from typing import Any, Sequence
 from ipc_control.analysis import plots, segments as analysis
 from ipc_control.bag.reader import read_bag
 from ipc_control.bag.recorder import recover
+from ipc_lmi.arguments import finite_float
 from ipc_lmi.errors import IpcLmiError
 
 REPORT_JSON = 'report.json'
@@ -44,7 +45,7 @@ def _parser() -> argparse.ArgumentParser:
         'recorded run (rosbag2 directory or .mcap/.db3 file).')
     parser.add_argument('bag', type=Path, help='bag directory or storage file')
     parser.add_argument('--out', type=Path, help='output folder (default <bag>_analysis)')
-    parser.add_argument('--x-ref', type=float, default=0.0,
+    parser.add_argument('--x-ref', type=finite_float, default=0.0,
                         help='cart set-point (m) when the bag has no x_ref in /diagnostics')
     parser.add_argument('--recover', action='store_true',
                         help='first make a killed recording readable (record recover)')

@@ -15,6 +15,7 @@ import argparse
 import sys
 
 from ipc_control.design.model import PAPER_A, PAPER_B
+from ipc_lmi.arguments import positive_float
 from ipc_lmi.contract import STATE_NAMES
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import default_config_dir, load_physical_params
@@ -46,9 +47,9 @@ def main(argv: list[str] | None = None) -> int:
         prog='identify', description='Linearise the pybullet robot and compare with the paper.')
     parser.add_argument('--physical-params', default=None,
                         help='physical parameters YAML (default: share config/physical.yaml)')
-    parser.add_argument('--tolerance', type=float, default=DEFAULT_TOLERANCE,
+    parser.add_argument('--tolerance', type=positive_float, default=DEFAULT_TOLERANCE,
                         help='allowed relative error per non-zero entry (default 0.02)')
-    parser.add_argument('--physics-rate', type=float, default=IDENTIFY_RATE_HZ,
+    parser.add_argument('--physics-rate', type=positive_float, default=IDENTIFY_RATE_HZ,
                         help='physics rate (Hz) of the finite-difference step (default 1e5)')
     args = parser.parse_args(argv)
     path = args.physical_params or str(default_config_dir() / 'physical.yaml')

@@ -19,6 +19,8 @@ import argparse
 import sys
 from typing import Any, Sequence
 
+from ipc_lmi.arguments import positive_float
+from ipc_lmi.errors import ConfigError, NodeTimeoutError
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -34,18 +36,18 @@ def parse_value(text: str) -> Any:
         value = yaml.safe_load(text)
     except yaml.YAMLError as err:
         problem = getattr(err, 'problem', None) or 'not valid YAML'
-        raise ValueError(f'cannot parse {text!r} as a value: {problem}') from err
+        raise ConfigError(f'cannot parse {text!r} as a value: {problem}') from err
     if isinstance(value, list) and len({type(v) for v in value}) > 1:
-        raise ValueError(f'{text!r} mixes types; write every entry alike (e.g. 1.0, not 1)')
+        raise ConfigError(f'{text!r} mixes types; write every entry alike (e.g. 1.0, not 1)')
     if value is None or isinstance(value, dict):
-        raise ValueError(f'{text!r} is not a bool, number, string or array of them')
+        raise ConfigError(f'{text!r} is not a bool, number, string or array of them')
     return value
 
 
 def _call(node: Node, future: Any, timeout: float) -> Any:
     rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
     if not future.done() or future.result() is None:
-        raise TimeoutError('the node did not answer')
+        raise NodeTimeoutError('the node did not answer')
     return future.result()
 
 
@@ -57,7 +59,7 @@ def run(args: argparse.Namespace, node: Node) -> int:
     if args.verb == 'set':
         try:
             value = parse_value(args.value)
-        except ValueError as err:
+        except ConfigError as err:
             print(f'Setting parameter failed: {err}', file=sys.stderr)
             return 1
         result = _call(node, client.set_parameters([Parameter(args.name, value=value)]),
@@ -85,7 +87,7 @@ def run(args: argparse.Namespace, node: Node) -> int:
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='param', description='Set, get or list parameters '
                                      'of a running node (what `ros2 param` does).')
-    parser.add_argument('--timeout', type=float, default=DEFAULT_TIMEOUT,
+    parser.add_argument('--timeout', type=positive_float, default=DEFAULT_TIMEOUT,
                         help='seconds to wait for the node (default %(default)s)')
     verbs = parser.add_subparsers(dest='verb', required=True)
     set_verb = verbs.add_parser('set', help='set one parameter')
@@ -106,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     node = rclpy.create_node('ipc_lmi_param_cli')
     try:
         return run(args, node)
-    except TimeoutError as err:
+    except NodeTimeoutError as err:
         print(f'{args.node}: {err}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:

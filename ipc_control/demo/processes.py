@@ -17,6 +17,7 @@ import time
 from typing import Callable, IO, Sequence
 
 from ament_index_python.packages import get_package_prefix
+from ipc_lmi.errors import ProcessError
 
 PACKAGE = 'ipc_lmi'
 LOCK_DIR = Path('/tmp')
@@ -61,7 +62,7 @@ def claim_domain(candidates: range, purpose: str = 'run') -> DomainClaim:
         handle.write(f'{purpose} {os.getpid()}\n')
         handle.flush()
         return DomainClaim(domain, handle)
-    raise RuntimeError(f'no free ROS domain in {candidates.start}..{candidates.stop - 1}')
+    raise ProcessError(f'no free ROS domain in {candidates.start}..{candidates.stop - 1}')
 
 
 class NodeProcess:

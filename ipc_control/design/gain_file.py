@@ -73,7 +73,7 @@ def gain_document(result: DesignResult, metadata: Mapping[str, Any] | None = Non
     }
     for key, value in (metadata or {}).items():
         if key in document:
-            raise ValueError(f'metadata key {key!r} would overwrite the design result')
+            raise ConfigError(f'metadata key {key!r} would overwrite the design result')
         document[key] = value
     return _plain(document)
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import math
 import threading
 
+from ipc_lmi.errors import ConfigError
 import numpy as np
 
 DEFAULT_WINDOW = 2000  # cycles: 10 s at 200 Hz
@@ -65,9 +66,9 @@ class LoopStats:
 
     def __init__(self, period_s: float, window: int = DEFAULT_WINDOW) -> None:
         if not (math.isfinite(period_s) and period_s > 0.0):
-            raise ValueError(f'loop period must be finite and > 0 s, got {period_s}')
+            raise ConfigError(f'loop period must be finite and > 0 s, got {period_s}')
         if window < 2:
-            raise ValueError(f'statistics window must hold at least 2 cycles, got {window}')
+            raise ConfigError(f'statistics window must hold at least 2 cycles, got {window}')
         self.period_s = period_s
         self._lock = threading.Lock()
         self._starts: deque[float] = deque(maxlen=window)

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import time
 from typing import Callable
 
+from ipc_lmi.errors import ConfigError
+
 Clock = Callable[[], float]
 
 
@@ -38,7 +40,7 @@ class Pacer:
     def start(self, factor: float, sim_time: float) -> None:
         """Restart the schedule: ``sim_time`` is due now, then ``factor`` sim s per wall s."""
         if not factor > 0.0:
-            raise ValueError(f'a pacing factor must be > 0, got {factor!r}')
+            raise ConfigError(f'a pacing factor must be > 0, got {factor!r}')
         self._factor = factor
         self._wall0 = self._clock()
         self._sim0 = sim_time
