@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import ast
 import os
 from pathlib import Path
 import subprocess
@@ -71,3 +72,19 @@ def test_benchmarks_refuse_bad_numbers() -> None:
             proc.kill()
         assert proc.returncode == 2, (name, err)
         assert f'error: argument {flag}: ' in err, (name, err)
+
+
+def test_no_command_line_number_goes_unchecked() -> None:
+    """A bare ``type=float`` takes nan and -1; ``type=int`` is fine only with ``choices``."""
+    unchecked = []
+    for folder in ('ipc_lmi', 'ipc_sim', 'ipc_control', 'bench'):
+        for path in (ROOT / folder).rglob('*.py'):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if not (isinstance(node, ast.Call) and getattr(node.func, 'attr', '')
+                        == 'add_argument'):
+                    continue
+                kwargs = {k.arg: k.value for k in node.keywords}
+                kind = getattr(kwargs.get('type'), 'id', None)
+                if kind == 'float' or (kind == 'int' and 'choices' not in kwargs):
+                    unchecked.append(f'{path.relative_to(ROOT)}:{node.lineno}')
+    assert not unchecked, f'use ipc_lmi.arguments converters: {unchecked}'
