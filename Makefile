@@ -8,7 +8,7 @@ BUILD_STAMP := install/.built
 BUILD_INPUTS := setup.py setup.cfg package.xml resource/ipc_lmi $(wildcard config/*.yaml urdf/*)
 ENV := source ./env.sh >/dev/null &&
 
-.PHONY: setup venv build test demo bench lint report clean
+.PHONY: setup venv build test demo bench lint report docs clean
 
 setup: build
 
@@ -38,8 +38,13 @@ demo: $(BUILD_STAMP)
 bench: $(BUILD_STAMP)
 	$(ENV) python -m bench.run_all
 
+# `make report` writes a fresh run to the ignored runs/report/; `make docs` regenerates the
+# committed reference copies in docs/ (the only target that rewrites them).
 report: $(BUILD_STAMP)
 	$(ENV) python -m ipc_control.cli.report
+
+docs: $(BUILD_STAMP)
+	$(ENV) python -m ipc_control.cli.report --out docs
 
 lint: $(BUILD_STAMP)
 	$(ENV) python -m pytest test/test_flake8.py test/test_pep257.py

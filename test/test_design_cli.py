@@ -100,3 +100,27 @@ def test_infeasible_design_writes_nothing(tmp_path: Path) -> None:
 def test_unwritable_output(tmp_path: Path) -> None:
     run = design('--output', str(tmp_path / 'absent' / 'g.yaml'), cwd=tmp_path)
     assert_clean_refusal(run, EXIT_BAD_CONFIG, 'cannot write gain file', tmp_path)
+
+
+ROOT = CONFIG_DIR.parent
+# Printed lines of `design` that are machine-independent by construction (polished K, rounded
+# figures); the solve time is not among them.
+REPRODUCIBLE_PREFIXES = ('K ', 'LQR ', 'max relative difference', 'gamma (', 'closed-loop poles',
+                         'sampled loop', 'certificate ')
+# The committed gain file's K is the polished Riccati solution: equal to round-off of CARE.
+COMMITTED_GAIN_TOLERANCE = 1.0e-9
+
+
+def test_readme_and_committed_gain_file_equal_a_fresh_design(tmp_path: Path) -> None:
+    run = design(cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    readme = (ROOT / 'README.md').read_text()
+    printed = [line for line in run.stdout.splitlines()
+               if line.startswith(REPRODUCIBLE_PREFIXES)]
+    assert len(printed) == len(REPRODUCIBLE_PREFIXES), run.stdout
+    for line in printed:
+        assert line in readme, f'README does not show what design prints: {line!r}'
+    fresh = yaml.safe_load((tmp_path / 'gain.yaml').read_text())
+    committed = yaml.safe_load((CONFIG_DIR / 'gain.yaml').read_text())
+    np.testing.assert_allclose(committed['K'], fresh['K'], rtol=COMMITTED_GAIN_TOLERANCE)
+    assert committed['certificate']['holds'] and fresh['certificate']['holds']

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import cvxpy as cp
+from ipc_control.design.certificate import continuous_residuals
 from ipc_control.design.gain_check import sampled_loop_with_delay
 from ipc_control.design.lmi import (
     design_gain, DesignOptions, LmiDesigner, lqr_gain, vertices_from_ranges)
@@ -416,3 +417,78 @@ def test_implausible_robust_corner_is_refused_before_linearising(ranges: dict) -
     params = load_physical_params(PHYSICAL_FILE)
     with pytest.raises(DesignInputError, match='plausible range'):
         vertices_from_ranges(params, ranges)
+
+
+# --- never trust the solver's word alone (issue 13) ------------------------------------------
+
+EXTREME_WEIGHTS = [
+    (np.full(4, 1.0e4), 0.01),
+    (np.array([0.01, 1.0e4, 0.01, 1.0e4]), 1.0),
+]
+# Fast enough that the sampled-loop check does not refuse these very fast LQR gains, so the
+# accuracy of the answer itself is what is tested.
+FAST_RATE_HZ = 1.0e5
+# The issue's bar for an accepted answer to an extreme weighting: within 1e-4 of CARE.
+EXTREME_CARE_TOLERANCE = 1.0e-4
+
+
+@pytest.mark.parametrize('q, r', EXTREME_WEIGHTS)
+def test_extreme_weights_are_solved_to_care_or_refused_for_accuracy(q: np.ndarray,
+                                                                    r: float) -> None:
+    designer = LmiDesigner(PAPER_A, PAPER_B, rate_hz=FAST_RATE_HZ)
+    k_care, _ = care(PAPER_A, PAPER_B, np.diag(q), np.array([[r]]))
+    try:
+        result = designer.solve(q, r, X0)
+    except SolverFailureError as err:
+        assert 'inaccurate' in str(err)
+        return
+    assert relative_error(result.K, k_care) < EXTREME_CARE_TOLERANCE
+    assert result.certificate.holds()
+    assert result.certificate.care_distance < EXTREME_CARE_TOLERANCE
+
+
+@pytest.mark.parametrize('q, r', EXTREME_WEIGHTS)
+def test_extreme_weights_refusal_quotes_the_accurate_gain(q: np.ndarray, r: float) -> None:
+    """At 200 Hz these gains are too fast for the delayed loop; the radius quoted is CARE's."""
+    k_care, _ = care(PAPER_A, PAPER_B, np.diag(q), np.array([[r]]))
+    radius = np.max(np.abs(np.linalg.eigvals(
+        sampled_loop_with_delay(PAPER_A, PAPER_B, k_care, RATE_HZ))))
+    with pytest.raises(GainRejectedError, match=f'spectral radius {radius:.4f}'):
+        LmiDesigner(PAPER_A, PAPER_B).solve(q, r, X0)
+
+
+def test_certificate_reports_round_off_for_the_paper(paper_designer: LmiDesigner) -> None:
+    result = paper_designer.solve(PAPER_Q, PAPER_R, X0)
+    check = result.certificate
+    assert check.holds() and 'continuous' in check.loop
+    # Polished to the Riccati solution: round-off of CARE itself (about 1e-13 here).
+    assert check.care_distance < 1.0e-9
+    assert any('Newton' in note for note in check.notes)
+
+
+def test_certificate_check_finds_a_violated_lmi() -> None:
+    """The check can fail: a P 1 % too small breaks (15) and the gamma bound."""
+    k_care, p_care = care(PAPER_A, PAPER_B, PAPER_Q, PAPER_R)
+    gamma = float(X0 @ p_care @ X0)
+    good = continuous_residuals([(PAPER_A, PAPER_B)], PAPER_Q, PAPER_R, X0, k_care, p_care,
+                                gamma)
+    assert min(good.values()) > -1.0e-9
+    bad = continuous_residuals([(PAPER_A, PAPER_B)], PAPER_Q, PAPER_R, X0, k_care,
+                               0.99 * p_care, gamma * 0.98)
+    assert bad['(15) at nominal'] < -1.0e-4
+    assert bad['gamma >= x0^T P x0'] < 0.0
+
+
+def test_an_inaccurate_constrained_answer_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A solver answer whose P does not certify its K is refused, naming the LMI."""
+    designer = LmiDesigner(PAPER_A, PAPER_B, DesignOptions(v_max=10.0))
+    original = designer._solution
+
+    def skewed(*args: object) -> tuple[np.ndarray, np.ndarray, float]:
+        gain, certificate, gamma = original(*args)
+        return gain, certificate * 0.9, gamma   # "optimal", but P shrunk by 10 %
+
+    monkeypatch.setattr(designer, '_solution', skewed)
+    with pytest.raises(SolverFailureError,
+                       match=r'inaccurate answer: the LMI .* does not hold with the returned P'):
+        designer.solve(np.diag(PAPER_Q), 1.0, np.array([0.0, 0.0, 0.2, 0.0]))

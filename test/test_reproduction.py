@@ -26,11 +26,30 @@ DOCS = ROOT / 'docs'
 PARAMS = load_physical_params(ROOT / 'config' / 'physical.yaml')
 SETTINGS = ReproductionSettings()
 COMMAND_TIMEOUT_S = 240.0
-# The run is deterministic; the tolerance only absorbs round-off of another BLAS build.
-RELATIVE_TOLERANCE = 1.0e-6
-ABSOLUTE_TOLERANCE = 1.0e-9
 SAME_GAIN = 1.0e-4
 VOLTAGE_TOLERANCE = 1.0e-6
+# Tolerances of the comparison with the committed report, each from the accuracy of what
+# produced the number (issue 9: never the last digits one CPU printed).
+# Gains fixed without an SDP (the paper's, LQR from CARE) and the plain LMI's, polished by
+# Newton's method to the Riccati solution (1e-12 of CARE): every run from them is deterministic
+# up to another CPU's or BLAS's round-off, amplified by the 2000-step simulation.
+EXACT_RELATIVE = 1.0e-6
+EXACT_ABSOLUTE = 1.0e-9
+# Gains from a constrained SDP (input bound, decay rate, polytope): Clarabel's K moves by up to
+# 6e-5 (relative) between its tolerance tiers 1e-9 and 1e-8 and by about 1e-5 between CPUs at
+# one tier (measured with design_all at each tier); K is compared to 1e-4.
+SOLVED_GAIN_RELATIVE = 1.0e-4
+# A 1e-4 change of such a K moves the nonlinear runs' metrics by at most 4e-4 (relative) and
+# tiny quantities (a 0.01 % cart overshoot) by at most 2e-4 in their own unit (measured by
+# perturbing each constrained K by 1e-4 and re-running evaluate()): 1e-3 relative, 1e-3 abs.
+SOLVED_METRIC_RELATIVE = 1.0e-3
+SOLVED_METRIC_ABSOLUTE = 1.0e-3
+# A perturbed plant whose sampled spectral radius lies within 1e-5 of 1 may flip between
+# stabilised and not with such a K: a count may differ by a few of the sweep's 2000 samples.
+SOLVED_SWEEP_COUNT = 3
+# The bisection stops within its tolerance; a K that moved may end one step to either side.
+BISECTION_KEYS = ('max_recoverable_tilt_rad', 'tilt_rad')
+BISECTION_DEGREES_KEYS = ('max_recoverable_tilt_deg',)
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 
 
@@ -59,18 +78,43 @@ def simulator() -> ClosedLoopSimulator:
         yield sim
 
 
-def _assert_same(actual: Any, expected: Any, where: str = 'json') -> None:
+def _solved_designs(summary: dict[str, Any]) -> set[str]:
+    """Return the names of the designs whose gain came from a constrained SDP."""
+    return {name for name, design in summary['designs'].items()
+            if design.get('v_max') or design.get('decay_rate') or design.get('vertices')}
+
+
+def _tolerance(path: tuple[str, ...], solved: set[str], n_samples: int) -> dict[str, float]:
+    """Return pytest.approx's rel and abs for the number at ``path`` (see the constants)."""
+    if not solved.intersection(path):
+        return {'rel': EXACT_RELATIVE, 'abs': EXACT_ABSOLUTE}
+    if 'K' in path:
+        return {'rel': SOLVED_GAIN_RELATIVE, 'abs': 0.0}
+    if 'stabilised' in path:
+        return {'rel': 0.0, 'abs': SOLVED_SWEEP_COUNT}
+    if 'share' in path:
+        return {'rel': 0.0, 'abs': SOLVED_SWEEP_COUNT / n_samples}
+    if path[-1] in BISECTION_KEYS:
+        return {'rel': 0.0, 'abs': SETTINGS.bisection_tolerance_rad * (1.0 + 1e-9)}
+    if path[-1] in BISECTION_DEGREES_KEYS:
+        return {'rel': 0.0, 'abs': math.degrees(SETTINGS.bisection_tolerance_rad) * (1 + 1e-9)}
+    return {'rel': SOLVED_METRIC_RELATIVE, 'abs': SOLVED_METRIC_ABSOLUTE}
+
+
+def _assert_same(actual: Any, expected: Any, solved: set[str], n_samples: int,
+                 path: tuple[str, ...] = ('json',)) -> None:
+    where = '.'.join(path)
     if isinstance(expected, dict):
         assert isinstance(actual, dict) and set(actual) == set(expected), where
         for key in expected:
-            _assert_same(actual[key], expected[key], f'{where}.{key}')
+            _assert_same(actual[key], expected[key], solved, n_samples, path + (key,))
     elif isinstance(expected, list):
         assert isinstance(actual, list) and len(actual) == len(expected), where
         for i, (a, e) in enumerate(zip(actual, expected)):
-            _assert_same(a, e, f'{where}[{i}]')
-    elif isinstance(expected, float) and not isinstance(actual, bool):
-        assert actual == pytest.approx(expected, rel=RELATIVE_TOLERANCE,
-                                       abs=ABSOLUTE_TOLERANCE), where
+            _assert_same(a, e, solved, n_samples, path + (str(i),))
+    elif isinstance(expected, (int, float)) and not isinstance(expected, bool) and \
+            not isinstance(actual, bool):
+        assert actual == pytest.approx(expected, **_tolerance(path, solved, n_samples)), where
     else:
         assert actual == expected, where
 
@@ -93,7 +137,8 @@ def test_command_writes_report_json_and_every_figure(generated: Path) -> None:
 
 def test_generated_numbers_equal_the_committed_report(generated: Path) -> None:
     committed = json.loads((DOCS / JSON_NAME).read_text())
-    _assert_same(json.loads((generated / JSON_NAME).read_text()), committed)
+    _assert_same(json.loads((generated / JSON_NAME).read_text()), committed,
+                 _solved_designs(committed), committed['settings']['sweep_samples'])
 
 
 def test_committed_markdown_and_figures_come_from_the_committed_json() -> None:
@@ -192,3 +237,14 @@ def test_observed_decay_rate_of_a_known_decay() -> None:
     assert observed_decay_rate(run, certificate) == pytest.approx(1.5, rel=1e-9)
     assert decay_ratio(run, certificate, 1.5) == pytest.approx(1.0, rel=1e-9)
     assert decay_ratio(run, certificate, 2.0) > 1.0
+
+
+def test_default_output_is_an_ignored_run_folder() -> None:
+    """`make report` writes runs/report/ (ignored); only `make docs` rewrites docs/."""
+    from ipc_control.cli import report
+    assert report.DEFAULT_OUT == ROOT / 'runs' / 'report'
+    ignored = subprocess.run(['git', 'check-ignore', '-q', str(report.DEFAULT_OUT / 'x.md')],
+                             cwd=ROOT, check=False)
+    assert ignored.returncode == 0, 'runs/report/ is not ignored by git'
+    makefile = (ROOT / 'Makefile').read_text()
+    assert 'ipc_control.cli.report --out docs' in makefile

@@ -17,6 +17,7 @@ from pathlib import Path
 import sys
 from typing import Sequence
 
+from ipc_control.design.certificate import describe
 from ipc_control.design.config import DesignConfig, load_design_config
 from ipc_control.design.gain_file import write_gain_file
 from ipc_control.design.lmi import DesignResult, LmiDesigner, lqr_gain
@@ -32,6 +33,8 @@ EXIT_DESIGN_FAILED = 1
 EXIT_BAD_CONFIG = 2
 EXIT_INTERRUPTED = 130
 COLUMN = 11
+# Differences below this are round-off; their digits differ between CPUs (issue 9).
+REPRODUCIBLE_DIFFERENCE = 1.0e-10
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -81,7 +84,7 @@ def _report(config: DesignConfig, result: DesignResult, lqr: np.ndarray,
         f'{"":<6}' + ''.join(f'{name:>{COLUMN}}' for name in STATE_NAMES),
         _row('K', result.K),
         _row('LQR', lqr),
-        f'max relative difference K vs LQR (SciPy CARE): {difference:.2e}'
+        f'max relative difference K vs LQR (SciPy CARE): {_difference(difference)}'
         + (' (options active: a difference is expected)' if constrained else ''),
         '',
         f'gamma (bound on the cost from x0, >= x0^T P x0): {result.gamma:.6f}',
@@ -90,7 +93,28 @@ def _report(config: DesignConfig, result: DesignResult, lqr: np.ndarray,
         f'spectral radius {result.sampled_spectral_radius:.5f}',
         f'solve time: {result.solve_time_s * 1e3:.1f} ms (status {result.status})',
     ]
+    if result.certificate is not None:
+        lines.append(describe(result.certificate))
+        lines += [f'  {note}' for note in result.certificate.notes]
     return '\n'.join(lines)
+
+
+def _certificate_metadata(result: DesignResult) -> dict[str, object]:
+    """Return what the gain file records of the checked certificate."""
+    check = result.certificate
+    if check is None:
+        return {}
+    name, value = check.worst()
+    return {'loop': check.loop, 'holds': check.holds(), 'worst_lmi': name,
+            'worst_relative_min_eigenvalue': value, 'notes': list(check.notes)}
+
+
+def _difference(value: float) -> str:
+    """Return a relative difference with the digits that reproduce on any machine."""
+    if value < REPRODUCIBLE_DIFFERENCE:
+        # The polished plain answer and CARE differ by round-off only (about 1e-14 here).
+        return f'< {REPRODUCIBLE_DIFFERENCE:.0e}'
+    return f'{value:.2e}'
 
 
 def run(config_path: Path, output: Path, config_label: str | None = None) -> str:
@@ -110,6 +134,7 @@ def run(config_path: Path, output: Path, config_label: str | None = None) -> str
         'robust_ranges': {name: list(bounds) for name, bounds in config.robust_ranges.items()},
         'lqr_K': lqr,
         'lqr_max_relative_difference': difference,
+        'certificate': _certificate_metadata(result),
         'created': datetime.now(timezone.utc).isoformat(timespec='seconds'),
     }
     write_gain_file(output, result, metadata)

@@ -2,9 +2,11 @@
 The ``report`` command: reproduce the paper on the nonlinear robot and write the report.
 
 ``python -m ipc_control.cli.report [--out DIR]`` (``make report``). Writes ``reproduction.md``,
-``reproduction.json`` and ``reproduction_*.png`` into DIR (default: the source tree's ``docs/``
-when run from a source checkout or a symlink install, else ``./docs``), shows progress bars
-for the long parts on stderr, and prints where it wrote and how long it took. Exit status:
+``reproduction.json`` and ``reproduction_*.png`` into DIR (default: the ignored run folder
+``runs/report/`` of the source tree when run from a source checkout or a symlink install, else
+``./runs/report``), shows progress bars for the long parts on stderr, and prints where it wrote
+and how long it took. The committed reference copy in ``docs/`` changes only through
+``make docs`` (``--out docs``). Exit status:
 0 done, 1 a design, the configuration or a write failed, 130 interrupted.
 """
 from __future__ import annotations
@@ -22,9 +24,10 @@ from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from tqdm import tqdm
 
-SOURCE_ROOT = Path(__file__).resolve().parent.parent
+SOURCE_ROOT = Path(__file__).resolve().parents[2]  # ipc_control/cli/report.py -> the tree
 IN_SOURCE_TREE = (SOURCE_ROOT / 'package.xml').is_file()
-DEFAULT_OUT = SOURCE_ROOT / 'docs' if IN_SOURCE_TREE else Path('docs')
+# Generated output goes to an ignored run folder; docs/ holds the committed reference copy.
+DEFAULT_OUT = (SOURCE_ROOT if IN_SOURCE_TREE else Path('.')) / 'runs' / 'report'
 PARAMS_NAME = 'physical.yaml'
 EXIT_FAILED = 1
 EXIT_INTERRUPTED = 130

@@ -19,6 +19,9 @@ from typing import Mapping
 import warnings
 
 import cvxpy as cp
+from ipc_control.design.certificate import (
+    CertificateCheck, continuous_residuals, kleinman_polish, relative_distance,
+    RESIDUAL_TOLERANCE, SOLVER_ACCURACY_WARNING)
 from ipc_control.design.gain_check import check_gain, GainCheck
 from ipc_control.design.lmi_inputs import (
     check_plausible_params, check_stabilisable, check_weighted_on_axis, cost_matrices,
@@ -46,6 +49,9 @@ DECAY_MARGIN_ABSOLUTE = 1.0e-4
 INPUT_BOUND_MARGIN_RELATIVE = 1.0e-4
 # The certificate must satisfy gamma >= x0^T P x0 to this relative accuracy.
 CERTIFICATE_TOLERANCE = 1.0e-6
+# The polished plain answer must agree with SciPy's CARE this closely (both are accurate to
+# round-off of the Riccati solution, about 1e-12 relative here).
+CARE_AGREEMENT = 1.0e-8
 # Floor on the eigenvalues of the Riccati solution used for the change of coordinates.
 COORDINATE_EIGEN_FLOOR = 1.0e-9
 INFEASIBLE_STATUSES = (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
@@ -76,6 +82,10 @@ class DesignResult:
     R: np.ndarray
     x0: np.ndarray
     options: DesignOptions
+    certificate: CertificateCheck | None = None
+
+
+CONTINUOUS_LOOP = 'continuous linear loop (no sampling, no delay)'
 
 
 def _checked_options(options: DesignOptions, n: int) -> DesignOptions:
@@ -133,24 +143,25 @@ def _riccati(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.n
 
 
 def _coordinates(a: np.ndarray, b: np.ndarray, q: np.ndarray,
-                 r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """
-    Return (T, T^-1) of the state coordinates ``x = T z`` the solver works in.
+    Return (T, T^-1, P_lqr) of the state coordinates ``x = T z`` the solver works in.
 
     T = P_lqr^(-1/2) makes the nominal LQR certificate the identity, so the solver sees a
     well-scaled problem. Every LMI is invariant under this congruence: the optimum in x
-    coordinates is the same; only the numerics change. Falls back to T = I.
+    coordinates is the same; only the numerics change. Falls back to T = I (and no P_lqr).
     """
     n = a.shape[0]
     try:
         p = _riccati(a, b, q, r)
     except SolverFailureError:
-        return np.eye(n), np.eye(n)
+        return np.eye(n), np.eye(n), None
     values, vectors = np.linalg.eigh(p)
     if values[-1] <= 0.0:
-        return np.eye(n), np.eye(n)
+        return np.eye(n), np.eye(n), None
     values = np.maximum(values, COORDINATE_EIGEN_FLOOR * values[-1])
-    return (vectors / np.sqrt(values)) @ vectors.T, (vectors * np.sqrt(values)) @ vectors.T
+    return ((vectors / np.sqrt(values)) @ vectors.T, (vectors * np.sqrt(values)) @ vectors.T,
+            p)
 
 
 class LmiDesigner:
@@ -276,16 +287,66 @@ class LmiDesigner:
         x0 = initial_state(x0, self._n)
         a, b = self._plants[0]
         check_weighted_on_axis(a, q)
-        to_z, from_z = _coordinates(a + self._options.decay_rate * np.eye(self._n), b, q, r)
+        to_z, from_z, p_lqr = _coordinates(
+            a + self._options.decay_rate * np.eye(self._n), b, q, r)
         scale = self._set_parameters(to_z, from_z, q, r, x0)
         self._run_solver()
         gain, certificate, gamma = self._solution(from_z, scale)
+        gain, certificate, gamma, evidence = self._verified(
+            gain, certificate, gamma, q, r, x0, p_lqr)
         checks = self._checked(gain, certificate, gamma, x0)
         return DesignResult(
             K=gain, P=certificate, gamma=gamma, eigenvalues=checks.continuous_eigenvalues,
             sampled_spectral_radius=checks.sampled_spectral_radius, status=cp.OPTIMAL,
             solver=SOLVER, solve_time_s=time.perf_counter() - start, Q=q, R=r, x0=x0,
-            options=self._options)
+            options=self._options, certificate=evidence)
+
+    def _verified(self, gain: np.ndarray, certificate: np.ndarray, gamma: float,
+                  q: np.ndarray, r: np.ndarray, x0: np.ndarray, p_lqr: np.ndarray | None
+                  ) -> tuple[np.ndarray, np.ndarray, float, CertificateCheck]:
+        """
+        Check the solver's certificate itself; polish the plain problem's answer.
+
+        The plain problem's exact optimum is the Riccati solution (docs/maths.md section 3):
+        its answer is refined by Newton's method from the solver's gain, and the polished
+        gain must agree with SciPy's CARE. Every LMI is then evaluated with the returned
+        P and K; one violated beyond RESIDUAL_TOLERANCE refuses the answer, naming it.
+        """
+        notes = []
+        care_distance = solver_distance = None
+        steps = 0
+        if not self._is_constrained():
+            a, b = self._plants[0]
+            care_gain = (None if p_lqr is None
+                         else -np.linalg.solve(r, b.T @ p_lqr).ravel())
+            if care_gain is not None:
+                solver_distance = relative_distance(gain, care_gain)
+            gain, certificate, steps = kleinman_polish(a, b, q, r, gain)
+            gamma = float(x0 @ certificate @ x0)
+            notes.append('polished by Newton steps on the Riccati equation (the plain '
+                         "problem's exact optimum)")
+            if care_gain is not None:
+                care_distance = relative_distance(gain, care_gain)
+                if solver_distance > SOLVER_ACCURACY_WARNING:
+                    notes.append(f"the solver's own K was {solver_distance:.1e} (relative) "
+                                 'from the optimum: inaccurate, replaced by the polished K')
+                if care_distance > CARE_AGREEMENT:
+                    raise SolverFailureError(
+                        f'inaccurate answer: the polished K is {care_distance:.2e} (relative) '
+                        f"from SciPy's CARE, more than {CARE_AGREEMENT:g}; the solver's K "
+                        f'was {solver_distance:.2e} away')
+        residuals = continuous_residuals(
+            self._plants, q, r, x0, gain, certificate, gamma, self._options.decay_rate,
+            self._options.v_max)
+        evidence = CertificateCheck(residuals, CONTINUOUS_LOOP, care_distance, solver_distance,
+                                    steps, tuple(notes))
+        if not evidence.holds():
+            name, value = evidence.worst()
+            raise SolverFailureError(
+                f'inaccurate answer: the LMI {name} does not hold with the returned P and K '
+                f'(relative smallest eigenvalue {value:.2e} < -{RESIDUAL_TOLERANCE:g}); '
+                'the solver reported optimal, the certificate says otherwise')
+        return gain, certificate, gamma, evidence
 
     def _solution(self, from_z: np.ndarray,
                   scale: float) -> tuple[np.ndarray, np.ndarray, float]:
