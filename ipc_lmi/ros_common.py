@@ -7,17 +7,22 @@ from __future__ import annotations
 
 import math
 import signal
-from typing import Mapping
+from typing import Callable, Mapping, Sequence, TypeVar
 
 from diagnostic_msgs.msg import KeyValue
 from ipc_lmi import contract
+from ipc_lmi.errors import IpcLmiError
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
-from rclpy.exceptions import ParameterNotDeclaredException
-from rclpy.executors import Executor
+import rclpy
+from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.logging import get_logger
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 
 def qos_profile(spec: contract.QosSpec) -> QoSProfile:
@@ -43,6 +48,15 @@ RECORD_BEST_EFFORT_QOS = qos_profile(contract.RECORD_BEST_EFFORT_QOS)
 
 # The longest an executor waits in C before Python's signal handlers get to run (s).
 SIGNAL_POLL_S = 0.1
+# Exit status of every node: 0 after SIGINT/SIGTERM or a shutdown, 1 when start-up, the run or
+# the close failed with an expected error (one FATAL log line, no traceback).
+EXIT_OK = 0
+EXIT_FAILURE = 1
+# What a node may fail with on purpose: the project's errors and rclpy's parameter errors (a
+# start-up override of the wrong type or out of range).
+EXPECTED_ERRORS = (IpcLmiError, ParameterException)
+
+NodeT = TypeVar('NodeT', bound=Node)
 
 
 def descriptor(description: str, read_only: bool = False,
@@ -101,6 +115,57 @@ def spin_until_signal(executor: Executor) -> None:
     """
     while executor.context.ok():
         executor.spin_once(timeout_sec=SIGNAL_POLL_S)
+
+
+def spin_node(node: Node, start: Callable[[], None] | None = None) -> None:
+    """Spin ``node`` alone in a single-threaded executor until a signal; ``start`` runs first."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    if start is not None:
+        start()
+    spin_until_signal(executor)
+
+
+def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], NodeT], *,
+             run: Callable[[NodeT], None] | None = None,
+             close: Callable[[NodeT], None] | None = None,
+             consequence: str = '') -> int:
+    """
+    Run a node as every ``main()`` does: initialise, build, run until a signal, close.
+
+    rclpy starts without its own signal handlers and SIGINT/SIGTERM raise KeyboardInterrupt in
+    the main thread (``install_shutdown_signals``), so ``run`` (default: ``spin_node``) ends
+    and the node's own ``close`` (stop threads, finish a file) runs before ``destroy_node`` and
+    the context shutdown, whatever happened. Returns ``EXIT_OK`` after a signal or a shutdown;
+    ``EXIT_FAILURE`` when building, running or closing fails with one of ``EXPECTED_ERRORS``,
+    logged as one FATAL line (``consequence`` is appended, e.g. 'not commanding anything').
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    install_shutdown_signals()
+    logger = get_logger(name)
+    suffix = f'; {consequence}' if consequence else ''
+    code = EXIT_OK
+    node = None
+    try:
+        node = make_node()
+        (run or spin_node)(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except EXPECTED_ERRORS as err:
+        logger.fatal(f'{err}{suffix}')
+        code = EXIT_FAILURE
+    finally:
+        try:
+            if node is not None and close is not None:
+                close(node)
+        except EXPECTED_ERRORS as err:
+            logger.fatal(f'{err}')
+            code = EXIT_FAILURE
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+    return code
 
 
 class AtomicParameterService(ParameterService):

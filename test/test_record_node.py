@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+import shutil
 import signal
 import time
 from typing import Any
@@ -163,3 +164,14 @@ def test_existing_output_is_refused(tmp_path: Path, start_node: Any) -> None:
     assert proc.stop() == 1
     output = proc.log_path.read_text()
     assert 'exists already' in output and 'Traceback' not in output
+
+
+def test_a_bag_that_cannot_be_finished_exits_non_zero(tmp_path: Path, start_node: Any) -> None:
+    """The failed-close path: the bag's folder vanished under the recorder, so SIGINT -> 1."""
+    bag = tmp_path / 'bag'
+    proc = start_node('record', '--output', str(bag))
+    assert proc.wait_for_output('record: recording', START_TIMEOUT_S), proc.output()
+    shutil.rmtree(bag)
+    assert proc.stop() == 1
+    output = proc.log_path.read_text()
+    assert 'cannot finish bag' in output and 'Traceback' not in output, output

@@ -33,20 +33,15 @@ from ipc_control.loop.stats import DeadlineGrid, LoopStats
 from ipc_lmi.contract import (
     COMMAND_INFO_FIELDS, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_X_REF, DIAGNOSTICS_TOPIC,
     GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, REARM_SERVICE)
-from ipc_lmi.errors import ConfigError, GainRejectedError, IpcLmiError
+from ipc_lmi.errors import ConfigError, GainRejectedError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
-    CONTROL_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS, install_shutdown_signals, key_values,
-    LATCHED_QOS, spin_until_signal)
+    CONTROL_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS, key_values, LATCHED_QOS, run_node,
+    spin_node)
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, Header
 from std_srvs.srv import Trigger
@@ -432,24 +427,7 @@ def _fmt(gain: tuple[float, ...]) -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the controller until SIGINT; exit 1 (commanding nothing) on a bad configuration."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    install_shutdown_signals()
-    node = None
-    try:
-        node = ControllerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.start()
-        spin_until_signal(executor)
-    except (IpcLmiError, ParameterException) as err:
-        get_logger(NODE_NAME).fatal(f'{err}; not commanding anything')
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Run the controller until SIGINT/SIGTERM; exit 1 (commanding nothing) on a bad start-up."""
+    return run_node(NODE_NAME, args, ControllerNode,
+                    run=lambda node: spin_node(node, start=node.start), close=ControllerNode.stop,
+                    consequence='not commanding anything')

@@ -25,17 +25,12 @@ from ipc_lmi.contract import DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC
 from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
 from ipc_lmi.ros_common import (
-    AtomicParameterService, descriptor, DIAGNOSTICS_QOS, format_value, install_shutdown_signals,
-    key_values, LATCHED_QOS, spin_until_signal)
+    AtomicParameterService, descriptor, DIAGNOSTICS_QOS, format_value, key_values, LATCHED_QOS,
+    run_node)
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout
 
 NODE_NAME = GAIN_SERVICE_NODE
@@ -240,22 +235,5 @@ def _complex(value: complex) -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the gain service until SIGINT; exit 1 if the start-up design is refused."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    install_shutdown_signals()
-    node = None
-    try:
-        node = GainServiceNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_signal(executor)
-    except (IpcLmiError, ParameterException) as err:
-        get_logger(NODE_NAME).fatal(f'{err}; no gain published')
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Run the gain service until SIGINT/SIGTERM; exit 1 if the start-up design is refused."""
+    return run_node(NODE_NAME, args, GainServiceNode, consequence='no gain published')

@@ -27,11 +27,10 @@ from ipc_lmi.contract import (
     basename as _basename, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_TOPIC,
     JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, RECORD_DEPTH, RECORD_NODE, TOPIC_TYPES)
 from ipc_lmi.errors import BagError
-from ipc_lmi.ros_common import LATCHED_QOS, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS
-import rclpy
+from ipc_lmi.ros_common import (
+    LATCHED_QOS, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS, run_node)
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
@@ -149,6 +148,16 @@ class RecordNode(Node):
                                        f'from the Jazzy definition {expected}')
         return profiles
 
+    def finish(self) -> None:
+        """Close the bag (every message written) and print what it holds; BagError if not."""
+        recorder = self._recorder
+        if not recorder.is_open:
+            return
+        recorder.close()
+        counts = ', '.join(f'{topic} {count}' for topic, count in sorted(recorder.counts.items()))
+        total = sum(recorder.counts.values())
+        print(f'record: {recorder.path}: {total} messages: {counts or "none"}', flush=True)
+
     def _on_message(self, topic: str, msgtype: str, data: bytes, info: dict[str, Any]) -> None:
         # Wall time: the middleware's arrival stamp (the same system clock as the node's, but
         # not delayed by the executor serving other subscriptions first). Sim time: the node
@@ -199,44 +208,22 @@ def _record_main(argv: Sequence[str], ros_args: Sequence[str]) -> int:
     if args.clock and CLOCK_TOPIC not in topics:
         topics.append(CLOCK_TOPIC)
     output = args.output or default_output()
-    rclpy.init(args=ros_args)
-    node = None
-    recorder = None
-    try:
+
+    def make_node() -> RecordNode:
         recorder = BagRecorder(output, args.storage, {'recorder': 'ipc_lmi record'})
         node = RecordNode(recorder, topics)
-        clock = node.clock_description
-        recorder.set_custom_data('receive_clock', clock)
-        recorder.create()
-        print(f'record: recording {", ".join(node.topics)} to {output} ({args.storage}; '
-              f'receive timestamps: {clock})', flush=True)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except BagError as err:
-        print(f'record: error: {err}', file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
+        try:
+            recorder.set_custom_data('receive_clock', node.clock_description)
+            recorder.create()
+        except BaseException:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        if recorder is not None:
-            _finish(recorder)
-    return 0
+            raise
+        print(f'record: recording {", ".join(node.topics)} to {output} ({args.storage}; '
+              f'receive timestamps: {node.clock_description})', flush=True)
+        return node
 
-
-def _finish(recorder: BagRecorder) -> None:
-    if not recorder.is_open:
-        return
-    try:
-        recorder.close()
-    except BagError as err:
-        print(f'record: error: {err}', file=sys.stderr)
-        return
-    counts = ', '.join(f'{topic} {count}' for topic, count in sorted(recorder.counts.items()))
-    total = sum(recorder.counts.values())
-    print(f'record: {recorder.path}: {total} messages: {counts or "none"}', flush=True)
+    # A bag that cannot be finished is an error (exit 1), not a clean stop.
+    return run_node(RECORD_NODE, ros_args, make_node, close=RecordNode.finish)
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -36,7 +36,7 @@ from ipc_lmi.contract import (
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
-    DIAGNOSTICS_QOS, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS)
+    DIAGNOSTICS_QOS, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS, run_node)
 from ipc_sim.plant.core import check_settings, PlantCore, PlantSettings
 from ipc_sim.plant.health import mode_name, plant_health
 from ipc_sim.plant.inbox import Inbox, Item, Kind
@@ -45,9 +45,8 @@ from ipc_sim.robot import MAX_PHYSICS_RATE_HZ, MIN_PHYSICS_RATE_HZ, Robot
 from ipc_sim.robot_description import DEFAULT_TRAVEL_LIMIT
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
-import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.exceptions import InvalidParameterTypeException, ParameterException
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -449,46 +448,35 @@ def _spin(executor: SingleThreadedExecutor, stop: threading.Event) -> None:
     except ExternalShutdownException:
         pass
     except RuntimeError:
-        # SIGINT shuts the context down at any moment, also between the check above and the
-        # wait (rclpy then raises its RCLError, a RuntimeError): that is the normal end.
+        # An external shutdown ends the context at any moment, also between the check above
+        # and the wait (rclpy then raises its RCLError, a RuntimeError): that is a normal end.
         if executor.context.ok():
             raise
 
 
-def main(args: list[str] | None = None) -> int:
-    """Start the plant; SIGINT ends it cleanly (exit code 0)."""
-    rclpy.init(args=args)
-    sys.setswitchinterval(SWITCH_INTERVAL)
-    node = None
+def _run(node: PlantNode) -> None:
+    """Run the simulation loop here, every ROS callback in a thread of its own."""
     executor = SingleThreadedExecutor()
+    executor.add_node(node)
     stop = threading.Event()
     spinner = threading.Thread(target=_spin, args=(executor, stop), name='ros_callbacks',
                                daemon=True)
-    code = 0
+    spinner.start()
     try:
-        node = PlantNode()
-        executor.add_node(node)
-        spinner.start()
         node.run()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, ParameterException) as err:
-        # rclpy's parameter errors end with the parameter's name.
-        print(f'plant: {err}', file=sys.stderr)
-        code = 1
     finally:
         # The callback thread must be out of rclpy before the executor, the node and the
         # context go: one still inside it crashes or aborts the process.
         stop.set()
         executor.wake()
-        if spinner.is_alive():
-            spinner.join(timeout=SHUTDOWN_TIMEOUT)
+        spinner.join(timeout=SHUTDOWN_TIMEOUT)
         executor.shutdown(timeout_sec=SHUTDOWN_TIMEOUT)
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+
+
+def main(args: list[str] | None = None) -> int:
+    """Start the plant; SIGINT/SIGTERM end it cleanly (0), a bad start-up value exits 1."""
+    sys.setswitchinterval(SWITCH_INTERVAL)
+    return run_node(NODE_NAME, args, PlantNode, run=_run, close=PlantNode.close)
 
 
 if __name__ == '__main__':

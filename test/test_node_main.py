@@ -1,0 +1,88 @@
+"""The one main() shape of every node (ipc_lmi.ros_common.run_node), run in this process."""
+from __future__ import annotations
+
+import signal
+from typing import Iterator
+
+from ipc_lmi.errors import BagError, ConfigError
+from ipc_lmi.ros_common import EXIT_FAILURE, EXIT_OK, run_node
+import pytest
+import rclpy
+from rclpy.node import Node
+
+
+@pytest.fixture(autouse=True)
+def keep_signal_handlers() -> Iterator[None]:
+    """run_node installs SIGINT/SIGTERM handlers: give pytest its own back afterwards."""
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for sig, handler in saved.items():
+        signal.signal(sig, handler)
+
+
+class Probe:
+    """Builds a node and records what run_node did with it."""
+
+    def __init__(self, run_error: BaseException | None = None,
+                 close_error: BaseException | None = None) -> None:
+        self.run_error = run_error
+        self.close_error = close_error
+        self.events: list[str] = []
+        self.node: Node | None = None
+
+    def make(self) -> Node:
+        self.node = Node('run_node_probe')
+        self.events.append('made')
+        return self.node
+
+    def run(self, node: Node) -> None:
+        self.events.append('ran')
+        if self.run_error is not None:
+            raise self.run_error
+
+    def close(self, node: Node) -> None:
+        assert rclpy.ok(), 'close must run before the context goes'
+        self.events.append('closed')
+        if self.close_error is not None:
+            raise self.close_error
+
+
+@pytest.mark.parametrize('run_error, close_error, code', [
+    (KeyboardInterrupt('SIGINT'), None, EXIT_OK),
+    (None, None, EXIT_OK),
+    (ConfigError('bad value'), None, EXIT_FAILURE),
+    (KeyboardInterrupt('SIGINT'), BagError('cannot finish bag'), EXIT_FAILURE),
+])
+def test_exit_status_and_close_always_runs(run_error, close_error, code: int) -> None:
+    probe = Probe(run_error, close_error)
+    assert run_node('probe', [], probe.make, run=probe.run, close=probe.close) == code
+    assert probe.events == ['made', 'ran', 'closed']
+    assert not rclpy.ok(), 'the context is shut down at the end'
+
+
+def test_a_failed_start_up_exits_1_without_close() -> None:
+    def make() -> Node:
+        raise ConfigError('x_ref out of range')
+
+    closed: list[Node] = []
+    assert run_node('probe', [], make, close=closed.append) == EXIT_FAILURE
+    assert closed == [] and not rclpy.ok()
+
+
+def test_signals_become_keyboard_interrupt_in_the_main_thread() -> None:
+    """SIGTERM ends the default spin like SIGINT: exit 0, close ran."""
+    probe = Probe()
+
+    def run(node: Node) -> None:
+        probe.events.append('ran')
+        signal.raise_signal(signal.SIGTERM)
+
+    assert run_node('probe', [], probe.make, run=run, close=probe.close) == EXIT_OK
+    assert probe.events == ['made', 'ran', 'closed']
+
+
+def test_an_unexpected_error_is_not_hidden() -> None:
+    probe = Probe(run_error=ZeroDivisionError('bug'))
+    with pytest.raises(ZeroDivisionError):
+        run_node('probe', [], probe.make, run=probe.run, close=probe.close)
+    assert probe.events == ['made', 'ran', 'closed'] and not rclpy.ok()
