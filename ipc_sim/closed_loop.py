@@ -56,6 +56,10 @@ class LoopSettings:
     v_max: float = 10.0
     theta_limit: float = 0.5
     x_limit: float = 1.0
+    # Control periods between sampling a state and applying its command. The nodes in lockstep
+    # apply a command over the period of its state (0); 1 is the loop the gain checks and the
+    # sampled-loop certificates model (ZOH plus one sample of delay), the worse of the two.
+    delay_samples: int = 0
 
     def substeps(self) -> int:
         """Physics steps per control period (ConfigError unless a whole number >= 1)."""
@@ -91,6 +95,7 @@ class ClosedLoopSimulator:
         voltage = np.empty(n)
         self._robot.reset(initial_state)
         fell = faulted = False
+        pending = [0.0] * self.settings.delay_samples  # commands computed, not yet applied
         for i in range(n):
             state = self._robot.state()
             states[i] = state
@@ -98,6 +103,9 @@ class ClosedLoopSimulator:
                                   or abs(state[0]) > self.settings.x_limit)
             command = 0.0 if faulted else float(np.clip(
                 k @ (state - reference), -self.settings.v_max, self.settings.v_max))
+            if pending:
+                pending.append(command)
+                command = pending.pop(0)
             applied = self._motor.clip(command).voltage
             voltage[i] = applied
             # The same stops as the plant reports: rod on its rest stop, cart at the rail's end.

@@ -46,6 +46,12 @@ def _parser() -> argparse.ArgumentParser:
                         f"share/ipc_lmi/config/{DEFAULT_CONFIG_NAME}, the paper's case)")
     parser.add_argument('--output', type=Path, default=Path(DEFAULT_OUTPUT),
                         help=f'gain file to write (default: ./{DEFAULT_OUTPUT})')
+    parser.add_argument('--spec', action='append', default=[], metavar='KEY=VALUE',
+                        help="design to a specification: override a line of the config's "
+                        "`spec` section (or of the paper's specification when it has none), "
+                        'e.g. --spec supply_voltage=12.0 --spec cart_step.rise_time_s=0.5; '
+                        'repeatable. See config/design_spec.yaml')
+    parser.add_argument('--quiet', action='store_true', help='no progress bar')
     return parser
 
 
@@ -117,9 +123,14 @@ def _difference(value: float) -> str:
     return f'{value:.2e}'
 
 
-def run(config_path: Path, output: Path, config_label: str | None = None) -> str:
-    """Design from ``config_path`` and write ``output``; return the report to print."""
+def run(config_path: Path, output: Path, config_label: str | None = None,
+        spec_overrides: Sequence[str] = (), quiet: bool = False) -> tuple[bool, str]:
+    """Design from ``config_path`` and write ``output``; return (done, the report to print)."""
     config = load_design_config(config_path)
+    if config.spec is not None or spec_overrides:
+        # Only the spec design needs the robot (pybullet): imported when asked for.
+        from ipc_control.cli.design_spec import run_spec
+        return run_spec(config, spec_overrides, output, config_label, quiet)
     try:
         designer = LmiDesigner(config.a, config.b, config.options, config.rate_hz)
     except DesignInputError as err:
@@ -138,7 +149,7 @@ def run(config_path: Path, output: Path, config_label: str | None = None) -> str
         'created': datetime.now(timezone.utc).isoformat(timespec='seconds'),
     }
     write_gain_file(output, result, metadata)
-    return _report(config, result, lqr, difference) + f'\nwrote {output}'
+    return True, _report(config, result, lqr, difference) + f'\nwrote {output}'
 
 
 def main(args: Sequence[str] | None = None) -> int:
@@ -148,7 +159,10 @@ def main(args: Sequence[str] | None = None) -> int:
     # The default is named by its place in the package, not this machine's install path.
     label = None if parsed.config else f'share/ipc_lmi/config/{DEFAULT_CONFIG_NAME} (default)'
     try:
-        print(run(config_path, parsed.output, label))
+        done, text = run(config_path, parsed.output, label, parsed.spec, parsed.quiet)
+        print(text)
+        if not done:
+            return EXIT_DESIGN_FAILED
     except (ConfigError, DesignInputError) as err:
         print(f'design: bad configuration: {err}', file=sys.stderr)
         return EXIT_BAD_CONFIG

@@ -15,6 +15,7 @@ Layout (``config/design.yaml`` is the paper's case)::
       decay_rate: 0.0            # 1/s, every pole left of -decay_rate
       v_max: null                # V, |V| <= v_max on the ellipsoid through x0
       robust_ranges: {}          # {field: [low, high]} factors on physical parameters
+    spec: {...}                  # optional: design to a specification (design/spec.py)
 
 Every error is a ConfigError that names the file and the field.
 """
@@ -35,7 +36,7 @@ import numpy as np
 
 PLANT_PRESETS = {'paper': (PAPER_A, PAPER_B)}
 PLANT_KEYS = ('preset', 'physical_params_file', 'physical_params')
-TOP_KEYS = ('plant', 'q', 'r', 'x0', 'rate_hz', 'options')
+TOP_KEYS = ('plant', 'q', 'r', 'x0', 'rate_hz', 'options', 'spec')
 OPTION_KEYS = ('decay_rate', 'v_max', 'robust_ranges')
 
 
@@ -53,6 +54,8 @@ class DesignConfig:
     rate_hz: float
     options: DesignOptions
     robust_ranges: dict[str, tuple[float, float]]
+    spec: Any = None                 # the raw ``spec`` section (design.spec.parse_spec)
+    params: PhysicalParams | None = None
 
 
 class _Fields:
@@ -188,7 +191,8 @@ def parse_design_config(data: Any, source: str, base: Path) -> DesignConfig:
     if rate_hz <= 0.0:
         raise top.error('rate_hz', f'must be > 0 (Hz), got {rate_hz:g}')
     options, ranges = _options(top, params)
-    return DesignConfig(source, plant, a, b, q, r, x0, rate_hz, options, ranges)
+    return DesignConfig(source, plant, a, b, q, r, x0, rate_hz, options, ranges,
+                        top.data.get('spec'), params)
 
 
 def load_design_config(path: str | Path) -> DesignConfig:

@@ -1,0 +1,126 @@
+"""
+``design`` with a specification: search, verify on the robot, print and write the spec table.
+
+Called by ``ipc_control.cli.design`` when the configuration has a ``spec`` section or the
+command line gives ``--spec KEY=VALUE``. Thin: the search is ``design.spec.spec_search``, the
+verifier ``study.spec_verify.robot_verifier``; this module formats and writes.
+"""
+from __future__ import annotations
+
+from datetime import datetime, timezone
+import functools
+from pathlib import Path
+import sys
+import time
+from typing import Any, Sequence
+
+from ipc_control.design.config import DesignConfig
+from ipc_control.design.gain_check import check_gain
+from ipc_control.design.gain_file import write_gain_file
+from ipc_control.design.lmi import DesignOptions, DesignResult
+from ipc_control.design.regional import SOLVER
+from ipc_control.design.spec import (
+    parse_spec, spec_search, spec_with_overrides, Specification, SpecOutcome)
+from ipc_control.study.spec_verify import describe_loop, robot_verifier, spec_loop
+from ipc_lmi.contract import STATE_NAMES
+from ipc_lmi.physical import default_config_dir, load_physical_params
+import numpy as np
+from tqdm import tqdm
+
+PARAMS_NAME = 'physical.yaml'
+CONTINUOUS = 'continuous linear loop (no sampling, no delay)'
+
+
+def certificates(outcome: SpecOutcome, rate_hz: float, loop_text: str) -> list[dict[str, str]]:
+    """Return what is certified or verified for the chosen gain, and for which loop."""
+    spec, chosen = outcome.spec, outcome.chosen
+    result = chosen.result
+    name = result.worst_residual[0]
+    return [
+        {'what': f'poles in the region {chosen.region.label()}; J <= gamma = '
+         f'{result.gamma:.4g} from each test state; |V| <= {spec.supply_voltage:g} V on an '
+         f'ellipsoid holding both test states (LMIs checked with the returned P and K, worst '
+         f'{name})',
+         'loop': CONTINUOUS},
+        {'what': f'sampled loop stable with margin ({rate_hz:g} Hz, zero-order hold, one sample '
+         'of delay; gain_check)', 'loop': f'linear sampled loop at {rate_hz:g} Hz with delay'},
+        {'what': 'every spec line measured (the table)', 'loop': loop_text},
+    ]
+
+
+def _table(outcome: SpecOutcome) -> list[str]:
+    lines = [f'{"case":<28}{"line":<15}{"required":>12}{"achieved":>16}  met']
+    for line in outcome.chosen.lines:
+        achieved = '—' if line.value is None else f'{line.value:.3f} {line.unit}'
+        lines.append(f'{line.case:<28}{line.metric:<15}{line.required():>12}{achieved:>16}  '
+                     f'{"yes" if line.met else "NO"}')
+    return lines
+
+
+def run_spec(config: DesignConfig, overrides: Sequence[str], output: Path,
+             config_label: str | None, quiet: bool = False) -> tuple[bool, str]:
+    """Search, verify and (when every line is met) write; return (met, text to print)."""
+    spec = parse_spec(spec_with_overrides(config.spec, overrides), config.source)
+    params = config.params or load_physical_params(default_config_dir() / PARAMS_NAME)
+    progress = functools.partial(tqdm, file=sys.stderr, leave=False, disable=quiet)
+    start = time.perf_counter()
+    with robot_verifier(params, spec, config.rate_hz) as verify:
+        outcome = spec_search(spec, config.a, config.b, config.q, config.r, verify,
+                              config.rate_hz, progress)
+    elapsed = time.perf_counter() - start
+    loop_text = describe_loop(spec_loop(spec, config.rate_hz))
+    text = [f'design to a specification, config {config.source}',
+            f'plant (design): {config.plant}; verified on: {loop_text}',
+            f'searched {len(outcome.candidates)} pole regions (LMI: decay rate x damping '
+            f'sector inside |s| < {spec.grid.max_pole_magnitude:g}, |V| <= '
+            f'{spec.supply_voltage:g} V, gamma cost) in {elapsed:.1f} s; '
+            f'{sum(c.dropped is None for c in outcome.candidates)} certified and verified']
+    if outcome.chosen is None:
+        return False, '\n'.join(text + [f'NOT MET: {outcome.explanation}'])
+    chosen = outcome.chosen
+    text += ['', ('every line met' if outcome.met else 'NOT every line met') +
+             f': region {chosen.region.label()}', *_table(outcome), '',
+             f'{"":<6}' + ''.join(f'{name:>11}' for name in STATE_NAMES),
+             'K     ' + ''.join(f'{k:>11.4f}' for k in chosen.result.K)]
+    certs = certificates(outcome, config.rate_hz, loop_text)
+    text += ['certificates (which loop each covers):'] + [
+        f'  - {c["what"]} [{c["loop"]}]' for c in certs]
+    if not outcome.met:
+        text.append(f'NOT MET: {outcome.explanation}; nothing written')
+        return False, '\n'.join(text)
+    _write(output, config, spec, outcome, certs, config_label, loop_text)
+    return True, '\n'.join(text + [f'wrote {output}'])
+
+
+def _peak(outcome: SpecOutcome) -> float:
+    return max(line.value for line in outcome.chosen.lines if line.unit == 'V')
+
+
+def _write(output: Path, config: DesignConfig, spec: Specification, outcome: SpecOutcome,
+           certs: list[dict[str, str]], config_label: str | None, loop_text: str) -> None:
+    chosen = outcome.chosen
+    result = chosen.result
+    check = check_gain(result.K, config.a, config.b, config.rate_hz)
+    design = DesignResult(
+        K=result.K, P=result.P, gamma=result.gamma, eigenvalues=result.eigenvalues,
+        sampled_spectral_radius=check.sampled_spectral_radius, status=result.status,
+        solver=SOLVER, solve_time_s=0.0, Q=config.q, R=np.array([[config.r]]),
+        x0=spec.test_states()[0],
+        options=DesignOptions(decay_rate=chosen.region.decay_rate, v_max=spec.supply_voltage))
+    metadata: dict[str, Any] = {
+        'plant': config.plant, 'config': config_label or config.source,
+        'rate_hz': config.rate_hz,
+        'spec': {
+            'met': outcome.met,
+            'region': {'decay_rate': chosen.region.decay_rate,
+                       'sector_deg': chosen.region.sector_deg,
+                       'max_pole_magnitude': chosen.region.max_pole_magnitude},
+            'verified_on': loop_text,
+            'lines': [line.as_dict() for line in chosen.lines],
+            'certificates': certs,
+            'supply_voltage': spec.supply_voltage,
+            'note': f'the verified runs peak at {_peak(outcome):.2f} V: a controller whose '
+                    'v_max is at least that applies them unsaturated'},
+        'created': datetime.now(timezone.utc).isoformat(timespec='seconds'),
+    }
+    write_gain_file(output, design, metadata)
