@@ -93,6 +93,7 @@ def test_lost_first_commands_start_the_segment_at_the_end_of_the_hold(tmp_path: 
     assert late['metrics']['peak_abs_voltage_v'] < full['metrics']['peak_abs_voltage_v']
 
 
+@pytest.mark.ros
 def test_executable_writes_the_report(tmp_path: Path) -> None:
     bag = SimulatedRun(duration_s=3.0).write(tmp_path / 'run')
     result = run_executable('analyze', [str(bag)], timeout=120)
@@ -119,6 +120,7 @@ def bad_bags(tmp: Path) -> dict[str, Path]:
             'unfinished': unfinished}
 
 
+@pytest.mark.ros
 def test_bad_inputs_get_one_line_and_exit_1(tmp_path: Path) -> None:
     for name, bag in bad_bags(tmp_path).items():
         result = run_executable('analyze', [str(bag), '--out', str(tmp_path / f'out_{name}')],

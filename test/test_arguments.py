@@ -58,6 +58,7 @@ BENCH_ARGUMENTS = [('bench_robustness', '--samples', '0'), ('bench_controller', 
                    ('bench_lmi', '--solves', 'nan'), ('bench_plant', '--seconds', 'inf')]
 
 
+@pytest.mark.ros
 def test_benchmarks_refuse_bad_numbers() -> None:
     """Each benchmark's command line stops with a usage error before it measures anything."""
     env = {**os.environ, 'PYTHONPATH': str(ROOT)}

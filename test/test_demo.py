@@ -9,6 +9,8 @@ import sys
 from node_process import ros_env
 import pytest
 
+pytestmark = pytest.mark.ros
+
 DEMO_TIMEOUT = 240.0  # s wall; the demo itself takes about 20 s here
 
 

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = pytest.mark.ros
+
 PAPER_K = [9.9998, 16.5573, 64.5656, 9.2759]
 CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
 EXIT_DESIGN_FAILED = 1

@@ -48,8 +48,9 @@ def test_every_ros_interface_package_imported_is_declared() -> None:
     declared = {e.text for tag in ('exec_depend', 'test_depend', 'depend')
                 for e in root.iter(tag)}
     pattern = re.compile(r'^from (\w+)\.(?:msg|srv) import', re.MULTILINE)
-    imported = {match for folder in ('ipc_control', 'ipc_sim', 'test')
-                for path in (ROOT / folder).glob('*.py')
+    # rglob: the sub-packages (nodes/, plant/, ...) hold most of the imports.
+    imported = {match for folder in ('ipc_lmi', 'ipc_control', 'ipc_sim', 'test', 'bench')
+                for path in (ROOT / folder).rglob('*.py')
                 for match in pattern.findall(path.read_text())}
     assert imported, 'no interface imports found: the pattern is wrong'
     assert imported <= declared, f'imported but not in package.xml: {imported - declared}'

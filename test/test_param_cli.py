@@ -22,6 +22,7 @@ def test_unusable_values_are_refused(text: str) -> None:
         parse_value(text)
 
 
+@pytest.mark.ros
 def test_set_get_against_a_running_gain_service(start_node) -> None:
     service = start_node('gain_service')
     assert service.wait_for_output('initial design', START_TIMEOUT), service.output()

@@ -43,7 +43,7 @@ STEPS_PER_PERIOD = 5
 STARTUP_TIMEOUT = 30.0   # wall s for a plant to start and be discovered on a loaded machine
 QUEUE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 
 
 class Sample:

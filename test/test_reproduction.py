@@ -20,6 +20,7 @@ from ipc_lmi.physical import load_physical_params
 from ipc_sim.closed_loop import ClosedLoopSimulator, Trajectory
 import numpy as np
 import pytest
+from scipy.linalg import solve_continuous_lyapunov
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / 'docs'
@@ -124,6 +125,7 @@ def _tilted(tilt: float) -> list[float]:
 
 
 # -- the command and the committed files ------------------------------------------------------
+@pytest.mark.ros
 def test_command_writes_report_json_and_every_figure(generated: Path) -> None:
     markdown = (generated / MARKDOWN_NAME).read_text()
     summary = json.loads((generated / JSON_NAME).read_text())
@@ -135,6 +137,7 @@ def test_command_writes_report_json_and_every_figure(generated: Path) -> None:
         assert design['label'] in markdown
 
 
+@pytest.mark.ros
 def test_generated_numbers_equal_the_committed_report(generated: Path) -> None:
     committed = json.loads((DOCS / JSON_NAME).read_text())
     _assert_same(json.loads((generated / JSON_NAME).read_text()), committed,
@@ -149,11 +152,41 @@ def test_committed_markdown_and_figures_come_from_the_committed_json() -> None:
 
 
 # -- the designs and their promises on the nonlinear robot ------------------------------------
+def _kleinman_optimum(iterations: int = 30) -> np.ndarray:
+    """
+    Return the LQR optimum without CARE: Kleinman's iteration from the paper's K.
+
+    Each step solves the Lyapunov equation of the closed loop, (A+BK)^T P + P (A+BK) + Q +
+    K^T R K = 0, and takes K = -R^-1 B^T P; it converges quadratically to the optimum.
+    """
+    a, b = np.asarray(PAPER_A, float), np.asarray(PAPER_B, float).reshape(-1, 1)
+    q = np.asarray(PAPER_Q, float)
+    q = np.diag(q) if q.ndim == 1 else q
+    r = np.atleast_2d(np.asarray(PAPER_R, float))
+    k = np.asarray(PAPER_K, float).reshape(1, -1)
+    for _ in range(iterations):
+        closed = a + b @ k
+        p = solve_continuous_lyapunov(closed.T, -(q + k.T @ r @ k))
+        k = -np.linalg.solve(r, b.T @ p)
+    return k.ravel()
+
+
+# CARE (Schur method) and the Kleinman iteration agree to round-off on this well-conditioned
+# 4x4 problem (measured 9e-15 relative); 1e-9 leaves room for other BLAS builds.
+INDEPENDENT_LQR_RELATIVE = 1.0e-9
+# design.md prints the exact optimum to 4 decimals: half a unit of the last digit.
+PRINTED_OPTIMUM = [10.0000, 16.5574, 64.5663, 9.2761]
+PRINTED_HALF_UNIT = 0.5e-4
+
+
 def test_lmi_of_eq19_and_lqr_coincide(designs: dict[str, Any]) -> None:
+    optimum = _kleinman_optimum()
+    assert np.allclose(optimum, PRINTED_OPTIMUM, rtol=0.0, atol=PRINTED_HALF_UNIT)
     lqr = lqr_gain(PAPER_A, PAPER_B, PAPER_Q, PAPER_R)
-    assert relative_difference(designs['lmi'].K, lqr) < SAME_GAIN
-    assert relative_difference(designs['lqr'].K, lqr) == 0.0
-    assert relative_difference(PAPER_K, lqr) < SAME_GAIN
+    assert relative_difference(lqr, optimum) < INDEPENDENT_LQR_RELATIVE
+    assert relative_difference(designs['lqr'].K, optimum) < INDEPENDENT_LQR_RELATIVE
+    assert relative_difference(designs['lmi'].K, optimum) < SAME_GAIN
+    assert relative_difference(PAPER_K, optimum) < SAME_GAIN
     assert relative_difference(designs['vmax_6'].K, lqr) > 0.1  # a different design
 
 

@@ -260,6 +260,7 @@ def test_gui_without_a_display_is_refused(monkeypatch: pytest.MonkeyPatch) -> No
         Robot(PARAMS, gui=True)
 
 
+@pytest.mark.ros
 def test_identify_command_prints_the_comparison_and_passes() -> None:
     done = run_executable('identify', ['--physical-params', str(PHYSICAL)],
                           timeout=120.0)
@@ -268,6 +269,7 @@ def test_identify_command_prints_the_comparison_and_passes() -> None:
     assert '-15.1403' in done.stdout  # the identified A[1, 1], beside the paper's -15.14
 
 
+@pytest.mark.ros
 def test_identify_command_fails_for_a_model_off_the_paper(tmp_path: Path) -> None:
     heavy = tmp_path / 'heavy.yaml'
     heavy.write_text(PHYSICAL.read_text().replace(

@@ -43,11 +43,18 @@ def test_samples_stay_in_the_box_and_repeat_with_the_seed() -> None:
     assert min(lo) - 1e-9 <= min(values) and max(values) <= max(lo) + 1e-9
 
 
-@pytest.mark.parametrize('spread', [0.5, 0.9])
-def test_wider_boxes_are_no_easier(spread: float) -> None:
+@pytest.mark.parametrize('spread', [0.9, 0.95])
+def test_wider_boxes_are_harder(spread: float) -> None:
+    """
+    The paper's gain holds every plant of a +-10 % box and loses some of a much wider one.
+
+    Measured with these 200 samples (seed 1): all of them up to +-70 % on rod mass and motor
+    force constant, 91 % at +-90 %, 88 % at +-95 %. A sweep that never reported a loss, or
+    always one, fails here.
+    """
     box = {name: spread for name in ('rod_mass', 'motor_alpha')}
     narrow = robustness_sweep({'k': PAPER_K}, PARAMS, 200,
                               {name: 0.1 for name in box}, seed=1).share('k')
     wide = robustness_sweep({'k': PAPER_K}, PARAMS, 200, box, seed=1).share('k')
     assert narrow == 1.0
-    assert wide <= narrow
+    assert 0.5 < wide < narrow
