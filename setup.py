@@ -34,6 +34,7 @@ setup(
             'analyze = ipc_control.cli.analyze:main',
             'report = ipc_control.cli.report:main',
             'param = ipc_control.cli.param:main',
+            'relay = ipc_control.nodes.relay:main',
         ],
     },
 )

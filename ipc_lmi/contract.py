@@ -103,6 +103,11 @@ class QosSpec:
 GAIN_QOS = QosSpec(depth=1, durability='transient_local')
 # State and command between controller and plant: only the newest sample matters to the loop.
 CONTROL_QOS = QosSpec(depth=1)
+# joint_states at a timed controller: best effort (a lost state is not worth a late resend), a
+# few samples deep so a burst of bad messages cannot push the last good one out before it is
+# taken. It matches the plant's reliable publisher. (Lockstep keeps CONTROL_QOS: every state
+# is answered.)
+CONTROLLER_STATE_QOS = QosSpec(depth=5, reliability='best_effort')
 # Per-command debug records: a reader that wants every record must not lose any.
 COMMAND_INFO_QOS = QosSpec(depth=1000)
 DIAGNOSTICS_QOS = QosSpec(depth=10)

@@ -31,7 +31,8 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray, Header
+from std_msgs.msg import (
+    Float64, Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout)
 from std_srvs.srv import Trigger
 
 pytestmark = pytest.mark.ros
@@ -426,25 +427,47 @@ def test_sim_time_loop_follows_clock_and_latches_on_plant_time(start_node, ros_n
 
 def test_controller_rejects_bad_gains_on_the_topic(start_node, ros_node) -> None:
     probe = Probe(ros_node)
-    start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2')
+    # This test's node stands in for the gain service the controller is bound to.
+    start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2',
+               '-p', f'gain_source_node:={ros_node.get_name()}')
     publisher = ros_node.create_publisher(Float64MultiArray, 'gain', LATCHED)
     assert probe.spin_until(lambda: probe.diagnostics, START_TIMEOUT)
     file_gain = probe.diagnostics[-1]['gain']
     assert probe.spin_until(lambda: publisher.get_subscription_count() > 0, START_TIMEOUT)
-    # One at a time: the topic keeps only the newest gain.
-    for count, bad in enumerate(([0.0, 0.0, 0.0, 0.0], [1.0, 2.0], [math.nan, 1.0, 1.0, 1.0],
-                                 [1e6, 0.0, 0.0, 0.0]), start=1):
-        publisher.publish(Float64MultiArray(data=bad))
+    garbage = MultiArrayLayout(dim=[MultiArrayDimension(label='Q', size=7, stride=1)])
+    # One at a time: the topic keeps only the newest gain. K_x = 0.0003 is Hurwitz but has no
+    # margin (issue 14 item 5); a garbage layout is refused whatever the data.
+    bad_gains = ([0.0, 0.0, 0.0, 0.0], [1.0, 2.0], [math.nan, 1.0, 1.0, 1.0],
+                 [1e6, 0.0, 0.0, 0.0], [0.0003, 16.5, 64.4, 9.2])
+    messages = [Float64MultiArray(data=bad) for bad in bad_gains]
+    messages.append(Float64MultiArray(layout=garbage, data=[12.0, 18.0, 68.0, 10.0]))
+    for count, message in enumerate(messages, start=1):
+        publisher.publish(message)
         assert probe.spin_until(
-            lambda: probe.diagnostics[-1]['gains_rejected'] == str(count), 10.0), bad
+            lambda: probe.diagnostics[-1]['gains_rejected'] == str(count), 10.0), message
         assert probe.diagnostics[-1]['gain_version'] == '0'
+    assert 'layout' in probe.diagnostics[-1]['last_gain_rejection']
     good = [12.0, 18.0, 68.0, 10.0]
     publisher.publish(Float64MultiArray(data=good))
     assert probe.spin_until(lambda: probe.diagnostics[-1]['gain_version'] == '1', 10.0)
     last = probe.diagnostics[-1]
-    assert last['gains_rejected'] == '4' and last['gains_accepted'] == '1'
+    assert last['gains_rejected'] == str(len(messages)) and last['gains_accepted'] == '1'
     assert last['gain'] == '[12, 18, 68, 10]' != file_gain
     assert last['gain_source'] == 'gain topic'
+
+
+def test_a_gain_from_a_foreign_node_is_refused_and_named(start_node, ros_node) -> None:
+    """Issue 14 item 5: only the bound gain service's gains are applied."""
+    probe = Probe(ros_node)
+    start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2')
+    publisher = ros_node.create_publisher(Float64MultiArray, 'gain', LATCHED)
+    assert probe.spin_until(lambda: publisher.get_subscription_count() > 0, START_TIMEOUT)
+    publisher.publish(Float64MultiArray(data=[12.0, 18.0, 68.0, 10.0]))
+    assert probe.spin_until(lambda: probe.diagnostics and
+                            probe.diagnostics[-1]['gains_rejected'] == '1', 10.0)
+    last = probe.diagnostics[-1]
+    assert last['gain_version'] == '0' and ros_node.get_name() in last['last_gain_rejection']
+    assert ros_node.get_name() in last['foreign_gain_publishers']
 
 
 def test_restarted_controller_gets_the_latest_gain_not_the_file(start_node, ros_node) -> None:

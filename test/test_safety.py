@@ -186,10 +186,11 @@ def test_duplicates_and_reordered_states_are_dropped() -> None:
     assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 1 * PERIOD) is None
     assert parser.drops.out_of_order == 2
     assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 3 * PERIOD) is not None
-    # A plant whose time restarts (from 3 s to 0 s): one state dropped, then followed.
+    # A plant whose time restarts (from 3 s to 0.005 s): followed from its first state.
     assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 3.0) is not None
-    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 0.0) is None
     assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], PERIOD) is not None
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 2 * PERIOD) is not None
+    assert parser.restarts == 1 and parser.drops.out_of_order == 2
 
 
 def test_stale_holds_before_it_latches() -> None:

@@ -58,6 +58,20 @@ class SafetyLimits:
                               f'stale_timeout {self.stale_timeout} s')
 
 
+def x_ref_violation(x_ref: object, x_limit: float) -> str | None:
+    """
+    Return why ``x_ref`` is not a usable set-point, None if it is: the one check of x_ref.
+
+    A set-point must be a finite double strictly inside the travel limit (at the limit itself
+    the loop would fault as it arrives).
+    """
+    if isinstance(x_ref, bool) or not isinstance(x_ref, float) or not math.isfinite(x_ref):
+        return f'x_ref must be a finite double (m), got {x_ref!r}'
+    if abs(x_ref) >= x_limit:
+        return f'x_ref {x_ref} m must lie strictly inside x_limit {x_limit} m (|x_ref| < x_limit)'
+    return None
+
+
 @dataclass(frozen=True)
 class Fault:
     """A latched fault: its kind, a sentence for the log, and when it happened (loop clock, s)."""
@@ -76,9 +90,10 @@ DEFAULT_MAX_PUSH = 30.0
 BOUND_SAFETY_FACTOR = 2.0
 # Absolute allowance on every consistency test (float rounding of stamps and states).
 CONSISTENCY_SLACK = 1.0e-6
-# A stamp this much older than the last one means the plant's time restarted (a restarted
-# plant, or a fast-mode run from zero): the state is dropped and becomes the new reference.
-RESTART_BACKSTEP_S = 1.0
+# A stamp this much older than the last one means the plant's time restarted (a new plant, a
+# run from zero): the state is checked against the value bounds only and becomes the new
+# reference. Far beyond any reordering on a link (the relay holds a message back 7.5 ms).
+RESTART_BACKSTEP_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -188,6 +203,7 @@ class JointStateParser:
         self._names: Sequence[str] = ()
         self._indices = (0, 0)
         self._reference: tuple[State, float] | None = None
+        self.restarts = 0  # times the plant's time went back by more than RESTART_BACKSTEP_S
 
     def _drop(self, reason: str, counter: str = 'malformed') -> None:
         setattr(self.drops, counter, getattr(self.drops, counter) + 1)
@@ -202,15 +218,15 @@ class JointStateParser:
         if found is not None:
             return 'implausible', f'implausible state {_short(state)}: {found}'
         if stamp is None:
-            return None
+            return None  # unstamped: only the value bounds can be checked
         reference, self._reference = self._reference, (state, stamp)
         if reference is None:
             return None
         step = stamp - reference[1]
         if step <= 0.0:
             if step < -RESTART_BACKSTEP_S:
-                return 'out_of_order', (f'plant time went back {-step:.3g} s: taken as a '
-                                        'restart, this state is the new reference')
+                self.restarts += 1
+                return None  # the plant's time restarted: nothing to compare with
             self._reference = reference  # a late duplicate must not become the reference
             return 'out_of_order', (f'stamp {stamp:.6f} s not after the previous '
                                     f'{reference[1]:.6f} s (duplicate or reordered)')
@@ -360,7 +376,9 @@ class SafetyMonitor:
             if state is None:
                 return False, f'no valid state received yet; fault kept ({self._fault.message})'
             found = self.limit_violation(state)
-            if found is None and state_age > self.limits.stale_timeout:
+            # Fresh enough to re-arm: the latch's limit, not the 0 V one (a busy machine
+            # delays a service call's view of the newest state by a few periods).
+            if found is None and state_age > self.limits.stale_latch_timeout:
                 found = FAULT_STALE, self._stale_message(state_age)
             if found is not None:
                 return False, f'cannot re-arm: {found[1]}; fault kept ({self._fault.message})'

@@ -22,22 +22,25 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from ipc_control.design.gain_check import check_gain
+from ipc_control.design.gain_check import (
+    check_gain, DEFAULT_MAX_SPECTRAL_RADIUS, DEFAULT_MIN_DECAY_RATE, GainCheck)
 from ipc_control.design.gain_file import read_gain_file
 from ipc_control.design.model import linearise
 from ipc_control.loop.control_law import compute_command, GainHolder
 from ipc_control.loop.periodic import PeriodicLoop
 from ipc_control.loop.safety import (
-    FAULT_WATCHDOG, JointStateParser, SafetyLimits, SafetyMonitor, State)
+    derive_state_bounds, FAULT_WATCHDOG, JointStateParser, SafetyLimits, SafetyMonitor, State,
+    x_ref_violation)
 from ipc_control.loop.stats import DeadlineGrid, LoopStats
 from ipc_lmi.contract import (
     COMMAND_INFO_FIELDS, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_X_REF, DIAGNOSTICS_TOPIC,
-    GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, REARM_SERVICE)
+    GAIN_SERVICE_NODE, GAIN_SIZE, GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC,
+    PLANT_NODE, REARM_SERVICE)
 from ipc_lmi.errors import ConfigError, GainRejectedError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
-    CONTROL_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS, key_values, LATCHED_QOS, run_node,
-    spin_node)
+    CONTROL_QOS, CONTROLLER_STATE_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS, key_values,
+    LATCHED_QOS, run_node, spin_node)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -68,6 +71,13 @@ MAX_WATCHDOG_TIMEOUT = 60.0  # s (wall)
 DEFAULT_REALTIME_PRIORITY = 50
 MAX_REALTIME_PRIORITY = 99
 LOG_THROTTLE_S = 1.0  # at most one log line a second for repeating warnings
+# After a latched fault the loop sends this many 0 V commands, then nothing: the plant holds
+# 0 V (zero-order hold, and its own command timeout), and a plant reset right after holds the
+# robot until the first command of the re-armed loop (docs/reliability.md, recovery).
+FAULT_ZERO_COMMANDS = 5
+# With use_sim_time a stopped plant stops /clock and with it the control timer: a wall-clock
+# check this many times per stale_timeout sends 0 V within stale_timeout of the last state.
+FAILSAFE_CHECKS_PER_TIMEOUT = 3
 
 
 class ControllerNode(Node):
@@ -85,17 +95,25 @@ class ControllerNode(Node):
         self._lockstep = value('lockstep')
         self._sim_time = value('use_sim_time')
         self._watchdog_timeout = value('watchdog_timeout')
-        limits = SafetyLimits(value('theta_limit'), value('x_limit'), value('stale_timeout'))
-        if abs(self._x_ref) >= limits.x_limit:
-            raise ConfigError(f'x_ref {self._x_ref} m must lie inside x_limit {limits.x_limit} m')
+        # The latch limit is at least the 0 V one (a larger stale_timeout raises both).
+        limits = SafetyLimits(value('theta_limit'), value('x_limit'), value('stale_timeout'),
+                              max(value('stale_latch_timeout'), value('stale_timeout')))
+        problem = x_ref_violation(self._x_ref, limits.x_limit)
+        if problem is not None:
+            raise ConfigError(problem)
+        self._margins = {'min_decay_rate': value('min_decay_rate'),
+                         'max_spectral_radius': value('max_spectral_radius')}
+        self._gain_source = value('gain_source_node')
+        self._state_source = value('state_source_node')
 
         physical_path = value('physical_params_file') or str(
             default_config_dir() / PHYSICAL_FILE_NAME)
-        self._a, self._b = linearise(load_physical_params(physical_path))
+        physical = load_physical_params(physical_path)
+        self._a, self._b = linearise(physical)
         gain_path = Path(value('gain_file') or default_config_dir() / GAIN_FILE_NAME)
         gain_file = read_gain_file(gain_path)
         try:
-            check_gain(gain_file.K, self._a, self._b, self._rate_hz)
+            self._check_gain(gain_file.K)
         except GainRejectedError as err:
             raise ConfigError(f'gain file {gain_path}: {err}') from err
         self._holder = GainHolder(gain_file.K, source=f'file {gain_path}')
@@ -112,7 +130,7 @@ class ControllerNode(Node):
             self._mode = 'loop_thread'
         # Only a loop on the plant's own clock knows that an old state means the plant ran on.
         self._monitor = SafetyMonitor(limits, latch_stale=self._mode == 'ros_timer')
-        self._parser = JointStateParser()
+        self._parser = JointStateParser(derive_state_bounds(physical))
         self._stats = LoopStats(1.0 / self._rate_hz, value('stats_window'))
         # The newest valid state, its arrival time on the loop clock and its header stamp (s).
         self._latest: tuple[State, float, float] | None = None
@@ -122,6 +140,11 @@ class ControllerNode(Node):
         self._gains_accepted = 0
         self._gains_rejected = 0
         self._last_gain_rejection = ''
+        self._fault_commands_sent = 0
+        self._failsafe_sent = False
+        # Publishers on joint_states and gain other than the bound nodes (graph check).
+        self._foreign: dict[str, tuple[str, ...]] = {JOINT_STATES_TOPIC: (), GAIN_TOPIC: ()}
+        self._gain_refused_foreign = False
         self._grid: DeadlineGrid | None = None
         self._loop: PeriodicLoop | None = None
 
@@ -133,8 +156,13 @@ class ControllerNode(Node):
         self._diag_pub = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         state_callback = self._on_state_lockstep if self._lockstep else self._on_state
-        self.create_subscription(JointState, JOINT_STATES_TOPIC, state_callback, CONTROL_QOS)
-        self.create_subscription(Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
+        # Best effort with a few samples for the timed loops: a lost state is not resent late,
+        # and a burst of bad messages cannot push the last good one out of a depth-1 queue
+        # before it is taken. Lockstep answers every state, so it stays reliable.
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, state_callback,
+                                 CONTROL_QOS if self._lockstep else CONTROLLER_STATE_QOS)
+        self._gain_sub = self.create_subscription(
+            Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
         self.create_service(Trigger, REARM_SERVICE, self._on_rearm)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self._watchdog_timeout / WATCHDOG_CHECKS_PER_TIMEOUT,
@@ -145,6 +173,8 @@ class ControllerNode(Node):
 
         if self._mode == 'ros_timer':
             self.create_timer(1.0 / self._rate_hz, self._on_timer)
+            self.create_timer(limits.stale_timeout / FAILSAFE_CHECKS_PER_TIMEOUT,
+                              self._on_failsafe, clock=steady)
         elif self._mode == 'loop_thread':
             self._loop = PeriodicLoop(1.0 / self._rate_hz, self._cycle, self._stats,
                                       realtime_priority=self._priority)
@@ -173,14 +203,30 @@ class ControllerNode(Node):
         self.declare_parameter('x_limit', 1.0, descriptor(
             'cart travel (m, |x|) beyond which the loop commands 0 V and latches a fault',
             read_only=True, float_range=(MIN_X_LIMIT, MAX_X_LIMIT)))
-        x_limit = self._value('x_limit')
+        # No float_range on x_ref: rclpy's range is inclusive, the limit is strict; the one
+        # check is x_ref_violation (at start-up and on every set).
         self.declare_parameter('x_ref', 0.0, descriptor(
-            'cart set-point (m), changeable at run time; |x_ref| < x_limit',
-            float_range=(-x_limit, x_limit)))
-        self.declare_parameter('stale_timeout', 0.1, descriptor(
-            'state age (s) beyond which a cycle commands 0 V; latched fault when the plant time '
-            'advanced this much unseen (state stamps; node clock with use_sim_time)',
+            'cart set-point (m), changeable at run time; |x_ref| < x_limit (strict)'))
+        self.declare_parameter('stale_timeout', 0.015, descriptor(
+            'state age (s) beyond which a cycle commands 0 V (3 periods at 200 Hz: the first 0 V '
+            'comes within 20 ms of the last valid state)',
             read_only=True, float_range=(MIN_STALE_TIMEOUT, MAX_STALE_TIMEOUT)))
+        self.declare_parameter('stale_latch_timeout', 0.1, descriptor(
+            'with use_sim_time: latched fault when the plant time advanced this much (s) without '
+            'a valid state; taken as stale_timeout when smaller',
+            read_only=True, float_range=(MIN_STALE_TIMEOUT, MAX_STALE_TIMEOUT)))
+        self.declare_parameter('min_decay_rate', DEFAULT_MIN_DECAY_RATE, descriptor(
+            'stability margin of every gain: its slowest closed-loop pole at most -min_decay_rate '
+            '(1/s)', read_only=True, float_range=(0.0, 100.0)))
+        self.declare_parameter('max_spectral_radius', DEFAULT_MAX_SPECTRAL_RADIUS, descriptor(
+            'stability margin of every gain: spectral radius of the loop sampled at rate_hz '
+            'with one sample of delay at most this', read_only=True, float_range=(0.0, 1.0)))
+        self.declare_parameter('gain_source_node', GAIN_SERVICE_NODE, descriptor(
+            'name of the node (in this namespace) whose gains are applied; a gain while any '
+            'other node publishes on gain is refused', read_only=True))
+        self.declare_parameter('state_source_node', PLANT_NODE, descriptor(
+            'name of the node (in this namespace) expected on joint_states; any other publisher '
+            'there is a diagnostics warning naming it', read_only=True))
         self.declare_parameter('watchdog_timeout', 1.0, descriptor(
             'wall-clock seconds without joint_states after which a fault is latched in every '
             'mode (catches a dead plant when sim time or lockstep stop with it)',
@@ -206,17 +252,14 @@ class ControllerNode(Node):
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         for param in parameters:
             if param.name == 'x_ref':
-                value = param.value
-                limit = self._monitor.limits.x_limit
-                if not (isinstance(value, float) and math.isfinite(value)):
-                    return SetParametersResult(successful=False, reason=(
-                        f'x_ref must be a finite double (m), got {value!r}; '
-                        f'kept x_ref={self._x_ref}'))
-                if abs(value) >= limit:
-                    return SetParametersResult(successful=False, reason=(
-                        f'x_ref {value} m is outside x_limit {limit} m; '
-                        f'kept x_ref={self._x_ref}'))
+                problem = x_ref_violation(param.value, self._monitor.limits.x_limit)
+                if problem is not None:
+                    return SetParametersResult(
+                        successful=False, reason=f'{problem}; kept x_ref={self._x_ref}')
         return SetParametersResult(successful=True)
+
+    def _check_gain(self, gain: object) -> GainCheck:
+        return check_gain(gain, self._a, self._b, self._rate_hz, **self._margins)
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         for param in parameters:
@@ -260,9 +303,16 @@ class ControllerNode(Node):
             voltage = command.voltage
             if command.saturated:
                 self._saturated_cycles += 1
+            self._fault_commands_sent = 0
         else:
             voltage = 0.0
             self._report_fault()
+            if self._monitor.fault is not None and not self._lockstep:
+                # Latched: a few 0 V commands, then silence, so that a plant reset holds the
+                # robot until the re-armed loop commands (lockstep answers every state).
+                if self._fault_commands_sent >= FAULT_ZERO_COMMANDS:
+                    return
+                self._fault_commands_sent += 1
         self._command_pub.publish(Float64(data=voltage))
         if self._info_pub is not None:
             self._info_pub.publish(Float64MultiArray(
@@ -285,12 +335,15 @@ class ControllerNode(Node):
 
     # ---------------------------------------------------------------- callbacks
     def _store_state(self, msg: JointState) -> bool:
-        state = self._parser.parse(msg.name, msg.position, msg.velocity)
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        # A zero stamp is an unstamped message (not from the plant): value bounds only.
+        state = self._parser.parse(msg.name, msg.position, msg.velocity,
+                                   stamp if stamp > 0.0 else None)
         if state is None:
             return False
         self._last_state_wall = time.monotonic()
+        self._failsafe_sent = False
         self._states_received += 1
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         now = self._loop_now()
         previous = self._latest
         if previous is not None and self._monitor.note_stamp_gap(stamp - previous[2]):
@@ -315,7 +368,8 @@ class ControllerNode(Node):
     def _on_gain(self, msg: Float64MultiArray) -> None:
         keep = self._holder.snapshot()
         try:
-            check = check_gain(list(msg.data), self._a, self._b, self._rate_hz)
+            self._check_gain_message(msg)
+            check = self._check_gain(list(msg.data))
         except GainRejectedError as err:
             self._gains_rejected += 1
             self._last_gain_rejection = str(err)
@@ -329,7 +383,63 @@ class ControllerNode(Node):
             f'applied gain version {new.version}: K={_fmt(new.gain)} (was {_fmt(keep.gain)}); '
             f'sampled spectral radius {check.sampled_spectral_radius:.4f}')
 
+    def _check_gain_message(self, msg: Float64MultiArray) -> None:
+        """Refuse a gain with a garbage layout, or while a foreign node publishes on gain."""
+        dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
+        if dims not in ([], [('K', GAIN_SIZE, GAIN_SIZE)]) or msg.layout.data_offset != 0:
+            raise GainRejectedError(
+                f'layout must be empty or one dimension K of size {GAIN_SIZE}, got {dims} '
+                f'(data_offset {msg.layout.data_offset})')
+        foreign = self._foreign_publishers(GAIN_TOPIC, self._gain_source)
+        self._note_foreign(GAIN_TOPIC, foreign)
+        if foreign:
+            self._gain_refused_foreign = True
+            raise GainRejectedError(
+                f'gain has publishers other than {self._gain_source}: {", ".join(foreign)}; '
+                'a gain is applied only while the bound gain service is its sole publisher')
+
+    def _foreign_publishers(self, topic: str, bound: str) -> tuple[str, ...]:
+        """Return the nodes other than ``bound`` (this namespace) publishing on ``topic``."""
+        resolved = self.resolve_topic_name(topic)
+        namespace = self.get_namespace()
+        names = []
+        for info in self.get_publishers_info_by_topic(resolved):
+            if info.node_name == bound and info.node_namespace == namespace:
+                continue
+            names.append(info.node_namespace.rstrip('/') + '/' + info.node_name)
+        return tuple(sorted(names))
+
+    def _note_foreign(self, topic: str, foreign: tuple[str, ...]) -> None:
+        if foreign != self._foreign[topic] and foreign:
+            self.get_logger().warning(
+                f'foreign publisher(s) on {topic}: {", ".join(foreign)}')
+        self._foreign[topic] = foreign
+
+    def _check_graph(self) -> None:
+        """Name foreign publishers; re-read the latched gain once the foreign ones are gone."""
+        self._note_foreign(JOINT_STATES_TOPIC,
+                           self._foreign_publishers(JOINT_STATES_TOPIC, self._state_source))
+        foreign = self._foreign_publishers(GAIN_TOPIC, self._gain_source)
+        self._note_foreign(GAIN_TOPIC, foreign)
+        if self._gain_refused_foreign and not foreign:
+            # A new subscription gets the bound service's latched gain again.
+            self._gain_refused_foreign = False
+            self.destroy_subscription(self._gain_sub)
+            self._gain_sub = self.create_subscription(
+                Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
+
+    def _on_failsafe(self) -> None:
+        """Use_sim_time: 0 V once states stop on the wall clock (the sim timer stops too)."""
+        last = self._last_state_wall
+        if last is None or self._failsafe_sent:
+            return
+        if time.monotonic() - last > self._monitor.limits.stale_timeout:
+            self._failsafe_sent = True
+            self._monitor.stale_holds += 1
+            self._command_pub.publish(Float64(data=0.0))
+
     def _on_watchdog(self) -> None:
+        self._check_graph()
         last = self._last_state_wall
         if last is None:
             return
@@ -376,6 +486,9 @@ class ControllerNode(Node):
             level, message = DiagnosticStatus.ERROR, f'FAULT {fault.kind}: {fault.message}'
         elif self._latest is None:
             level, message = DiagnosticStatus.WARN, 'waiting for joint_states'
+        elif any(self._foreign.values()):
+            level, message = DiagnosticStatus.WARN, 'foreign publishers: ' + '; '.join(
+                f'{topic}: {", ".join(names)}' for topic, names in self._foreign.items() if names)
         elif summary.window_missed:
             level, message = DiagnosticStatus.WARN, f'{summary.window_missed} missed cycles'
         else:
@@ -413,6 +526,10 @@ class ControllerNode(Node):
             'states_received': self._states_received,
             'states_dropped_malformed': drops.malformed,
             'states_dropped_non_finite': drops.non_finite,
+            'states_dropped_implausible': drops.implausible,
+            'states_dropped_out_of_order': drops.out_of_order,
+            'foreign_state_publishers': ', '.join(self._foreign[JOINT_STATES_TOPIC]) or 'none',
+            'foreign_gain_publishers': ', '.join(self._foreign[GAIN_TOPIC]) or 'none',
             'last_drop_reason': self._parser.last_drop_reason,
         }
         status = DiagnosticStatus(level=level, name=f'{self.get_name()}: control loop',

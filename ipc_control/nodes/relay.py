@@ -20,6 +20,7 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC
 from ipc_lmi.errors import ConfigError, IpcLmiError
 from ipc_lmi.link import LinkEmulator, LinkFaults
 from ipc_lmi.ros_common import (
@@ -55,10 +56,10 @@ class RelayNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         declare = self.declare_parameter
-        declare('input_topic', 'joint_states', descriptor('topic to read', read_only=True))
-        declare('output_topic', 'joint_states_relayed', descriptor(
+        declare('input_topic', JOINT_STATES_TOPIC, descriptor('topic to read', read_only=True))
+        declare('output_topic', JOINT_STATES_TOPIC + '_relayed', descriptor(
             'topic to write', read_only=True))
-        declare('msg_type', 'sensor_msgs/msg/JointState', descriptor(
+        declare('msg_type', JOINT_STATE_TYPE, descriptor(
             'message type of both topics', read_only=True))
         for name, text in (('loss', 'probability a message is dropped'),
                            ('duplicate', 'probability a message is delivered twice'),
@@ -86,7 +87,7 @@ class RelayNode(Node):
         self._pub = self.create_publisher(msg_class, value('output_topic'), qos)
         self.create_subscription(msg_class, value('input_topic'), self._on_message, qos,
                                  raw=True)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self.create_timer(1.0, self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._wake = threading.Condition()
