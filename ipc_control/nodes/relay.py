@@ -6,8 +6,8 @@ dropping, delaying, duplicating and reordering them as ``ipc_lmi.link.LinkEmulat
 from the parameters ``loss``, ``delay``, ``jitter``, ``duplicate``, ``reorder`` and ``seed``.
 Put it on the state path with the controller remapped to its output::
 
-    ros2 run ipc_lmi relay --ros-args -p input_topic:=joint_states \\
-        -p output_topic:=joint_states_lossy -p loss:=0.05 -p delay:=0.002
+    ros2 run ipc_lmi relay --ros-args -p output_topic:=joint_states_lossy -p loss:=0.05
+    ros2 run ipc_lmi relay ... -p delay:=0.002 (and jitter, duplicate, reorder, seed)
     ros2 run ipc_lmi controller --ros-args -r joint_states:=joint_states_lossy
 
 A sender thread sleeps until the next message is due, so a delay costs no polling.
