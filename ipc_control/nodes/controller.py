@@ -75,8 +75,9 @@ LOG_THROTTLE_S = 1.0  # at most one log line a second for repeating warnings
 # 0 V (zero-order hold, and its own command timeout), and a plant reset right after holds the
 # robot until the first command of the re-armed loop (docs/reliability.md, recovery).
 FAULT_ZERO_COMMANDS = 5
-# With use_sim_time a stopped plant stops /clock and with it the control timer: a wall-clock
-# check this many times per stale_timeout sends 0 V within stale_timeout of the last state.
+# A wall-clock check this many times per stale_timeout sends 0 V within stale_timeout plus a
+# third of it after the last state, in both timed modes: the loop alone would add a whole
+# period, and with use_sim_time a stopped plant stops /clock and the control timer with it.
 FAILSAFE_CHECKS_PER_TIMEOUT = 3
 
 
@@ -171,10 +172,11 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        if self._mode == 'ros_timer':
-            self.create_timer(1.0 / self._rate_hz, self._on_timer)
+        if not self._lockstep:
             self.create_timer(limits.stale_timeout / FAILSAFE_CHECKS_PER_TIMEOUT,
                               self._on_failsafe, clock=steady)
+        if self._mode == 'ros_timer':
+            self.create_timer(1.0 / self._rate_hz, self._on_timer)
         elif self._mode == 'loop_thread':
             self._loop = PeriodicLoop(1.0 / self._rate_hz, self._cycle, self._stats,
                                       realtime_priority=self._priority)
@@ -207,9 +209,10 @@ class ControllerNode(Node):
         # check is x_ref_violation (at start-up and on every set).
         self.declare_parameter('x_ref', 0.0, descriptor(
             'cart set-point (m), changeable at run time; |x_ref| < x_limit (strict)'))
-        self.declare_parameter('stale_timeout', 0.015, descriptor(
-            'state age (s) beyond which a cycle commands 0 V (3 periods at 200 Hz: the first 0 V '
-            'comes within 20 ms of the last valid state)',
+        self.declare_parameter('stale_timeout', 0.010, descriptor(
+            'state age (s) beyond which 0 V is commanded (two periods at 200 Hz; checked every '
+            'stale_timeout / 3 as well as each cycle, so the first 0 V comes within 20 ms of '
+            'the last valid state)',
             read_only=True, float_range=(MIN_STALE_TIMEOUT, MAX_STALE_TIMEOUT)))
         self.declare_parameter('stale_latch_timeout', 0.1, descriptor(
             'with use_sim_time: latched fault when the plant time advanced this much (s) without '
@@ -429,9 +432,10 @@ class ControllerNode(Node):
                 Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
 
     def _on_failsafe(self) -> None:
-        """Use_sim_time: 0 V once states stop on the wall clock (the sim timer stops too)."""
+        """Send 0 V once when states stop on the wall clock, between (or without) cycles."""
         last = self._last_state_wall
-        if last is None or self._failsafe_sent:
+        # A latched loop is silent on purpose: a 0 V here would end a plant's post-reset hold.
+        if last is None or self._failsafe_sent or self._monitor.fault is not None:
             return
         if time.monotonic() - last > self._monitor.limits.stale_timeout:
             self._failsafe_sent = True

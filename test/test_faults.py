@@ -1,0 +1,186 @@
+"""
+Faults on real processes: a stopped plant, a fall and its recovery, a lossy state path.
+
+Plant and controller run on the wall clock (the hand-run set-up of the README). Times are
+taken from the middleware's source timestamps of the messages (both publishers on this
+machine's clock), not from this process's callbacks, so a loaded test process does not add its
+own delay to what is measured.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import time
+from typing import Callable
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3, Wrench
+from ipc_lmi.contract import (
+    DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC,
+    REARM_SERVICE, RESET_SERVICE)
+from node_process import NodeProcess
+import pytest
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+pytestmark = pytest.mark.ros
+
+START_TIMEOUT = 60.0
+# The issue's bound: 0 V within 20 ms of the last valid state (stale_timeout 12 ms + one 5 ms
+# period + scheduling lateness).
+ZERO_VOLT_DEADLINE_S = 0.020
+# Balanced: after the recovery transient (settling about 2.4 s from 0.1 rad) the tilt stays
+# within a few hundredths of a radian; 0.2 rad is far from that and from the 0.5 rad limit.
+SETTLE_S = 3.0
+MAX_TILT = 0.2
+PUSH_TO_FALL_N = 30.0   # issue 10: a 30 N push topples the robot
+SMALL_PUSH_N = 1.0      # issue 14: the lossy link must carry the robot through 1 N pushes
+
+
+class Probe:
+    """Collect states, commands (with source stamps) and the controller's diagnostics."""
+
+    def __init__(self, node: Node, state_topic: str = JOINT_STATES_TOPIC) -> None:
+        self.node = node
+        self.states: list[tuple[float, float]] = []     # (source time s, theta)
+        self.volts: list[tuple[float, float]] = []      # (source time s, V)
+        self.diagnostics: list[dict[str, str]] = []
+        node.create_subscription(JointState, state_topic, self._on_state, 100)
+        node.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_volts, 100)
+        node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, 50)
+        self.push = node.create_publisher(Wrench, DISTURBANCE_TOPIC, 10)
+
+    def _on_state(self, msg: JointState, info: dict) -> None:
+        self.states.append((info['source_timestamp'] * 1e-9, msg.position[1]))
+
+    def _on_volts(self, msg: Float64, info: dict) -> None:
+        self.volts.append((info['source_timestamp'] * 1e-9, msg.data))
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.startswith('controller'):
+                self.diagnostics.append({kv.key: kv.value for kv in status.values})
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            rclpy.spin_once(self.node, timeout_sec=0.02)
+        return predicate()
+
+    def spin_for(self, seconds: float) -> None:
+        self.spin_until(lambda: False, seconds)
+
+    def fault(self) -> str:
+        return self.diagnostics[-1]['fault'] if self.diagnostics else 'none'
+
+    def trigger(self, suffix: str) -> Trigger.Response:
+        """Call the Trigger service whose name ends with ``/suffix`` (private or global)."""
+        names = [name for name, types in self.node.get_service_names_and_types()
+                 if name.endswith('/' + suffix) and 'std_srvs/srv/Trigger' in types]
+        assert len(names) == 1, f'no single {suffix} service: {names}'
+        client = self.node.create_client(Trigger, names[0])
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(self.node, future, timeout_sec=10.0)
+        self.node.destroy_client(client)
+        assert future.done(), f'{names[0]} did not answer'
+        return future.result()
+
+    def tilt_since(self, start: float) -> float:
+        recent = [abs(theta) for stamp, theta in self.states if stamp >= start]
+        assert recent, 'no states in the window'
+        return max(recent)
+
+
+def first_zero_after(volts: list[tuple[float, float]], start: float) -> float | None:
+    for stamp, value in volts:
+        if stamp > start and value == 0.0:
+            return stamp
+    return None
+
+
+@pytest.mark.parametrize('mode_args', [[], ['-p', 'use_sim_time:=true']],
+                         ids=['loop_thread', 'ros_timer'])
+def test_a_stopped_plant_gets_zero_volts_within_20_ms(
+        start_node: Callable[..., NodeProcess], ros_node: Node, mode_args: list[str]) -> None:
+    """Issue 14 item 6: kill -STOP the plant; the first 0 V within 20 ms of its last state."""
+    probe = Probe(ros_node)
+    start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2', *mode_args)
+    plant = start_node('plant', '--ros-args', '-p', 'initial_state:=[0.0, 0.0, 0.05, 0.0]')
+    assert probe.spin_until(lambda: len(probe.volts) > 200 and len(probe.states) > 200,
+                            START_TIMEOUT), plant.output()
+    latencies = []
+    for _ in range(3):
+        probe.spin_for(0.5)
+        os.kill(plant.pid, signal.SIGSTOP)
+        try:
+            probe.spin_for(0.3)
+        finally:
+            os.kill(plant.pid, signal.SIGCONT)
+        last_state = max(stamp for stamp, _ in probe.states)
+        # Commands sent before the stop are not 0 V (the robot is held upright by them).
+        zero = first_zero_after(probe.volts, last_state)
+        assert zero is not None, 'no 0 V after the plant stopped'
+        latencies.append(zero - last_state)
+        probe.spin_for(1.0)
+        assert probe.fault() == 'none', probe.diagnostics[-1]['fault_reason']
+    print(f'0 V after the last state: {[round(t * 1e3, 1) for t in latencies]} ms')
+    assert max(latencies) <= ZERO_VOLT_DEADLINE_S, f'0 V after {latencies} s'
+
+
+@pytest.mark.slow
+def test_push_over_recover_and_balance_three_times(
+        start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
+    """Issue 10 item 2: reset the plant, then re-arm the controller, from a non-zero start."""
+    probe = Probe(ros_node)
+    controller = start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2')
+    plant = start_node('plant', '--ros-args', '-p', 'initial_state:=[0.1, 0.0, 0.05, 0.0]')
+    assert probe.spin_until(lambda: probe.diagnostics and len(probe.states) > 100,
+                            START_TIMEOUT)
+    for attempt in range(3):
+        probe.spin_for(SETTLE_S)
+        assert probe.fault() == 'none', (attempt, probe.diagnostics[-1]['fault_reason'])
+        probe.push.publish(Wrench(force=Vector3(x=PUSH_TO_FALL_N)))
+        assert probe.spin_until(lambda: probe.fault() != 'none', 10.0), 'the push did not topple'
+        probe.spin_for(1.0)  # lies on its stop now
+        reset = probe.trigger(RESET_SERVICE)
+        assert reset.success, reset.message
+        probe.spin_for(0.5)   # held at initial_state: the faulted controller is silent
+        rearm = probe.trigger(REARM_SERVICE)
+        assert rearm.success, f'attempt {attempt}: {rearm.message}'
+        rearmed = time.time()
+        probe.spin_for(SETTLE_S)
+        assert probe.fault() == 'none', (attempt, probe.diagnostics[-1]['fault_reason'],
+                                         controller.output()[-3000:], plant.output()[-3000:])
+        assert probe.tilt_since(rearmed + 1.0) < MAX_TILT
+
+
+@pytest.mark.slow
+def test_five_percent_loss_and_2_ms_delay_stay_balanced_through_1_n_pushes(
+        start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
+    """Issue 14 item 7: the relay on the state path; no fault, small tilt, states delivered."""
+    lossy = JOINT_STATES_TOPIC + '_lossy'
+    probe = Probe(ros_node, state_topic=lossy)
+    start_node('relay', '--ros-args', '-p', f'output_topic:={lossy}', '-p', 'loss:=0.05',
+               '-p', 'delay:=0.002', '-p', 'seed:=7')
+    start_node('controller', '--ros-args', '-r', f'{JOINT_STATES_TOPIC}:={lossy}',
+               '-p', 'state_source_node:=relay', '-p', 'diagnostics_period:=0.5')
+    start_node('plant', '--ros-args', '-p', 'initial_state:=[0.0, 0.0, 0.05, 0.0]')
+    assert probe.spin_until(lambda: len(probe.states) > 100, START_TIMEOUT)
+    probe.spin_for(SETTLE_S)
+    start = time.time()
+    for sign in (1.0, -1.0, 1.0, -1.0, 1.0):
+        probe.push.publish(Wrench(force=Vector3(x=sign * SMALL_PUSH_N)))
+        probe.spin_for(2.0)
+    assert probe.fault() == 'none', probe.diagnostics[-1]['fault_reason']
+    assert probe.tilt_since(start) < MAX_TILT
+    delivered = len([s for s, _ in probe.states if s >= start]) / ((time.time() - start) * 200.0)
+    print(f'lossy link: {delivered:.1%} of 200 Hz states arrived, peak tilt '
+          f'{probe.tilt_since(start):.3f} rad')
+    # 5 % loss leaves 95 % of the 200 Hz states; a loaded machine slips the plant a little.
+    assert delivered > 0.8, f'{delivered:.0%} of the states arrived'
