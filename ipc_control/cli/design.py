@@ -12,6 +12,7 @@ failure, gain rejected), 2 bad configuration or command line. Nothing is written
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from datetime import datetime, timezone
 from pathlib import Path
 import sys
@@ -19,8 +20,10 @@ from typing import Sequence
 
 from ipc_control.design.certificate import describe
 from ipc_control.design.config import DesignConfig, load_design_config
+from ipc_control.design.discrete import (
+    certify_sampled, design_sampled_input_bound, SampledCertificate)
 from ipc_control.design.gain_file import write_gain_file
-from ipc_control.design.lmi import DesignResult, LmiDesigner, lqr_gain
+from ipc_control.design.lmi import CONTINUOUS_LOOP, DesignResult, LmiDesigner, lqr_gain
 from ipc_lmi.contract import STATE_NAMES
 from ipc_lmi.errors import (
     ConfigError, DesignInfeasibleError, DesignInputError, GainRejectedError, SolverFailureError)
@@ -105,6 +108,30 @@ def _report(config: DesignConfig, result: DesignResult, lqr: np.ndarray,
     return '\n'.join(lines)
 
 
+def _sampled_metadata(cert: SampledCertificate, config: DesignConfig,
+                      bound_used: float | None) -> dict[str, object]:
+    """Return what the gain file records of the sampled-loop certificate."""
+    return {'loop': cert.loop, 'gamma': cert.gamma, 'spectral_radius': cert.spectral_radius,
+            'peak_input_v': cert.peak_input, 'input_bound_loop': config.loop,
+            'continuous_bound_used_v': bound_used,
+            'worst_relative_residual': min(cert.residuals.values())}
+
+
+def _sampled_lines(cert: SampledCertificate, config: DesignConfig,
+                   bound_used: float | None) -> str:
+    """Return the sampled-loop certificate, in the digits that reproduce."""
+    lines = [f'sampled-loop certificate ({cert.loop}): J <= {cert.gamma:.4f} from [x0; 0], '
+             f'decay |z| <= {cert.spectral_radius:.5f} per step, |u| <= '
+             f'{cert.peak_input:.3f} V from every start in an invariant ellipsoid through x0']
+    if config.options.v_max is not None:
+        lines.append(
+            f'input bound {config.options.v_max:g} V certified for the '
+            + (f'{cert.loop} (continuous design bound {bound_used:.3f} V)'
+               if config.loop == 'sampled' else CONTINUOUS_LOOP + '; on the sampled loop '
+               f'the certified peak is {cert.peak_input:.3f} V'))
+    return '\n'.join(lines)
+
+
 def _certificate_metadata(result: DesignResult) -> dict[str, object]:
     """Return what the gain file records of the checked certificate."""
     check = result.certificate
@@ -135,7 +162,20 @@ def run(config_path: Path, output: Path, config_label: str | None = None,
         designer = LmiDesigner(config.a, config.b, config.options, config.rate_hz)
     except DesignInputError as err:
         raise ConfigError(f"design config {config.source}: field 'plant': {err}") from err
+    bound_used = None
+    if config.loop == 'sampled':
+        def continuous(bound: float) -> np.ndarray:
+            options = replace(config.options, v_max=bound)
+            return LmiDesigner(config.a, config.b, options, config.rate_hz).solve(
+                config.q, config.r, config.x0).K
+        _, bound_used = design_sampled_input_bound(
+            config.a, config.b, config.q, config.r, config.x0, config.options.v_max,
+            config.rate_hz, continuous)
+        designer = LmiDesigner(config.a, config.b, replace(config.options, v_max=bound_used),
+                               config.rate_hz)
     result = designer.solve(config.q, config.r, config.x0)
+    sampled = certify_sampled(config.a, config.b, result.K, config.q, config.r, config.x0,
+                              config.rate_hz)
     lqr = lqr_gain(config.a, config.b, config.q, config.r)
     difference = float(np.max(np.abs(result.K - lqr) / np.maximum(np.abs(lqr), 1e-12)))
     metadata = {
@@ -146,10 +186,12 @@ def run(config_path: Path, output: Path, config_label: str | None = None,
         'lqr_K': lqr,
         'lqr_max_relative_difference': difference,
         'certificate': _certificate_metadata(result),
+        'sampled_loop_certificate': _sampled_metadata(sampled, config, bound_used),
         'created': datetime.now(timezone.utc).isoformat(timespec='seconds'),
     }
     write_gain_file(output, result, metadata)
-    return True, _report(config, result, lqr, difference) + f'\nwrote {output}'
+    return True, (_report(config, result, lqr, difference) + '\n' +
+                  _sampled_lines(sampled, config, bound_used) + f'\nwrote {output}')
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -15,6 +15,7 @@ Layout (``config/design.yaml`` is the paper's case)::
       decay_rate: 0.0            # 1/s, every pole left of -decay_rate
       v_max: null                # V, |V| <= v_max on the ellipsoid through x0
       robust_ranges: {}          # {field: [low, high]} factors on physical parameters
+      loop: continuous           # or sampled: v_max certified for the 200 Hz loop with delay
     spec: {...}                  # optional: design to a specification (design/spec.py)
 
 Every error is a ConfigError that names the file and the field.
@@ -37,7 +38,8 @@ import numpy as np
 PLANT_PRESETS = {'paper': (PAPER_A, PAPER_B)}
 PLANT_KEYS = ('preset', 'physical_params_file', 'physical_params')
 TOP_KEYS = ('plant', 'q', 'r', 'x0', 'rate_hz', 'options', 'spec')
-OPTION_KEYS = ('decay_rate', 'v_max', 'robust_ranges')
+OPTION_KEYS = ('decay_rate', 'v_max', 'robust_ranges', 'loop')
+LOOPS = ('continuous', 'sampled')
 
 
 @dataclass(frozen=True)
@@ -55,6 +57,7 @@ class DesignConfig:
     options: DesignOptions
     robust_ranges: dict[str, tuple[float, float]]
     spec: Any = None                 # the raw ``spec`` section (design.spec.parse_spec)
+    loop: str = 'continuous'         # which loop the input bound is certified for
     params: PhysicalParams | None = None
 
 
@@ -191,8 +194,15 @@ def parse_design_config(data: Any, source: str, base: Path) -> DesignConfig:
     if rate_hz <= 0.0:
         raise top.error('rate_hz', f'must be > 0 (Hz), got {rate_hz:g}')
     options, ranges = _options(top, params)
+    loop = (top.data.get('options') or {}).get('loop', 'continuous')
+    if loop not in LOOPS:
+        raise top.error('options.loop', f'expected one of {", ".join(LOOPS)}, got {loop!r}')
+    if loop == 'sampled' and (options.v_max is None or options.decay_rate > 0.0
+                              or options.vertices):
+        raise top.error('options.loop', 'sampled: certifies the input bound v_max on the '
+                        'sampled loop; give v_max and no decay_rate or robust_ranges')
     return DesignConfig(source, plant, a, b, q, r, x0, rate_hz, options, ranges,
-                        top.data.get('spec'), params)
+                        spec=top.data.get('spec'), loop=loop, params=params)
 
 
 def load_design_config(path: str | Path) -> DesignConfig:
