@@ -8,6 +8,7 @@ plant:
     wait_for_command: true     # hold initial_state until the first motor_voltage (and after reset)
     hold_until_subscribers: 0  # with wait_for_command: hold until joint_states has this many readers
     lockstep: false            # deterministic: one publish period per command received
+    pause_at: -1.0             # lockstep: stop before the state of this plant time (s); < 0 = never
     lockstep_timeout: 1.0      # wall s lockstep waits for a command before counting a miss
     publish_rate_hz: 200.0     # joint_states and /clock rate; must divide physics_rate_hz
     physics_rate_hz: 1000.0    # pybullet steps per sim second (read-only)

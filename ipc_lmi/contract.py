@@ -64,9 +64,17 @@ TOPIC_TYPES = {
 COMMAND_INFO_FIELDS = ('gain_version', 'voltage', 'x_ref', *STATE_NAMES, 'state_stamp')
 COMMAND_INFO_INDEX = {name: index for index, name in enumerate(COMMAND_INFO_FIELDS)}
 COMMAND_INFO_X_REF = COMMAND_INFO_INDEX['x_ref']
+COMMAND_INFO_GAIN_VERSION = COMMAND_INFO_INDEX['gain_version']
+COMMAND_INFO_STAMP = COMMAND_INFO_INDEX['state_stamp']   # plant stamp (s) of the state answered
 
 # -- diagnostics keys that other processes read --------------------------------------------------
 DIAG_X_REF = 'x_ref'    # the controller's cart set-point (m), read by the bag reader
+DIAG_MODE = 'mode'      # plant and controller: the loop mode, e.g. LOCKSTEP_MODE
+LOCKSTEP_MODE = 'lockstep'
+DIAG_GAIN_VERSION = 'gain_version'  # the controller: version of the gain in use (0 = file)
+DIAG_PAUSED = 'paused'              # the plant: 'True' while stopped at pause_at
+DIAG_SIM_TIME = 'sim_time_s'        # the plant: plant time of its current state (s)
+DIAG_DISTURBANCES = 'disturbances'  # the plant: pushes taken since start
 
 
 def resolved_name(name: str, node: str = '') -> str:
@@ -101,23 +109,30 @@ class QosSpec:
 
 # The gain topic: the last gain stays available to a subscriber that joins later (latched).
 GAIN_QOS = QosSpec(depth=1, durability='transient_local')
-# State and command between controller and plant: only the newest sample matters to the loop.
+# Every stream the recorder keeps is published with a history of RECORDED_DEPTH samples and
+# recorded with a reader queue as deep: a recorder process that stops (scheduling, a SIGSTOP, a
+# slow disk) for up to RECORDED_DEPTH / rate seconds loses nothing, since a reliable writer
+# resends what its history still holds: 10 s at 200 Hz in real time, about 3 s at the demo's
+# lockstep pace (~650 states a second). docs/recording.md, "How much a stall may last".
+RECORDED_DEPTH = 2000
+# The controller reads the newest state only (depth 1); its commands are recorded.
 CONTROL_QOS = QosSpec(depth=1)
 # joint_states at a timed controller: best effort (a lost state is not worth a late resend), a
 # few samples deep so a burst of bad messages cannot push the last good one out before it is
 # taken. It matches the plant's reliable publisher. (Lockstep keeps CONTROL_QOS: every state
 # is answered.)
 CONTROLLER_STATE_QOS = QosSpec(depth=5, reliability='best_effort')
-# Per-command debug records: a reader that wants every record must not lose any.
-COMMAND_INFO_QOS = QosSpec(depth=1000)
+COMMAND_QOS = QosSpec(depth=RECORDED_DEPTH)
+# Per-command records (~/command_info): a reader that wants every record must not lose any.
+COMMAND_INFO_QOS = QosSpec(depth=RECORDED_DEPTH)
 DIAGNOSTICS_QOS = QosSpec(depth=10)
 # The plant's side. Reliable so that default (reliable) subscribers match; keep-last, so a slow
 # reader never stalls the plant.
-PLANT_STATE_QOS = QosSpec(depth=10)
+PLANT_STATE_QOS = QosSpec(depth=RECORDED_DEPTH)
 PLANT_CLOCK_QOS = QosSpec(depth=1)
 PLANT_INPUT_QOS = QosSpec(depth=10)
-# The recorder: a deep reader queue rides out short stalls (5 s of a 200 Hz topic); best effort
-# accepts reliable and best-effort publishers alike (/clock is often best effort).
-RECORD_DEPTH = 1000
+# The recorder: best effort accepts reliable and best-effort publishers alike (/clock is often
+# best effort).
+RECORD_DEPTH = RECORDED_DEPTH
 RECORD_STREAM_QOS = QosSpec(depth=RECORD_DEPTH)
 RECORD_BEST_EFFORT_QOS = QosSpec(depth=RECORD_DEPTH, reliability='best_effort')

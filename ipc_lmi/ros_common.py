@@ -39,6 +39,7 @@ def qos_profile(spec: contract.QosSpec) -> QoSProfile:
 LATCHED_QOS = qos_profile(contract.GAIN_QOS)
 CONTROL_QOS = qos_profile(contract.CONTROL_QOS)
 CONTROLLER_STATE_QOS = qos_profile(contract.CONTROLLER_STATE_QOS)
+COMMAND_QOS = qos_profile(contract.COMMAND_QOS)
 INFO_QOS = qos_profile(contract.COMMAND_INFO_QOS)
 DIAGNOSTICS_QOS = qos_profile(contract.DIAGNOSTICS_QOS)
 PLANT_STATE_QOS = qos_profile(contract.PLANT_STATE_QOS)

@@ -33,14 +33,14 @@ from ipc_control.loop.safety import (
     x_ref_violation)
 from ipc_control.loop.stats import DeadlineGrid, LoopStats
 from ipc_lmi.contract import (
-    COMMAND_INFO_FIELDS, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_X_REF, DIAGNOSTICS_TOPIC,
-    GAIN_SERVICE_NODE, GAIN_SIZE, GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC,
-    PLANT_NODE, REARM_SERVICE)
+    COMMAND_INFO_FIELDS, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_GAIN_VERSION, DIAG_MODE,
+    DIAG_X_REF, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_SIZE, GAIN_TOPIC, JOINT_STATES_TOPIC,
+    LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, REARM_SERVICE)
 from ipc_lmi.errors import ConfigError, GainRejectedError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
-    CONTROL_QOS, CONTROLLER_STATE_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS, key_values,
-    LATCHED_QOS, run_node, spin_node)
+    COMMAND_QOS, CONTROL_QOS, CONTROLLER_STATE_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS,
+    key_values, LATCHED_QOS, run_node, spin_node)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -124,7 +124,7 @@ class ControllerNode(Node):
 
         self._priority = value('realtime_priority')
         if self._lockstep:
-            self._mode = 'lockstep'
+            self._mode = LOCKSTEP_MODE
         elif self._sim_time:
             self._mode = 'ros_timer'
         else:
@@ -149,7 +149,7 @@ class ControllerNode(Node):
         self._grid: DeadlineGrid | None = None
         self._loop: PeriodicLoop | None = None
 
-        self._command_pub = self.create_publisher(Float64, MOTOR_VOLTAGE_TOPIC, CONTROL_QOS)
+        self._command_pub = self.create_publisher(Float64, MOTOR_VOLTAGE_TOPIC, COMMAND_QOS)
         self._info_pub = None
         if value('publish_command_info'):
             self._info_pub = self.create_publisher(
@@ -499,7 +499,7 @@ class ControllerNode(Node):
             level, message = DiagnosticStatus.OK, 'running'
         ms = 1e3
         values = {
-            'mode': self._mode,
+            DIAG_MODE: self._mode,
             'rate_hz': summary.rate_hz,
             'nominal_rate_hz': self._rate_hz,
             'lateness_p50_ms': summary.lateness.p50 * ms,
@@ -513,7 +513,7 @@ class ControllerNode(Node):
             'compute_p99_us': summary.compute.p99 * 1e6,
             'compute_max_us': summary.compute.peak * 1e6,
             'gain': list(snapshot.gain),
-            'gain_version': snapshot.version,
+            DIAG_GAIN_VERSION: snapshot.version,
             'gain_source': snapshot.source,
             'gains_accepted': self._gains_accepted,
             'gains_rejected': self._gains_rejected,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ipc_lmi.contract import DIAG_MODE, DIAG_SIM_TIME, LOCKSTEP_MODE
 from ipc_sim.plant.core import PlantCore
 from ipc_sim.plant.pacing import Rates
 
@@ -46,7 +47,7 @@ def slip_message(requested_factor: float | None, rates: Rates) -> str | None:
 def mode_name(lockstep: bool, real_time_factor: float) -> str:
     """Describe the stepping mode in words."""
     if lockstep:
-        return 'lockstep'
+        return LOCKSTEP_MODE
     if real_time_factor > 0.0:
         return f'real time x{real_time_factor:g}'
     return 'as fast as possible'
@@ -87,9 +88,9 @@ def plant_health(core: PlantCore, rates: Rates, mode: str,
     message = '; '.join([f'{summary} ({mode})', *problems])
     x, xdot, theta, thetadot = core.state
     values = [
-        ('mode', mode),
+        (DIAG_MODE, mode),
         ('holding', str(core.holding)),
-        ('sim_time_s', f'{core.sim_time:.6f}'),
+        (DIAG_SIM_TIME, f'{core.sim_time:.6f}'),
         ('real_time_factor_achieved', f'{rates.real_time_factor:.3f}'),
         ('publish_rate_hz_achieved', f'{rates.publish_rate_hz:.1f}'),
         ('window_wall_s', f'{rates.wall_seconds:.3f}'),

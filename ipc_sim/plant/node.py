@@ -31,8 +31,8 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Wrench
 from ipc_lmi.contract import (
-    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC,
-    MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE)
+    CLOCK_TOPIC, DIAG_PAUSED, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_NAMES,
+    JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE)
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
@@ -64,9 +64,12 @@ MAX_REAL_TIME_FACTOR = 1000.0
 HOLD_PACE = 1.0             # real-time factor of a hold when the plant runs unpaced
 MAX_HOLD_SUBSCRIBERS = 100
 HOLD_READER_POLL = 0.02     # wall s between checks for new subscribers in a lockstep hold
+PAUSE_REPORT_PERIOD = 0.05  # wall s between /diagnostics reports while paused (pause_at)
 # A waiting ROS callback gets the interpreter after at most this long (s) while the
 # simulation loop computes (CPython's default switch interval is 5 ms).
 SWITCH_INTERVAL = 0.0005
+# Slack (s) when comparing pause_at with the plant time (stamps are whole nanoseconds).
+TIME_SLACK = 1e-9
 DIAGNOSTIC_LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
 HARDWARE_ID = 'ipc_robot (pybullet)'
 
@@ -124,6 +127,12 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     'lockstep': (False, _descriptor(
         _BOOL, 'deterministic mode: after each published state wait for a motor_voltage '
         'received after it before advancing one publish period. Live.')),
+    'pause_at': (-1.0, _descriptor(
+        _DOUBLE, 'lockstep only: plant time (s) at which the plant stops, before publishing the '
+        'state of that time, until pause_at is set later than it (or negative); meanwhile it '
+        'takes parameters, pushes and resets and reports the pause on /diagnostics every '
+        f'{PAUSE_REPORT_PERIOD:g} s. Lets a script act at an exact plant time (the demo). '
+        'Negative = never. Live.', -1.0, 1.0e9)),
     'lockstep_timeout': (1.0, _descriptor(
         _DOUBLE, 'wall seconds lockstep waits for a command; then it keeps the last '
         'command, counts a miss and advances. Live.', 0.001, 60.0)),
@@ -175,6 +184,7 @@ class PlantNode(Node):
         self._real_time_factor = value('real_time_factor')
         self._lockstep = value('lockstep')
         self._lockstep_timeout = value('lockstep_timeout')
+        self._pause_at = value('pause_at')
         self._hold_until_subscribers = value('hold_until_subscribers')
         self._ignored_in_hold = 0
         self._inbox = Inbox()
@@ -255,6 +265,7 @@ class PlantNode(Node):
         self._real_time_factor = changes.get('real_time_factor', self._real_time_factor)
         self._lockstep = changes.get('lockstep', self._lockstep)
         self._lockstep_timeout = changes.get('lockstep_timeout', self._lockstep_timeout)
+        self._pause_at = changes.get('pause_at', self._pause_at)
         self.get_logger().info('parameters now: ' + ', '.join(
             f'{k}={list(v) if isinstance(v, tuple) else v}' for k, v in changes.items()))
 
@@ -287,6 +298,9 @@ class PlantNode(Node):
             mark = self._inbox.commands_received
             holding_in_lockstep = self._lockstep and self._core.holding
             readers = self._state_pub.get_subscription_count() if holding_in_lockstep else 0
+            if self._lockstep and self._pause_due():
+                self._wait_paused()
+                continue  # the pause may have changed the mode, the state or the hold
             self._publish_state()
             if self._lockstep:
                 self._paced_at = None
@@ -367,6 +381,25 @@ class PlantNode(Node):
             if self._rates.elapsed() >= DIAGNOSTICS_PERIOD:
                 self._publish_diagnostics()
 
+    def _pause_due(self) -> bool:
+        return 0.0 <= self._pause_at <= self._core.sim_time + TIME_SLACK
+
+    def _wait_paused(self) -> None:
+        """
+        Stop before publishing the state at ``pause_at`` until pause_at moves past it.
+
+        Nothing is published but /diagnostics, with ``paused`` true and the counters, at once
+        and every PAUSE_REPORT_PERIOD: a script waits for the report, acts (parameters of any
+        node, pushes, resets), checks the counters, then sets pause_at to its next time.
+        """
+        self._publish_diagnostics(paused=True)
+        while self.context.ok() and self._lockstep and self._pause_due():
+            if self._inbox.wait(PAUSE_REPORT_PERIOD):
+                self._take_inbox()
+                self._do_resets()
+            self._publish_diagnostics(paused=True)
+        self._rates.restart(self._core.sim_time)
+
     def _take_inbox(self) -> None:
         for item in self._inbox.take_all():
             self._handle(item)
@@ -414,11 +447,15 @@ class PlantNode(Node):
         self._clock_pub.publish(self._clock_msg)
         self._rates.tick(core.sim_time)
 
-    def _publish_diagnostics(self) -> None:
+    def _publish_diagnostics(self, paused: bool = False) -> None:
         paced_at = None if self._lockstep else self._paced_at
         health = plant_health(self._core, self._rates.take(),
                               mode_name(self._lockstep, self._real_time_factor),
                               self._reported, requested_factor=paced_at)
+        if paused:
+            health = replace(health, message=f'paused at plant time {self._core.sim_time:.6f} s'
+                             f' (pause_at); {health.message}')
+        health.values.append((DIAG_PAUSED, str(paused)))
         self._reported = self._core.counters.as_dict()
         if health.slip is not None:
             self.get_logger().warning(health.slip)
