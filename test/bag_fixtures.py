@@ -162,12 +162,19 @@ class SimulatedRun:
     def write(self, path: Path, storage: str = 'mcap', qos: Sequence[Qos] = (),
               drop_first_commands: int = 0, command_info: bool = False,
               custom_data: dict[str, str] | None = None,
-              state_lag_ns: np.ndarray | None = None) -> Path:
+              state_lag_ns: np.ndarray | None = None,
+              cut_states: tuple[float, float] | None = None,
+              cut_commands: tuple[float, float] | None = None,
+              ignored_hold_commands: bool = False) -> Path:
         """
         Write the run as a bag, like the recorder would see it.
 
         ``drop_first_commands``: commands missing at the start (a late match);
-        ``state_lag_ns``: extra receive delay of each joint_states (a recorder falling behind).
+        ``state_lag_ns``: extra receive delay of each joint_states (a recorder falling behind);
+        ``cut_states``: (from, to) s after control start: joint_states not in the bag;
+        ``cut_commands``: the same for motor_voltage;
+        ``ignored_hold_commands``: the controller already commanded during the hold and the
+        plant ignored it (a plant holding until enough subscribers listen).
         """
         stamps, states, voltage, x_ref = self.simulate()
         n_hold = int(round(self.hold_s * RATE_HZ))
@@ -199,13 +206,19 @@ class SimulatedRun:
                 effort = 0.0 if np.isnan(v) else 1.8862 * v
                 recv = EPOCH_NS + int(stamp)
                 lag = 0 if state_lag_ns is None else int(state_lag_ns[i])
-                messages.append((recv + STATE_DELAY_NS + lag, c_js,
-                                 joint_state_cdr(int(stamp), state, effort)))
-                if not np.isnan(v) and i - n_hold >= drop_first_commands:
+                t_control = (i - n_hold) / RATE_HZ
+                if cut_states is None or not cut_states[0] <= t_control < cut_states[1]:
+                    messages.append((recv + STATE_DELAY_NS + lag, c_js,
+                                     joint_state_cdr(int(stamp), state, effort)))
+                if ignored_hold_commands and np.isnan(v):
+                    messages.append((recv + COMMAND_DELAY_NS, c_v,
+                                     float64_cdr(float(np.dot(self.gain, state)))))
+                cut = cut_commands is not None and cut_commands[0] <= t_control < cut_commands[1]
+                if not np.isnan(v) and i - n_hold >= drop_first_commands and not cut:
                     messages.append((recv + COMMAND_DELAY_NS, c_v, float64_cdr(v)))
-                    if command_info:  # gain_version, voltage, x_ref, state (controller layout)
+                    if command_info:  # gain_version, voltage, x_ref, state, state stamp
                         messages.append((recv + COMMAND_DELAY_NS + 1, c_i,
-                                         gain_cdr([0.0, v, x_ref[i], *state])))
+                                         gain_cdr([0.0, v, x_ref[i], *state, stamp / 1e9])))
                 if i % period == 0 or (i and x_ref[i] != x_ref[i - 1]):
                     messages.append((recv + (STATE_DELAY_NS + COMMAND_DELAY_NS) // 2, c_d,
                                      diagnostics_cdr(int(stamp), float(x_ref[i]))))

@@ -280,3 +280,65 @@ def test_a_sim_time_recorder_that_fell_behind_is_flagged(
     # The push is placed early by about the lag at that time: the warning is warranted.
     push_start = late['segments'][-1]['t_start_s'] - run.hold_s
     assert push_start < 3.0 - 0.3
+
+
+def test_a_second_of_joint_states_cut_out_is_reported_as_a_one_second_gap(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = SimulatedRun(duration_s=6.0, x_ref_changes=[(3.0, 0.1)])
+    bag = run.write(tmp_path / 'cut', command_info=True, cut_states=(1.0, 2.0))
+    out = tmp_path / 'out'
+    assert analyze_cli.main([str(bag), '--out', str(out)]) == 0
+    report = json.loads((out / 'report.json').read_text())
+    recording = report['recording']
+    assert not recording['lossless']
+    [gap] = [g for g in recording['gaps'] if g['stream'] == '/joint_states']
+    # 200 states at 200 Hz; the gap lies between the states before and after the cut.
+    assert gap['missing'] == 200 and gap['duration_s'] == pytest.approx(1.0, abs=1e-9)
+    hold = run.hold_s
+    assert gap['start_s'] == pytest.approx(hold + 1.0 - 0.005, abs=1e-9)
+    assert gap['end_s'] == pytest.approx(hold + 2.0, abs=1e-9)
+    # The cut lies in the first segment (the tilt recovery), not in the cart step's window.
+    first, step = report['segments'][:2]
+    assert first['gaps'] and 'gaps' in first['gap_note']
+    assert step['gaps'] == [] and 'gap_note' not in step
+    printed = capsys.readouterr().out
+    assert 'recording: 1 GAPS' in printed and '200 missing, 1.000 s' in printed
+    assert '**Gaps**' in (out / 'report.md').read_text()
+    assert analyze_cli.main([str(bag), '--out', str(out), '--strict']) == analyze_cli.EXIT_GAPS
+
+
+def test_a_complete_recording_has_no_gap_and_passes_strict(tmp_path: Path) -> None:
+    bag = SimulatedRun(duration_s=3.0).write(tmp_path / 'whole', command_info=True)
+    out = tmp_path / 'out'
+    assert analyze_cli.main([str(bag), '--out', str(out), '--strict']) == 0
+    report = json.loads((out / 'report.json').read_text())
+    assert report['recording']['lossless'] and report['recording']['gap_count'] == 0
+    assert {s['stream'] for s in report['recording']['streams']} == {
+        '/joint_states', '/motor_voltage', '/controller/command_info'}
+    assert 'no gaps' in (out / 'report.md').read_text()
+
+
+def test_lost_commands_are_a_gap_of_the_command_stream(tmp_path: Path) -> None:
+    bag = SimulatedRun(duration_s=3.0).write(tmp_path / 'cut', cut_commands=(0.5, 0.6))
+    out = tmp_path / 'out'
+    assert analyze_cli.main([str(bag), '--out', str(out)]) == 0
+    report = json.loads((out / 'report.json').read_text())
+    [gap] = report['recording']['gaps']
+    assert gap['stream'] == '/motor_voltage' and gap['missing'] == 20
+
+
+def test_commands_ignored_during_the_hold_do_not_start_the_response(tmp_path: Path) -> None:
+    # The plant held until enough subscribers listened and ignored the commands meanwhile:
+    # the response starts at the end of the hold, and its settling time is the simulated one.
+    run = SimulatedRun(theta0=0.1, duration_s=6.0, hold_s=2.0)
+    bag = run.write(tmp_path / 'held', ignored_hold_commands=True)
+    out = tmp_path / 'out'
+    assert analyze_cli.main([str(bag), '--out', str(out)]) == 0
+    report = json.loads((out / 'report.json').read_text())
+    first = report['segments'][0]
+    # The last held state is the one the first real command answers: 2.0 s minus one period
+    # counts from 0 at the first state; the hold end is exact to the state.
+    assert report['control_start_s'] == pytest.approx(run.hold_s, abs=1e-9)
+    t, theta = simulated_theta_settling(run)
+    expected = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0)['settling_time_s']
+    assert first['metrics']['settling_time_s'] == pytest.approx(expected, abs=1e-9)

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from ipc_control.analysis.segments import (
-    CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_X_REF, find_segments, Segment, state_index)
+    CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_X_REF, command_states, find_segments, Segment)
 from ipc_control.bag.reader import BagData
 from matplotlib.figure import Figure
 import numpy as np
@@ -169,7 +169,7 @@ def response_plot(bag: BagData, report: dict[str, Any], path: Path) -> Path:
     ax_th.plot(*envelope(t, np.degrees(js.theta)), color=COLORS['signal'], linewidth=1.0,
                label='theta')
     ax_th.axhline(0.0, color=COLORS['ref'], linewidth=0.6)
-    cmd = state_index(js.t_recv, bag.voltage.t_recv)
+    cmd = command_states(bag)
     ax_v.step(*envelope(js.t_stamp[cmd] - t0, bag.voltage.values), where='post',
               color=COLORS['signal'], linewidth=0.8, label='V')
     legend: set[str] = set()

@@ -4,48 +4,57 @@ Offline analysis of a recorded run: segments per gain or set-point change, metri
 Pure (no ROS); works on ``bag_reader.BagData``.
 
 Time base: responses are measured in the plant's time, the joint_states header stamps (sim
-time). Events that only have a receive time (commands, gain messages, set-point changes seen
-in /diagnostics) are placed at the newest joint_states received before them, i.e. at the
-state they act on.
+time). Every response starts when the robot starts to move under control, from what the bag
+holds (docs/metrics.md, "Time base and segments"):
 
-Segments: the first starts at the first motor_voltage command (control starts; before it a
-plant with wait_for_command just holds its initial state), moved back to the end of that hold
-when the recorder missed the first commands (``hold_end``); the last ends at the state the
-last command answered (after it nobody controls the plant). A new segment starts at every
-gain message whose K differs from the gain in use, and at every change of the cart
-set-point ``x_ref`` (from the controller's ~/command_info when recorded, which carries it with
-every command; else from /diagnostics key ``x_ref``, which is only as timely as its period),
-and at every push on the plant's ``disturbance`` topic (non-zero ``force.x``) received after
-control start. A push is placed, like every event, at the newest state received before it:
-the plant applies it from the next physics period on, so that state is normally the last
-one before the push (exact to within one state: docs/metrics.md). A segment that starts
-with a set-point change is a cart step, one that starts with a push a disturbance rejection,
-any other a tilt recovery. Events on the same state make one
-segment; its kind follows the first of: set-point change, push, gain change.
-The gain in use at control start is the last gain received before it; if none came before,
-the first gain message is taken as the gain in use (the controller's gain file is not in the
-bag).
+- control start: the end of the plant's hold. A held plant (``wait_for_command``) publishes
+  its initial state bit for bit unchanged, so the hold is a run of identical states and ends
+  at its last state, whatever commands came (and were ignored) before; with no hold in the
+  bag, the state the first recorded command answered.
+- a reset: the plant holds again; the segment before ends where the hold starts, a new one
+  (cause ``hold end``) starts where it ends.
+- a set-point change: at the state answered by the first command carrying the new x_ref
+  (``~/command_info``; else /diagnostics key ``x_ref``, only as timely as its period).
+- a gain change: at the state answered by the first command recorded after the gain message
+  (the controller swaps the gain between two commands).
+- a push (``disturbance``, non-zero ``force.x``): in lockstep at the state answered by the
+  first command recorded after it (the plant takes its inbox with that answer and pushes from
+  that state on); otherwise at the newest state received before it (the plant takes it at
+  the next period boundary).
+
+A segment that starts with a set-point change is a cart step, one that starts with a push a
+disturbance rejection, any other a tilt recovery. Events on the same state make one segment;
+its kind follows the first of: set-point change, push, gain change, hold end. The gain in use
+at control start is the last gain received before the first command; if none came before,
+the first gain message (the controller's gain file is not in the bag). Every segment lists
+the recording gaps in its window (``gaps``).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 import math
 from typing import Any, Sequence
 
-from ipc_control.analysis import loop_timing, metrics
-from ipc_control.bag.reader import BagData, Series
+from ipc_control.analysis import gaps as gap_check, loop_timing, metrics
+from ipc_control.bag.reader import (
+    BagData, COMMAND_INFO, DIAGNOSTICS, DISTURBANCE, GAIN, JOINT_STATES, MOTOR_VOLTAGE, Series,
+    X_REF_EVERY_COMMAND)
+from ipc_lmi.contract import COMMAND_INFO_STAMP, COMMAND_INFO_X_REF
 import numpy as np
 
 CAUSE_START = 'control start'
 CAUSE_GAIN = 'gain change'
 CAUSE_X_REF = 'x_ref change'
 CAUSE_DISTURBANCE = 'disturbance'
+CAUSE_RESET = 'hold end'
 # When events fall on the same state, the first cause here names the segment.
-CAUSE_PRIORITY = (CAUSE_X_REF, CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_START)
+CAUSE_PRIORITY = (CAUSE_X_REF, CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_RESET, CAUSE_START)
 KIND_OF_CAUSE = {CAUSE_X_REF: 'cart_step', CAUSE_DISTURBANCE: 'disturbance'}
 GAIN_RTOL = 1.0e-9
 X_REF_TOL_M = 1.0e-9
 M_PER_MM = 1.0e-3
+# A command_info state stamp (float s) matches the joint_states stamp this close.
+STAMP_MATCH_S = 1.0e-7
 # A segment needs this many states to be measured at all.
 MIN_SEGMENT_SAMPLES = 2
 # The recorder's custom_data key naming its receive clock, and how a sim-time clock reads.
@@ -87,24 +96,36 @@ def state_index(t_state_recv: np.ndarray, t_event_recv: np.ndarray | float) -> n
     return np.maximum(idx, 0)
 
 
-def hold_end(bag: BagData, i_command: int) -> int:
+def command_states(bag: BagData) -> np.ndarray:
     """
-    Move the control start back to the end of the plant's hold, if the first commands are lost.
+    Return the index of the state each motor_voltage command answered.
 
-    A recorder that matched the controller's publisher late misses its first commands; the
-    plant (wait_for_command) held its initial state until the real first command. If the
-    states just before the first recorded command already move, the start is the last state
-    that equals its predecessor (the last held one); otherwise ``i_command`` is kept.
+    Exact when ``~/command_info`` was recorded with every command (one record per command, in
+    the same order, carrying the stamp of the state answered); else by receive order, the
+    newest state received before the command (exact to within one state).
     """
     js = bag.joint_states
-    if i_command == 0:
-        return 0
-    states = np.column_stack([js.x, js.xdot, js.theta, js.thetadot])[:i_command + 1]
-    same = np.all(states[1:] == states[:-1], axis=1)
-    if same[-1]:
-        return i_command
-    held = np.flatnonzero(same)
-    return int(held[-1]) + 1 if held.size else i_command
+    stamps = bag.command_info_stamps
+    if stamps is None or stamps.size != bag.voltage.t_recv.size:
+        return state_index(js.t_recv, bag.voltage.t_recv)
+    # A stamp whose state the bag lost maps to the newest recorded state before it.
+    idx = np.searchsorted(js.t_stamp, stamps + STAMP_MATCH_S, side='right') - 1
+    return np.maximum(idx, 0)
+
+
+def answered_index(bag: BagData, t_event_recv: np.ndarray | float) -> np.ndarray:
+    """
+    Index of the state answered by the first command received after each event.
+
+    What the event acts on when the loop takes it with the next command: a gain swap, and in
+    lockstep a push (the plant takes its inbox with the answer to the state it published).
+    After the last command: the last state.
+    """
+    js, commands = bag.joint_states, bag.voltage.t_recv
+    answered = command_states(bag)
+    j = np.searchsorted(commands, t_event_recv, side='right')
+    last = js.t_stamp.size - 1
+    return np.where(j < commands.size, answered[np.minimum(j, commands.size - 1)], last)
 
 
 def _changes(series: Series | None, t_start: float, same: Any,
@@ -131,48 +152,142 @@ def _pushes(bag: BagData, t_start: float) -> list[tuple[float, str, float]]:
             if t > t_start and f != 0.0]
 
 
-def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
-    """Split the controlled part of the run at gain changes, set-point changes and pushes."""
+def held_runs(bag: BagData) -> list[tuple[int, int]]:
+    """
+    Return the runs [a, b] (indices, b > a) of bit-identical consecutive states: the holds.
+
+    A held plant (``wait_for_command``, at start and after a reset) publishes its initial
+    state unchanged; a moving robot never repeats a state exactly. The hold ends at ``b``: the
+    plant applies the first command it takes from there on.
+    """
     js = bag.joint_states
-    t_start = float(bag.voltage.t_recv[0])
+    states = np.column_stack([js.x, js.xdot, js.theta, js.thetadot])
+    same = np.concatenate([[False], np.all(states[1:] == states[:-1], axis=1), [False]])
+    edges = np.diff(same.astype(np.int8))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return [(int(a), int(b)) for a, b in zip(starts, ends)]
+
+
+def hold_end(bag: BagData, i_command: int) -> int:
+    """
+    Return the state at which control starts: the end of the plant's hold around the start.
+
+    The response starts when the robot is released, not at the first command: a plant that
+    holds until enough subscribers listen ignores the first commands, and a recorder that
+    matched the controller late misses them. The start is the end of the last hold that
+    begins at or before the first recorded command's state ``i_command``; with no hold there
+    (a plant that never held, or a bag that starts after the hold), ``i_command``.
+    """
+    before = [b for a, b in held_runs(bag) if a <= i_command]
+    return before[-1] if before else i_command
+
+
+@dataclass(frozen=True)
+class _Event:
+    """An event placed on the state it acts on."""
+
+    i_state: int
+    cause: str
+    value: Any
+
+
+def _events(bag: BagData, t_start: float, i_start: int,
+            x_ref_default: float) -> tuple[Any, float, list[_Event], list[int]]:
+    """Gain in use, x_ref in use, the later events by state, and the starts of later holds."""
+    js = bag.joint_states
     gain0, gain_changes = _changes(
         bag.gain, t_start, lambda a, b: np.allclose(a, b, rtol=GAIN_RTOL, atol=0.0), None)
     x_ref0, x_ref_changes = _changes(
         bag.x_ref, t_start, lambda a, b: abs(float(a) - float(b)) <= X_REF_TOL_M,
         x_ref_default)
-    events = sorted([(t, CAUSE_GAIN, k) for t, k in gain_changes]
-                    + [(t, CAUSE_X_REF, float(v)) for t, v in x_ref_changes]
-                    + _pushes(bag, t_start),
-                    key=lambda e: e[0])
-    gain = None if gain0 is None else tuple(float(k) for k in gain0)
-    x_ref = float(x_ref0)
+    events = [_Event(int(answered_index(bag, t)), CAUSE_GAIN, k) for t, k in gain_changes]
+    if _exact_x_ref(bag):
+        events += _x_ref_events(bag, i_start)
+    else:
+        events += [_Event(int(state_index(js.t_recv, t)), CAUSE_X_REF, float(v))
+                   for t, v in x_ref_changes]
+    place = answered_index if bag.lockstep else (lambda b, t: state_index(b.joint_states.t_recv,
+                                                                          t))
+    events += [_Event(int(place(bag, t)), cause, f) for t, cause, f in _pushes(bag, t_start)]
+    holds = [(a, b) for a, b in held_runs(bag) if a > i_start]
+    events += [_Event(b, CAUSE_RESET, None) for _, b in holds]
+    events.sort(key=lambda e: e.i_state)
+    return gain0, float(x_ref0), events, [a for a, _ in holds]
+
+
+def _exact_x_ref(bag: BagData) -> bool:
+    """Tell whether the set-point comes with every command (command_info)."""
+    return bag.command_info is not None and bag.command_info.shape[0] > 0 and (
+        bag.x_ref_source.endswith(X_REF_EVERY_COMMAND))
+
+
+def _x_ref_events(bag: BagData, i_start: int) -> list[_Event]:
+    """Set-point changes at the state answered by the first command carrying the new value."""
+    rows = bag.command_records
+    stamps, x_ref = rows[:, COMMAND_INFO_STAMP], rows[:, COMMAND_INFO_X_REF]
+    idx = np.maximum(np.searchsorted(bag.joint_states.t_stamp, stamps + STAMP_MATCH_S,
+                                     side='right') - 1, 0)
+    before = np.flatnonzero(idx <= i_start)
+    current = x_ref[before[-1]] if before.size else x_ref[0]
+    events = []
+    for i, value in zip(idx, x_ref):
+        if i > i_start and abs(value - current) > X_REF_TOL_M:
+            events.append(_Event(int(i), CAUSE_X_REF, float(value)))
+            current = value
+    return events
+
+
+@dataclass
+class _Bound:
+    """Where a segment starts, and what holds from there on."""
+
+    i_state: int
+    cause: str
+    gain: tuple[float, ...] | None
+    x_ref: float
+    x_ref_before: float
+    push: float | None
+
+
+def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
+    """Split the controlled part of the run at gain and set-point changes, pushes and holds."""
+    js = bag.joint_states
+    t_start = float(bag.voltage.t_recv[0])
     i_command = int(state_index(js.t_recv, t_start))
     i_start = hold_end(bag, i_command)
-    bounds = [(i_start, CAUSE_START, gain, x_ref, x_ref, None)]
-    for t, cause, value in events:
+    gain0, x_ref, events, hold_starts = _events(bag, t_start, i_start, x_ref_default)
+    gain = None if gain0 is None else tuple(float(k) for k in gain0)
+    bounds = [_Bound(i_start, CAUSE_START, gain, x_ref, x_ref, None)]
+    for event in events:
+        if event.i_state < i_start:
+            continue
         before, push = x_ref, None
-        if cause == CAUSE_GAIN:
-            gain = tuple(float(k) for k in value)
-        elif cause == CAUSE_X_REF:
-            x_ref = value
-        else:
-            push = value
-        i = int(state_index(js.t_recv, t))
-        if i == bounds[-1][0]:
+        if event.cause == CAUSE_GAIN:
+            gain = tuple(float(k) for k in event.value)
+        elif event.cause == CAUSE_X_REF:
+            x_ref = event.value
+        elif event.cause == CAUSE_DISTURBANCE:
+            push = event.value
+        cause = event.cause
+        if event.i_state == bounds[-1].i_state:
             # Events on the same state: one segment, named by the cause of highest priority.
             prev = bounds.pop()
-            cause = min(cause, prev[1], key=CAUSE_PRIORITY.index)
-            before = prev[4]
-            push = prev[5] if push is None else push
-        bounds.append((i, cause, gain, x_ref, before, push))
+            cause = min(cause, prev.cause, key=CAUSE_PRIORITY.index)
+            before = prev.x_ref_before
+            push = prev.push if push is None else push
+        bounds.append(_Bound(event.i_state, cause, gain, x_ref, before, push))
     # Control ends with the last command: the state it answered is the last one measured.
     i_last = int(state_index(js.t_recv, float(bag.voltage.t_recv[-1]))) + 1
     segments = []
-    for n, (i, cause, k, ref, before, push) in enumerate(bounds):
-        end = bounds[n + 1][0] if n + 1 < len(bounds) else max(i_last, i + 1)
-        segments.append(Segment(n, cause, i, end, k, ref, before,
-                                i_command - i_start if n == 0 else 0,
-                                push if cause == CAUSE_DISTURBANCE else None))
+    for n, bound in enumerate(bounds):
+        end = bounds[n + 1].i_state if n + 1 < len(bounds) else max(i_last, bound.i_state + 1)
+        # A hold (a reset) inside the segment ends it: the held stretch is no response.
+        cut = [a + 1 for a in hold_starts if bound.i_state < a < end]
+        end = min(cut) if cut else end
+        segments.append(Segment(
+            n, bound.cause, bound.i_state, end, bound.gain, bound.x_ref, bound.x_ref_before,
+            max(i_command - i_start, 0) if n == 0 else 0,
+            bound.push if bound.cause == CAUSE_DISTURBANCE else None))
     return segments
 
 
@@ -183,9 +298,9 @@ def _increasing(t: np.ndarray) -> np.ndarray:
     return keep
 
 
-def analyse_segment(bag: BagData, segment: Segment,
-                    spec: metrics.Specification) -> dict[str, Any]:
-    """Metrics, specification table and verdict of one segment."""
+def analyse_segment(bag: BagData, segment: Segment, spec: metrics.Specification,
+                    recording: gap_check.RecordingCheck | None = None) -> dict[str, Any]:
+    """Metrics, specification table and verdict of one segment, with the gaps in its window."""
     js = bag.joint_states
     sl = slice(segment.i_start, segment.i_end)
     t_abs = js.t_stamp[sl]
@@ -201,6 +316,11 @@ def analyse_segment(bag: BagData, segment: Segment,
         'unrecorded_commands': segment.unrecorded_commands,
         'push_force_n': segment.push_force,
     }
+    window = recording.in_window(out['t_start_s'], out['t_start_s'] + out['duration_s']) if (
+        recording is not None) else ()
+    out['gaps'] = [asdict(gap) for gap in window]
+    if window:
+        out['gap_note'] = gap_note(window)
     if segment.unrecorded_commands:
         out['note'] = (f'the first {segment.unrecorded_commands} commands are not in the bag '
                        '(the recorder matched the controller late): the segment starts at the '
@@ -215,7 +335,7 @@ def analyse_segment(bag: BagData, segment: Segment,
         response = metrics.disturbance_rejection(t, x, theta, segment.x_ref, segment.push_force)
     else:
         response = metrics.tilt_recovery(t, x, theta, segment.x_ref)
-    cmd_state = state_index(js.t_recv, bag.voltage.t_recv)
+    cmd_state = command_states(bag)
     in_seg = (cmd_state >= segment.i_start) & (cmd_state < segment.i_end)
     t_cmd = js.t_stamp[cmd_state[in_seg]] - t_abs[0]
     response.update(metrics.control_effort(t_cmd, bag.voltage.values[in_seg], float(t[-1])))
@@ -224,6 +344,58 @@ def analyse_segment(bag: BagData, segment: Segment,
     out.update({'metrics': response, 'spec_table': table, 'verdict': verdict(table),
                 'not_excited_reason': not_excited_reason(response)})
     return out
+
+
+def gap_note(window: Sequence[gap_check.Gap]) -> str:
+    """Say which recording gaps lie in a segment's window (its metrics may be wrong)."""
+    parts = [f'{g.stream} {g.missing} missing ({g.duration_s:.3f} s from {g.start_s:.3f} s)'
+             for g in window]
+    return ('the recording has gaps in this window, so its metrics may be wrong: '
+            + '; '.join(parts))
+
+
+MISSING_TOPIC_FALLBACKS = {
+    GAIN: 'the gain of each segment is unknown (shown as "not in the bag") and gain changes '
+          'do not start segments',
+    DIAGNOSTICS: 'no x_ref from /diagnostics and no loop mode: command_info is checked for '
+                 'gaps as from a timer loop (one unanswered state in a row allowed)',
+    COMMAND_INFO: 'x_ref changes come from /diagnostics (only as timely as its period, 1 s) '
+                  'or --x-ref, and commands are checked for gaps by receive order only',
+    DISTURBANCE: 'pushes are not seen: a push does not start a segment and its response is '
+                 'measured as part of the segment before it',
+}
+
+
+def missing_topics(bag: BagData) -> list[dict[str, str]]:
+    """List the optional topics the analysis uses that the bag lacks, and what it does instead."""
+    return [{'topic': key, 'fallback': text} for key, text in MISSING_TOPIC_FALLBACKS.items()
+            if key not in bag.topic_names]
+
+
+def check_recording(bag: BagData, segments: Sequence[Segment]) -> gap_check.RecordingCheck:
+    """Check every recorded stream of the controlled part of the run for gaps."""
+    js = bag.joint_states
+    commands = command_states(bag)
+    i_last = int(commands[-1])
+    return gap_check.check_recording(
+        js.t_stamp, commands, bag.command_info_stamps, bool(bag.lockstep),
+        segments[0].i_start, i_last, tuple(bag.topic_names.get(key, key) for key in (
+            JOINT_STATES, MOTOR_VOLTAGE, COMMAND_INFO)))
+
+
+def recording_summary(recording: gap_check.RecordingCheck) -> dict[str, Any]:
+    """Return the report's ``recording`` section: every stream's check and every gap."""
+    return {
+        'lossless': recording.lossless,
+        'period_s': recording.period_s,
+        'lockstep': recording.lockstep,
+        'gap_count': len(recording.gaps),
+        'missing_s': float(sum(g.duration_s for g in recording.gaps)),
+        'streams': [{'stream': c.stream, 'checked': c.checked, 'samples': c.samples,
+                     'missing': c.missing, 'missing_s': c.missing_s, 'rule': c.rule,
+                     'gaps': len(c.gaps)} for c in recording.streams],
+        'gaps': [asdict(g) for g in recording.gaps],
+    }
 
 
 def not_excited_reason(response: dict[str, Any]) -> str | None:
@@ -275,6 +447,16 @@ def event_placement(bag: BagData) -> dict[str, Any]:
         'the segment boundaries are unreliable; record with wall time (the default)')}
 
 
+def run_extremes(bag: BagData, segments: Sequence[Segment]) -> dict[str, float]:
+    """Peak |theta|, |x| and |V| over the whole controlled run (what a demo prints)."""
+    js = bag.joint_states
+    sl = slice(segments[0].i_start, segments[-1].i_end)
+    voltage = bag.voltage.values
+    return {'max_abs_theta_deg': float(np.degrees(np.nanmax(np.abs(js.theta[sl])))),
+            'max_abs_x_m': float(np.nanmax(np.abs(js.x[sl]))),
+            'max_abs_voltage_v': float(np.nanmax(np.abs(voltage))) if voltage.size else 0.0}
+
+
 def verdict(table: Sequence[dict[str, Any]]) -> str:
     """Summarise a specification table; rows that do not apply are named."""
     results = {row['result'] for row in table}
@@ -291,6 +473,7 @@ def analyse(bag: BagData, spec: metrics.Specification = metrics.Specification(),
     """Build the machine-readable report of a run."""
     js = bag.joint_states
     segments = find_segments(bag, x_ref_default)
+    recording = check_recording(bag, segments)
     return {
         'bag': {
             'path': str(bag.path), 'storage': bag.storage, 'ros_distro': bag.ros_distro,
@@ -306,7 +489,10 @@ def analyse(bag: BagData, spec: metrics.Specification = metrics.Specification(),
                          else f'not in the bag; assumed {x_ref_default:g} m'),
         'x_ref_default_m': x_ref_default,
         'control_start_s': float(js.t_stamp[segments[0].i_start] - js.t_stamp[0]),
-        'segments': [analyse_segment(bag, s, spec) for s in segments],
+        'segments': [analyse_segment(bag, s, spec, recording) for s in segments],
+        'recording': recording_summary(recording),
+        'missing_topics': missing_topics(bag),
+        'run_extremes': run_extremes(bag, segments),
         'loop_timing': loop_timing.loop_timing(js.t_recv, bag.voltage.t_recv),
         'receive_clock': bag.custom_data.get(RECEIVE_CLOCK_KEY),
         'timing_note': timing_note(bag),
@@ -321,8 +507,16 @@ def analyse(bag: BagData, spec: metrics.Specification = metrics.Specification(),
 
 
 DEFINITIONS = {
-    'time_base': 'joint_states header stamps (plant sim time), 0 at the first state of the bag; '
-                 'events with only a receive time sit at the newest state received before them',
+    'time_base': 'joint_states header stamps (plant sim time), 0 at the first state of the bag',
+    'response_start': "control start = the last state of the plant's hold (identical "
+                      'consecutive states), or the state the first command answered; a gain '
+                      'change (and in lockstep a push) at the state the first command after it '
+                      'answered; a set-point change at the first command carrying it; a push '
+                      'in the other modes at the newest state before it; a reset at the end '
+                      'of its hold',
+    'gaps': 'joint_states: a stamp step longer than 1.5 publish periods; commands: consecutive '
+            'controlled states no recorded command answers (none allowed in lockstep, one on a '
+            'timer); command_info: missing state stamps on the same grid',
     'tilt_recovery': {
         'signal': 'theta (pendulum angle, 0 = upright), reference 0, step theta0 -> 0 where '
                   'theta0 is theta at the segment start',

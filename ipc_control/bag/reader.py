@@ -25,10 +25,11 @@ from typing import Any, Callable, Iterable, Sequence
 import apsw
 from backports.zstd import ZstdError
 from ipc_lmi.contract import (
-    basename, CART_JOINT, COMMAND_INFO_RESOLVED, COMMAND_INFO_TOPIC, COMMAND_INFO_X_REF,
-    DIAG_X_REF, DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, DISTURBANCE_TOPIC, FLOAT64_ARRAY_TYPE,
-    FLOAT64_TYPE, GAIN_SIZE, GAIN_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC,
-    MOTOR_VOLTAGE_TOPIC, PENDULUM_JOINT, resolved_name, WRENCH_TYPE)
+    basename, CART_JOINT, COMMAND_INFO_FIELDS, COMMAND_INFO_RESOLVED, COMMAND_INFO_STAMP,
+    COMMAND_INFO_TOPIC, COMMAND_INFO_X_REF, DIAG_MODE, DIAG_X_REF, DIAGNOSTICS_TOPIC,
+    DIAGNOSTICS_TYPE, DISTURBANCE_TOPIC, FLOAT64_ARRAY_TYPE, FLOAT64_TYPE, GAIN_SIZE,
+    GAIN_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC, LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC,
+    PENDULUM_JOINT, resolved_name, WRENCH_TYPE)
 from ipc_lmi.errors import BagError
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
@@ -44,6 +45,9 @@ GAIN = basename(GAIN_TOPIC)
 DIAGNOSTICS = basename(DIAGNOSTICS_TOPIC)
 COMMAND_INFO = basename(COMMAND_INFO_TOPIC)
 DISTURBANCE = basename(DISTURBANCE_TOPIC)
+COMMAND_INFO_SIZE = len(COMMAND_INFO_FIELDS)
+# How x_ref_source ends when the set-point came with every command.
+X_REF_EVERY_COMMAND = '(every command)'
 
 NS_PER_S = 1.0e9
 CDR_LE = b'\x00\x01'
@@ -139,6 +143,25 @@ class BagData:
     dropped: dict[str, int] = field(default_factory=dict)
     # Pushes sent to the plant: receive times and force.x (N), one value per message.
     disturbance: Series | None = None
+    # The controller's ~/command_info records, one row per command in receive order (fields
+    # COMMAND_INFO_FIELDS); None when the topic is not in the bag.
+    command_info: np.ndarray | None = None
+    # Whether /diagnostics reported a lockstep loop (None: no loop mode in the bag).
+    lockstep: bool | None = None
+
+    @property
+    def command_info_stamps(self) -> np.ndarray | None:
+        """Return the plant stamps (s) of the states the recorded commands answered."""
+        if self.command_info is None:
+            return None
+        return self.command_info[:, COMMAND_INFO_STAMP]
+
+    @property
+    def command_records(self) -> np.ndarray | None:
+        """Return the command_info rows ordered by the stamp of the state they answered."""
+        if self.command_info is None:
+            return None
+        return self.command_info[np.argsort(self.command_info_stamps, kind='stable')]
 
 
 @dataclass(frozen=True)
@@ -412,6 +435,26 @@ def _diagnostics(
     return x_ref, list(events.values())
 
 
+def _command_info_rows(raws: Sequence[bytes],
+                       deserialize: Callable[[bytes, str], Any]) -> np.ndarray:
+    """Every command_info record as a row (receive order); records of another size dropped."""
+    rows = []
+    for raw in raws:
+        data = _deserialize(deserialize, raw, FLOAT64_ARRAY_TYPE, COMMAND_INFO).data
+        if len(data) == COMMAND_INFO_SIZE:
+            rows.append(np.asarray(data, dtype=float))
+    return np.vstack(rows) if rows else np.zeros((0, COMMAND_INFO_SIZE))
+
+
+def _loop_mode(raws: Sequence[bytes], deserialize: Callable[[bytes, str], Any]) -> bool | None:
+    """Whether a /diagnostics status reported the lockstep mode (None: no mode reported)."""
+    modes = set()
+    for raw in raws:
+        for status in _deserialize(deserialize, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC).status:
+            modes.update(item.value for item in status.values if item.key == DIAG_MODE)
+    return (LOCKSTEP_MODE in modes) if modes else None
+
+
 def _command_info_x_ref(t_recv: np.ndarray, raws: Sequence[bytes],
                         deserialize: Callable[[bytes, str], Any]) -> Series | None:
     keep_t, keep_v = [], []
@@ -503,6 +546,7 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
     voltage = Series(stamps[MOTOR_VOLTAGE] / NS_PER_S,
                      decode_float64(raws[MOTOR_VOLTAGE], deserialize, MOTOR_VOLTAGE))
     gain, x_ref, disturbance, events, dropped = None, None, None, [], {}
+    info_rows, lockstep = None, None
     x_ref_source = 'none'
     if GAIN in raws:
         gain, dropped[GAIN] = _gains(stamps[GAIN] / NS_PER_S, raws[GAIN], deserialize)
@@ -511,12 +555,14 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
                                      deserialize)
         if x_ref is not None:
             x_ref_source = f'{selected[DIAGNOSTICS][0].topic} key {DIAG_X_REF}'
+        lockstep = _loop_mode(raws[DIAGNOSTICS], deserialize)
     if COMMAND_INFO in raws:
         info = _command_info_x_ref(stamps[COMMAND_INFO] / NS_PER_S, raws[COMMAND_INFO],
                                    deserialize)
         if info is not None:
             x_ref = info
-            x_ref_source = f'{selected[COMMAND_INFO][0].topic} (every command)'
+            x_ref_source = f'{selected[COMMAND_INFO][0].topic} {X_REF_EVERY_COMMAND}'
+        info_rows = _command_info_rows(raws[COMMAND_INFO], deserialize)
     if DISTURBANCE in raws:
         disturbance, dropped[DISTURBANCE] = _disturbances(
             stamps[DISTURBANCE] / NS_PER_S, raws[DISTURBANCE], deserialize)
@@ -528,7 +574,8 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
         joint_states=joint_states, voltage=voltage, gain=gain, x_ref=x_ref,
         x_ref_source=x_ref_source, recv_origin_ns=origin,
         diagnostics_count=len(raws.get(DIAGNOSTICS, [])), diagnostic_events=events,
-        dropped=dropped, disturbance=disturbance)
+        dropped=dropped, disturbance=disturbance, command_info=info_rows,
+        lockstep=lockstep)
 
 
 def _storage_files(path: Path) -> list[Path]:

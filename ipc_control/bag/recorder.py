@@ -42,6 +42,8 @@ NS_PER_S = 1_000_000_000
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 DAMAGED_SUFFIX = '.damaged'
 RECOVERED_BY = 'ipc_lmi record recover'
+# What metadata.yaml says, as in a bag of Jazzy's ros2 bag.
+ROS_DISTRO = 'jazzy'
 
 # MCAP record opcodes (https://mcap.dev/spec).
 OP_HEADER = 0x01
@@ -159,8 +161,23 @@ class BagRecorder:
             self._open = False
             try:
                 self._writer.close()
-            except (WriterError, OSError, sqlite3.Error) as err:
+                set_ros_distro(self.path / 'metadata.yaml')
+            except (WriterError, OSError, sqlite3.Error, yaml.YAMLError) as err:
                 raise BagError(f'cannot finish bag {self.path}: {err}') from err
+
+
+def set_ros_distro(metadata: Path, distro: str = ROS_DISTRO) -> None:
+    """
+    Say ``distro`` in a bag's metadata.yaml, as Jazzy's ``ros2 bag`` does.
+
+    rosbags' Writer writes ``ros_distro: rosbags`` and has no option for it; the file is
+    rewritten (atomically) with only that key changed.
+    """
+    info = yaml.safe_load(metadata.read_text())
+    info['rosbag2_bagfile_information']['ros_distro'] = distro
+    tmp = metadata.with_suffix('.yaml.tmp')
+    tmp.write_text(yaml.safe_dump(info, default_flow_style=False, sort_keys=False))
+    tmp.replace(metadata)
 
 
 @dataclass
@@ -439,7 +456,7 @@ def _rebuild_metadata(path: Path, storage: str, files: Sequence[Path]) -> dict[s
         'relative_file_paths': [file.name for file in files],
         'files': file_entries,
         'custom_data': {'recovered_by': RECOVERED_BY},
-        'ros_distro': 'rosbags',
+        'ros_distro': ROS_DISTRO,
     }}
 
 

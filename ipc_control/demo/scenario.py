@@ -17,7 +17,7 @@ DEG = math.pi / 180.0
 
 @dataclass(frozen=True)
 class Action:
-    """One scripted event: at ``time`` (s of sim time) do ``kind`` with ``value``."""
+    """One scripted event: at plant time ``time`` (s) do ``kind`` with ``value``."""
 
     time: float
     kind: str          # 'set_x_ref' | 'retune' | 'bad_retune' | 'push' | 'check'
@@ -27,7 +27,11 @@ class Action:
 
 @dataclass(frozen=True)
 class BalanceCheck:
-    """At ``time``: |theta| below ``theta_tol`` and the cart within ``x_tol`` of ``x_ref``."""
+    """
+    At ``time``: |theta| below ``theta_tol`` and the cart within ``x_tol`` of ``x_ref``.
+
+    Judged on the last state before ``time`` (the plant stops before publishing that one).
+    """
 
     time: float
     x_ref: float
@@ -48,6 +52,27 @@ class Scenario:
     # paper's 10 degree overshoot limit.
     fall_limit: float = 10.0 * DEG
 
+    def stops(self) -> tuple[float, ...]:
+        """Return the plant times at which the demo stops: every action, check and the end."""
+        times = {a.time for a in self.actions} | {c.time for c in self.checks} | {self.duration}
+        return tuple(sorted(times))
+
+
+def short_scenario() -> Scenario:
+    """About 9 s, every kind of action once (the determinism test runs it twice)."""
+    return Scenario(
+        initial_state=(0.0, 0.0, 0.1, 0.0),
+        duration=9.0,
+        actions=(
+            Action(3.0, 'set_x_ref', 0.1, 'cart set-point step 0 -> 0.1 m'),
+            Action(4.0, 'retune', {'q': [400.0, 1.0, 2000.0, 1.0]},
+                   'live retune q = diag(400, 1, 2000, 1)'),
+            Action(4.5, 'bad_retune', {'r': 0.0}, 'bad parameter r = 0 (must be refused)'),
+            Action(5.5, 'push', 1.2, 'push: 1.2 N on the rod for 0.1 s'),
+        ),
+        checks=(BalanceCheck(2.9, 0.0, label='recovered from the 0.1 rad tilt'),),
+    )
+
 
 def default_scenario() -> Scenario:
     """About 20 s: tilt recovery, a set-point step, a live retune, a bad set, a push."""
@@ -67,6 +92,9 @@ def default_scenario() -> Scenario:
             BalanceCheck(20.9, 0.2, label='recovered from the push'),
         ),
     )
+
+
+SCENARIOS = {'default': default_scenario, 'short': short_scenario}
 
 
 @dataclass

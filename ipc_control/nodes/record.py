@@ -6,7 +6,8 @@ Usage::
     record [--output DIR] [--storage mcap|sqlite3] [--clock] [TOPIC ...] [--ros-args ...]
     record recover DIR
 
-Default topics: joint_states, motor_voltage, gain, /diagnostics (and /clock with --clock).
+Default topics: everything the analysis uses: joint_states, motor_voltage, gain,
+/diagnostics, controller/command_info and disturbance (and /clock with --clock).
 Receive timestamps are this node's clock: wall time by default (the middleware's arrival stamp
 of each message, on the same system clock), sim time with ``--ros-args -p use_sim_time:=true``
 (the node clock at the callback). The bag is flushed every 0.5 s, so a SIGKILL loses at
@@ -24,8 +25,9 @@ from typing import Any, Sequence
 from ipc_control.bag.recorder import (
     BagRecorder, FLUSH_PERIOD_S, qos_from_values, recover, STORAGES)
 from ipc_lmi.contract import (
-    basename as _basename, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_TOPIC,
-    JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, RECORD_DEPTH, RECORD_NODE, TOPIC_TYPES)
+    basename as _basename, CLOCK_TOPIC, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAGNOSTICS_TOPIC,
+    DISTURBANCE_TOPIC, GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, RECORD_DEPTH,
+    RECORD_NODE, TOPIC_TYPES)
 from ipc_lmi.errors import BagError
 from ipc_lmi.ros_common import (
     LATCHED_QOS, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS, run_node)
@@ -35,12 +37,17 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
-DEFAULT_TOPICS = (JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, GAIN_TOPIC, DIAGNOSTICS_TOPIC)
-# Types of the project's topics, by the last component of the topic name (the controller's
-# command_info is typed from the ROS graph once it is there).
+# The controller's private ~/command_info, relative to the recorder's namespace like the rest.
+CONTROLLER_COMMAND_INFO = f'{CONTROLLER_NODE}/{_basename(COMMAND_INFO_TOPIC)}'
+# Everything the analysis uses: states, commands, gains, diagnostics, the controller's
+# per-command records (set-point, gain version, the state each command answered) and pushes.
+DEFAULT_TOPICS = (JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, GAIN_TOPIC, DIAGNOSTICS_TOPIC,
+                  CONTROLLER_COMMAND_INFO, DISTURBANCE_TOPIC)
+# Types of the project's topics, by the last component of the topic name, so each is
+# subscribed at once (before its publisher exists) and loses nothing of its start.
 KNOWN_TYPES = {_basename(topic): TOPIC_TYPES[topic] for topic in (
     JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, GAIN_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC,
-    DISTURBANCE_TOPIC)}
+    DISTURBANCE_TOPIC, COMMAND_INFO_TOPIC)}
 STREAM_DEPTH = RECORD_DEPTH
 # The gain is latched (contract): match it, or a late recorder misses the current gain.
 DEFAULT_QOS = {_basename(GAIN_TOPIC): LATCHED_QOS,
