@@ -8,7 +8,7 @@ BUILD_STAMP := install/.built
 BUILD_INPUTS := setup.py setup.cfg package.xml resource/ipc_lmi $(wildcard config/*.yaml urdf/*)
 ENV := source ./env.sh >/dev/null &&
 
-.PHONY: setup venv build test demo bench lint report docs clean
+.PHONY: setup venv build test demo bench lint report docs docs-demo clean
 
 setup: build
 
@@ -32,8 +32,10 @@ $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
 test: $(BUILD_STAMP)
 	$(ENV) python -m pytest test
 
+# `make demo` writes its bag, logs and analysis to the ignored runs/demo/ and checks the run
+# against the previous one there (identical, or the demo fails).
 demo: $(BUILD_STAMP)
-	$(ENV) python -m ipc_control.demo
+	$(ENV) python -m ipc_control.demo --out runs/demo
 
 bench: $(BUILD_STAMP)
 	$(ENV) python -m bench.run_all
@@ -45,6 +47,13 @@ report: $(BUILD_STAMP)
 
 docs: $(BUILD_STAMP)
 	$(ENV) python -m ipc_control.cli.report --out docs
+
+# The demo's committed analysis: a fresh demo run (it must pass), its report copied to docs/demo/.
+DEMO_DOCS := report.json report.md response.png timing.png
+docs: docs-demo
+docs-demo: $(BUILD_STAMP)
+	$(ENV) python -m ipc_control.demo --out runs/demo
+	cp $(addprefix runs/demo/,$(DEMO_DOCS)) docs/demo/
 
 lint: $(BUILD_STAMP)
 	$(ENV) python -m pytest test/test_flake8.py test/test_pep257.py

@@ -354,8 +354,8 @@ def clear(run_dir: Path) -> None:
 
 def analyse(run_dir: Path, log: ScenarioLog) -> bool:
     """Run ``analyze --strict --video`` on the bag; True if it wrote the report."""
-    analysis = run_executable('analyze', [str(run_dir / 'bag'), '--out', str(run_dir),
-                                          '--no-progress'])
+    # Run in the run's folder, so the report names the bag by its relative path.
+    analysis = run_executable('analyze', ['bag', '--out', '.', '--no-progress'], cwd=run_dir)
     print(analysis.stdout)
     written = (run_dir / 'report.json').is_file() and analysis.returncode == 0
     log.record('bag analysed', written,
