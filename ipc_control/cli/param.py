@@ -1,17 +1,21 @@
 """
-``param``: set, get and list ROS parameters of a running node, like ``ros2 param``.
+``param``: ``ros2 param set|get|list|describe|dump|load`` for this environment.
 
 The ``ros2`` command line is not on PyPI, so this environment lacks ``ros2 param``; this tool
-calls the same services (SetParameters, GetParameters, ListParameters) and parses values the
-same way (YAML: ``1`` is an integer, ``1.0`` a double, ``[1.0, 2.0]`` a double array).
+calls the same services and prints what Jazzy's ``ros2param`` verbs print (first lines
+checked against ros2cli's sources): values are parsed as ros2cli parses them (rclpy's
+``get_parameter_value``: YAML, so ``1`` is an integer, ``1.0`` a double, ``[]`` a bool array),
+``dump`` writes the YAML ``ros2 param dump`` writes (keyed by the node's full name) and
+``load`` sends a file's parameters in one SetParameters call, one line per parameter.
 ``env.sh`` maps ``ros2 param ...`` to it when no ``ros2`` command exists::
 
     param set /gain_service q "[400.0, 1.0, 2000.0, 1.0]"
     param get /controller x_ref
-    param list /gain_service
+    param dump /gain_service > gain_service.yaml
+    param load /gain_service gain_service.yaml
 
-Like ``ros2 param set`` it prints the node's reason when a value is refused; unlike it, the
-exit status is then 1, so scripts can tell.
+Unlike ``ros2 param set`` and ``load``, the exit status is 1 when a value is refused, so
+scripts can tell.
 """
 from __future__ import annotations
 
@@ -20,96 +24,203 @@ import sys
 from typing import Any, Sequence
 
 from ipc_lmi.arguments import positive_float
-from ipc_lmi.errors import ConfigError, NodeTimeoutError
+from ipc_lmi.errors import IpcLmiError
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterDescriptor, ParameterType
 import rclpy
 from rclpy.node import Node
-from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter import (
+    get_parameter_value, parameter_dict_from_yaml_file, parameter_value_to_python,
+    PARAMETER_SEPARATOR_STRING)
 from rclpy.parameter_client import AsyncParameterClient
 import yaml
 
 DEFAULT_TIMEOUT = 10.0  # s wall: finding the node's services, then each call
 
+# What ``ros2 param get`` prints before a value of each type (ros2param/verb/get.py).
+GET_LABELS = {
+    ParameterType.PARAMETER_BOOL: ('Boolean value is:', 'bool_value'),
+    ParameterType.PARAMETER_INTEGER: ('Integer value is:', 'integer_value'),
+    ParameterType.PARAMETER_DOUBLE: ('Double value is:', 'double_value'),
+    ParameterType.PARAMETER_STRING: ('String value is:', 'string_value'),
+    ParameterType.PARAMETER_BYTE_ARRAY: ('Byte values are:', 'byte_array_value'),
+    ParameterType.PARAMETER_BOOL_ARRAY: ('Boolean values are:', 'bool_array_value'),
+    ParameterType.PARAMETER_INTEGER_ARRAY: ('Integer values are:', 'integer_array_value'),
+    ParameterType.PARAMETER_DOUBLE_ARRAY: ('Double values are:', 'double_array_value'),
+    ParameterType.PARAMETER_STRING_ARRAY: ('String values are:', 'string_array_value'),
+}
+# ``ros2 param describe`` / ``list --param-type`` names of the types (ros2param/api).
+TYPE_NAMES = {
+    ParameterType.PARAMETER_NOT_SET: 'not set',
+    ParameterType.PARAMETER_BOOL: 'boolean',
+    ParameterType.PARAMETER_INTEGER: 'integer',
+    ParameterType.PARAMETER_DOUBLE: 'double',
+    ParameterType.PARAMETER_STRING: 'string',
+    ParameterType.PARAMETER_BYTE_ARRAY: 'byte array',
+    ParameterType.PARAMETER_BOOL_ARRAY: 'boolean array',
+    ParameterType.PARAMETER_INTEGER_ARRAY: 'integer array',
+    ParameterType.PARAMETER_DOUBLE_ARRAY: 'double array',
+    ParameterType.PARAMETER_STRING_ARRAY: 'string array',
+}
 
-def parse_value(text: str) -> Any:
-    """Parse a value as ``ros2 param set`` does (YAML), refusing what ROS cannot hold."""
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        problem = getattr(err, 'problem', None) or 'not valid YAML'
-        raise ConfigError(f'cannot parse {text!r} as a value: {problem}') from err
-    if isinstance(value, list) and len({type(v) for v in value}) > 1:
-        raise ConfigError(f'{text!r} mixes types; write every entry alike (e.g. 1.0, not 1)')
-    if value is None or isinstance(value, dict):
-        raise ConfigError(f'{text!r} is not a bool, number, string or array of them')
-    return value
+
+class CliError(IpcLmiError, RuntimeError):
+    """A failure ``ros2 param`` reports in one line on stderr (exit 1)."""
+
+
+def absolute_name(node_name: str) -> str:
+    """Return the node name with a leading slash, as ros2cli's get_absolute_node_name does."""
+    return node_name if node_name.startswith('/') else '/' + node_name
 
 
 def _call(node: Node, future: Any, timeout: float) -> Any:
     rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
     if not future.done() or future.result() is None:
-        raise NodeTimeoutError('the node did not answer')
+        raise CliError('the node did not answer')
     return future.result()
 
 
+def _print_result(prefix: str, successful: bool, reason: str) -> None:
+    line = prefix + (f': {reason}' if reason else '')
+    print(line, file=sys.stdout if successful else sys.stderr)
+
+
+def _dump(node: Node, client: AsyncParameterClient, node_name: str, timeout: float) -> str:
+    names = sorted(_call(node, client.list_parameters(), timeout).result.names)
+    values = _call(node, client.get_parameters(names), timeout).values
+    if len(values) != len(names):
+        raise CliError(f"Exception while calling service of node '{node_name}'")
+    parameters: dict[str, Any] = {}
+    for name, value in zip(names, values):
+        # ros2param's insert_dict: 'a.b' is nested under 'a'.
+        *groups, leaf = name.split(PARAMETER_SEPARATOR_STRING)
+        target = parameters
+        for group in groups:
+            target = target.setdefault(group, {})
+        target[leaf] = parameter_value_to_python(value)
+    return yaml.dump({node_name: {'ros__parameters': parameters}}, default_flow_style=False)
+
+
+def _describe(descriptor: ParameterDescriptor) -> list[str]:
+    lines = [f'Parameter name: {descriptor.name}',
+             f'  Type: {TYPE_NAMES.get(descriptor.type, descriptor.type)}']
+    if descriptor.description:
+        lines.append(f'  Description: {descriptor.description}')
+    lines.append('  Constraints:')
+    if descriptor.read_only:
+        lines.append('    Read only: true')
+    ranges = list(descriptor.floating_point_range) + list(descriptor.integer_range)
+    if ranges:
+        lines += [f'    Min value: {ranges[0].from_value}',
+                  f'    Max value: {ranges[0].to_value}']
+        if ranges[0].step:
+            lines.append(f'    Step: {ranges[0].step}')
+    if descriptor.additional_constraints:
+        lines.append(f'    Additional constraints: {descriptor.additional_constraints}')
+    return lines
+
+
 def run(args: argparse.Namespace, node: Node) -> int:
-    client = AsyncParameterClient(node, args.node)
+    """Carry out one verb against a running node; return the exit status."""
+    node_name = absolute_name(args.node)
+    client = AsyncParameterClient(node, node_name)
     if not client.wait_for_services(timeout_sec=args.timeout):
-        print(f'Node not found: {args.node}', file=sys.stderr)
-        return 1
+        raise CliError('Node not found')
     if args.verb == 'set':
-        try:
-            value = parse_value(args.value)
-        except ConfigError as err:
-            print(f'Setting parameter failed: {err}', file=sys.stderr)
-            return 1
-        result = _call(node, client.set_parameters([Parameter(args.name, value=value)]),
-                       args.timeout)
-        outcome = result.results[0]
-        if outcome.successful:
-            print('Set parameter successful')
-            return 0
-        print(f'Setting parameter failed: {outcome.reason}', file=sys.stderr)
-        return 1
+        msg = ParameterMsg(name=args.name, value=get_parameter_value(args.value))
+        outcome = _call(node, client.set_parameters([msg]), args.timeout).results[0]
+        _print_result('Set parameter successful' if outcome.successful
+                      else 'Setting parameter failed', outcome.successful, outcome.reason)
+        return 0 if outcome.successful else 1
     if args.verb == 'get':
-        result = _call(node, client.get_parameters([args.name]), args.timeout)
-        value = parameter_value_to_python(result.values[0])
-        if hasattr(value, 'tolist'):
-            value = value.tolist()
-        print(f'Parameter value is: {value}' if value is not None
-              else f'Parameter not set: {args.name}')
-        return 0 if value is not None else 1
-    result = _call(node, client.list_parameters(), args.timeout)
-    for name in sorted(result.result.names):
-        print(f'  {name}')
-    return 0
+        values = _call(node, client.get_parameters([args.name]), args.timeout).values
+        if not values:
+            raise CliError('Parameter not set')
+        value = values[0]
+        if value.type == ParameterType.PARAMETER_NOT_SET:
+            print('Parameter not set.')
+            return 0
+        if value.type not in GET_LABELS:
+            raise CliError(f"Unknown parameter type '{value.type}'")
+        label, field = GET_LABELS[value.type]
+        print(label, getattr(value, field))
+        return 0
+    if args.verb == 'list':
+        names = sorted(_call(node, client.list_parameters(), args.timeout).result.names)
+        types = {}
+        if args.param_type:
+            descriptors = _call(node, client.describe_parameters(names), args.timeout)
+            types = {d.name: TYPE_NAMES.get(d.type, d.type) for d in descriptors.descriptors}
+        for name in names:
+            print(f'  {name} (type: {types[name]})' if args.param_type else f'  {name}')
+        return 0
+    if args.verb == 'describe':
+        descriptors = _call(node, client.describe_parameters(args.names), args.timeout)
+        for descriptor in descriptors.descriptors:
+            print('\n'.join(_describe(descriptor)))
+        return 0
+    if args.verb == 'dump':
+        print(_dump(node, client, node_name, args.timeout))
+        return 0
+    return _load(args, node, client)
+
+
+def _load(args: argparse.Namespace, node: Node, client: AsyncParameterClient) -> int:
+    try:
+        parameters = list(parameter_dict_from_yaml_file(
+            args.parameter_file, args.use_wildcard).values())
+    except (OSError, RuntimeError, yaml.YAMLError) as err:
+        raise CliError(f'cannot load {args.parameter_file}: {err}') from err
+    results = _call(node, client.set_parameters(parameters), args.timeout).results
+    for parameter, outcome in zip(parameters, results):
+        verdict = 'successful' if outcome.successful else 'failed'
+        _print_result(f'Set parameter {parameter.name} {verdict}', outcome.successful,
+                      outcome.reason)
+    return 0 if all(outcome.successful for outcome in results) else 1
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog='param', description='Set, get or list parameters '
-                                     'of a running node (what `ros2 param` does).')
+    """Parse the command line: a verb and its arguments, as ``ros2 param`` takes them."""
+    parser = argparse.ArgumentParser(prog='param', description='Set, get, list, describe, '
+                                     'dump or load parameters of a running node (what `ros2 '
+                                     'param` does).')
     parser.add_argument('--timeout', type=positive_float, default=DEFAULT_TIMEOUT,
                         help='seconds to wait for the node (default %(default)s)')
-    verbs = parser.add_subparsers(dest='verb', required=True)
-    set_verb = verbs.add_parser('set', help='set one parameter')
+    verbs = parser.add_subparsers(dest='verb', required=True, metavar='VERB')
+    set_verb = verbs.add_parser('set', help='Set parameter')
     set_verb.add_argument('node')
     set_verb.add_argument('name')
     set_verb.add_argument('value', help='YAML: 1.0 is a double, 1 an integer, [1.0, 2.0] an array')
-    get_verb = verbs.add_parser('get', help='print one parameter')
+    get_verb = verbs.add_parser('get', help='Get parameter')
     get_verb.add_argument('node')
     get_verb.add_argument('name')
-    list_verb = verbs.add_parser('list', help="list a node's parameters")
+    list_verb = verbs.add_parser('list', help='Output a list of available parameters')
     list_verb.add_argument('node')
+    list_verb.add_argument('--param-type', action='store_true',
+                           help='Print parameter types with parameter names')
+    describe_verb = verbs.add_parser(
+        'describe', help='Show descriptive information about declared parameters')
+    describe_verb.add_argument('node')
+    describe_verb.add_argument('names', nargs='+')
+    dump_verb = verbs.add_parser(
+        'dump', help='Show all of the parameters of a node in a YAML file format')
+    dump_verb.add_argument('node')
+    load_verb = verbs.add_parser('load', help='Load parameter file for a node')
+    load_verb.add_argument('node')
+    load_verb.add_argument('parameter_file')
+    load_verb.add_argument('--use-wildcard', action='store_true',
+                           help="Load parameters in the '/**' namespace into the node")
     return parser.parse_args(argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one ``param`` verb; exit 1 with one line on stderr if it fails."""
     args = parse_args(sys.argv[1:] if argv is None else argv)
     rclpy.init()
     node = rclpy.create_node('ipc_lmi_param_cli')
     try:
         return run(args, node)
-    except NodeTimeoutError as err:
-        print(f'{args.node}: {err}', file=sys.stderr)
+    except CliError as err:
+        print(err, file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130

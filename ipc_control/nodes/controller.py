@@ -40,7 +40,7 @@ from ipc_lmi.errors import ConfigError, GainRejectedError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
     COMMAND_QOS, CONTROL_QOS, CONTROLLER_STATE_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS,
-    key_values, LATCHED_QOS, run_node, spin_node)
+    key_values, LATCHED_QOS, ParameterServices, run_node, spin_node)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -85,8 +85,9 @@ class ControllerNode(Node):
     """State feedback at a fixed rate with live gains, a live set-point and latched safety."""
 
     def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+        super().__init__(NODE_NAME, start_parameter_services=False)
         self._declare_parameters()
+        self._parameter_services = ParameterServices(self)
         value = self._value
         self._rate_hz = value('rate_hz')
         self._v_max = value('v_max')

@@ -36,7 +36,8 @@ from ipc_lmi.contract import (
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
-    DIAGNOSTICS_QOS, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS, run_node)
+    DIAGNOSTICS_QOS, ParameterServices, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS,
+    run_node)
 from ipc_sim.plant.core import check_settings, PlantCore, PlantSettings
 from ipc_sim.plant.health import mode_name, plant_health
 from ipc_sim.plant.inbox import Inbox, Item, Kind
@@ -167,9 +168,10 @@ class PlantNode(Node):
     """The simulated robot as a ROS node; ``run`` is its simulation loop."""
 
     def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+        super().__init__(NODE_NAME, start_parameter_services=False)
         for name, (default, descriptor) in PARAMETERS.items():
             self._declare(name, default, descriptor)
+        self._parameter_services = ParameterServices(self)
         value = self._value
         path = value('physical_params_file') or str(default_config_dir() / 'physical.yaml')
         self._params_path = Path(path)
