@@ -17,18 +17,18 @@ source "$_ipc_root/install/setup.bash"
 unset _ipc_nounset
 # No DDS discovery traffic leaves the machine unless the user asks for it.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
-# `ros2 run ipc_lmi X` and `ros2 param ...` without the ros2 CLI (it is not on PyPI): a small
-# stand-in that runs our executables and our `param` tool. A real ros2 on PATH wins.
+# The ROS wheels install their ament index (share/ament_index: sensor_msgs, rclpy, ...) into
+# the venv's prefix: with it on AMENT_PREFIX_PATH, after the overlay, a real ros2 CLI finds
+# every package (`ros2 interface show sensor_msgs/msg/JointState`, `ros2 pkg list`).
+case ":${AMENT_PREFIX_PATH:-}:" in
+    *":$VIRTUAL_ENV:"*) ;;
+    *) export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$VIRTUAL_ENV" ;;
+esac
+# The ros2 CLI is not on PyPI: without a real ros2 on PATH, a stand-in covers what the README
+# asks for (run, param, service call of Trigger services, topic pub/echo --once) with the
+# first lines Jazzy prints, and names what is available for anything else.
 if ! command -v ros2 >/dev/null 2>&1; then
-    ros2() {
-        local prefix
-        prefix="$(python -c 'from ament_index_python.packages import get_package_prefix as g; print(g("ipc_lmi"))')" || return 1
-        case "$1 $2" in
-            "run ipc_lmi") local exe="$3"; shift 3; "$prefix/lib/ipc_lmi/$exe" "$@" ;;
-            "param "*) shift; "$prefix/lib/ipc_lmi/param" "$@" ;;
-            *) echo "ros2 stand-in (env.sh): only 'ros2 run ipc_lmi EXE' and 'ros2 param set|get|list' are available here" >&2; return 2 ;;
-        esac
-    }
+    ros2() { python -m ipc_control.cli.ros2 "$@"; }
 fi
 # The matrices here are tiny (4x4, 5x5): BLAS threads only add contention on a busy machine.
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"

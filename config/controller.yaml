@@ -2,7 +2,7 @@
 #   ros2 run ipc_lmi controller --ros-args --params-file config/controller.yaml
 # Units: m, rad, s, Hz, V. Read-only parameters take effect at start-up only; x_ref is live
 # (ros2 param set /controller x_ref 0.1). See docs/controller.md.
-controller:
+/**:  # any namespace, any node name (-r __ns:=/robot2, -r __node:=ctl2)
   ros__parameters:
     gain_file: ''               # '' = share/ipc_lmi/config/gain.yaml (written by `design`)
     physical_params_file: ''    # model incoming gains are checked against; '' = config/physical.yaml

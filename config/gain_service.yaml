@@ -3,7 +3,7 @@
 # Every design parameter is live: `ros2 param set /gain_service q "[400.0, 1.0, 2000.0, 1.0]"`
 # re-solves, and only a valid, feasible design is accepted and published. Write doubles as
 # 1.0, not 1. See docs/controller.md.
-gain_service:
+/**:  # any namespace, any node name (-r __ns:=/robot2, -r __node:=gs2)
   ros__parameters:
     q: [100.0, 1.0, 2000.0, 1.0]  # diagonal of Q for [x, xdot, theta, thetadot]
     q_full: []                    # 16 doubles (row-major Q) replace q when not empty

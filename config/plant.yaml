@@ -1,7 +1,7 @@
 # ROS parameters of the `plant` node (the simulated robot), with their defaults:
 #   ros2 run ipc_lmi plant --ros-args --params-file config/plant.yaml
 # Units: m, m/s, rad, rad/s, s (sim time unless said), Hz, V. See docs/plant.md.
-plant:
+/**:  # any namespace, any node name (-r __ns:=/robot2, -r __node:=plant2)
   ros__parameters:
     initial_state: [0.0, 0.0, 0.0, 0.0]  # [x, xdot, theta, thetadot]; theta > 0 tilts toward +x
     real_time_factor: 1.0      # [-1000, 1000]: 1.0 = wall clock, larger = faster, <= 0 = fastest
@@ -17,4 +17,5 @@ plant:
     disturbance_duration: 0.1  # a disturbance force acts this long
     travel_limit: 1.0          # cart stops at +-travel_limit (read-only)
     physical_params_file: ''   # '' = share/ipc_lmi/config/physical.yaml (read-only)
+    publish_clock: true        # sim time on /clock; false on all but one plant per domain (read-only)
     gui: false                 # pybullet GUI window (read-only; needs a display)

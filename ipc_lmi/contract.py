@@ -40,8 +40,9 @@ DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
 
 # -- services (std_srvs/srv/Trigger) -----------------------------------------------------------
-REARM_SERVICE = 'rearm'     # on the controller: clear a latched safety fault
-RESET_SERVICE = 'reset'     # on the plant: back to initial_state
+# Private to their node (/controller/rearm, /plant/reset), so two robots never share one.
+REARM_SERVICE = '~/rearm'   # on the controller: clear a latched safety fault
+RESET_SERVICE = '~/reset'   # on the plant: back to initial_state
 
 # -- message types of the topics ('package/msg/Type', as rosbag2 stores them) -------------------
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'

@@ -278,18 +278,19 @@ def test_bad_inputs_are_rejected_with_a_reason_and_change_nothing(start_node, ro
         # rclpy's own type and range checks say only what was wrong.
         if 'Type.' not in result.reason and 'out of range' not in result.reason:
             assert 'kept' in result.reason and 'K=[' in result.reason, result.reason
-    # Several parameters in one call, atomic or plain SetParameters: all or nothing.
+    # Atomic: a valid q with a refused r changes nothing. Plain SetParameters (rclpy's rule):
+    # each entry on its own, so an unchanged q is accepted (no solve) and x0 refused alone.
     result = probe.set_atomically('gain_service', q=[400.0, 1.0, 2000.0, 1.0], r=0.0)
     assert not result.successful and 'r out of range' in result.reason
-    results = probe.set_params('gain_service', q=[400.0, 1.0, 2000.0, 1.0], x0=[0.0, 0.1])
-    assert len(results) == 2 and not any(r.successful for r in results), results
-    assert all('4 entries' in r.reason for r in results)
-    # Deleting a parameter (NOT_SET, as `ros2 param delete` sends) is refused: rclpy refuses
-    # it for a typed parameter, the node for the dynamically typed ones.
+    results = probe.set_params('gain_service', q=before[0], x0=[0.0, 0.1])
+    assert len(results) == 2 and results[0].successful and not results[1].successful, results
+    assert '4 entries' in results[1].reason
+    # Deleting a parameter (NOT_SET, as `ros2 param delete` sends) is refused: every parameter
+    # is statically typed, and rclpy refuses undeclaring one.
     for name in ('q_full', 'robust_rod_mass'):
         result = probe.set_params('gain_service', **{name: None})[0]
         assert not result.successful, name
-        assert 'cannot be deleted' in result.reason and 'kept' in result.reason, result.reason
+        assert 'cannot be undeclared' in result.reason, result.reason
     result = probe.set_params('gain_service', r=None)[0]
     assert not result.successful and 'cannot be undeclared' in result.reason, result.reason
     probe.run_sim(0.5)
@@ -324,14 +325,14 @@ def test_killing_the_plant_faults_to_zero_volts_and_rearm(start_node, ros_node) 
     probe.spin_until(lambda: False, 1.0)
     assert probe.volts == []
     assert 'FAULT watchdog' in controller.output()
-    rearm = probe.trigger('rearm')
+    rearm = probe.trigger('controller/rearm')
     assert not rearm.success and 'fault kept' in rearm.message
     # A new plant (upright, so 0 V keeps it there): commands stay 0 V until re-armed.
     start_node('plant', '--ros-args', '-p', 'lockstep:=true', '-p', 'lockstep_timeout:=5.0')
     probe.info.clear()
     assert probe.spin_until(lambda: len(probe.info) > 10, START_TIMEOUT)
     assert all(row[VOLTAGE] == 0.0 for row in probe.info)
-    rearm = probe.trigger('rearm')
+    rearm = probe.trigger('controller/rearm')
     assert rearm.success and 're-armed' in rearm.message
     probe.spin_until(lambda: probe.diagnostics[-1]['fault'] == 'none', 5.0)
     assert probe.diagnostics[-1]['fault'] == 'none'
@@ -512,23 +513,24 @@ def test_gain_service_reuses_the_problem_and_reports_the_design(start_node, ros_
     assert first['poles'].count('j') == 4 and float(first['solve_time_ms']) > 0.0
     assert probe.set_params('gain_service', q=[400.0, 1.0, 2000.0, 1.0])[0].successful
     assert probe.set_params('gain_service', decay_rate=1.5)[0].successful
-    # Two parameters in one SetParameters call: one design from both, one new gain.
+    # Two parameters in one SetParameters call: each its own design (rclpy's rule), two gains.
     assert all(r.successful for r in probe.set_params('gain_service', v_max_bound=12.0, r=2.0))
-    assert probe.spin_until(lambda: len(probe.gains) == 4, 10.0)
+    assert probe.spin_until(lambda: len(probe.gains) == 5, 10.0)
     log = service.output()
     assert 'accepted q=[400, 1, 2000, 1] (re-solved' in log
     assert 'accepted decay_rate=1.5 (new problem for changed options' in log
-    assert 'accepted v_max_bound=12, r=2 (new problem for changed options' in log
+    assert 'accepted v_max_bound=12 (new problem for changed options' in log
+    assert 'accepted r=2 (re-solved' in log
     # Decay rate honoured by the published gain's poles.
-    assert probe.spin_until(lambda: gain_diagnostics[-1]['designs_accepted'] == '3', 5.0)
+    assert probe.spin_until(lambda: gain_diagnostics[-1]['designs_accepted'] == '4', 5.0)
     poles = [complex(p.replace(' ', '')) for p in gain_diagnostics[-1]['poles'].strip('[]')
              .split(',')]
     assert max(p.real for p in poles) < -1.5
     # An atomic call with two parameters: one candidate from both, one new gain.
     assert probe.set_atomically('gain_service', q=[200.0, 1.0, 2000.0, 1.0], r=1.0).successful
-    assert probe.spin_until(lambda: len(probe.gains) == 5, 10.0)
+    assert probe.spin_until(lambda: len(probe.gains) == 6, 10.0)
     probe.spin_until(lambda: False, 0.5)
-    assert len(probe.gains) == 5
+    assert len(probe.gains) == 6
     assert 'accepted q=[200, 1, 2000, 1], r=1 (re-solved' in service.output()
 
 

@@ -14,7 +14,7 @@ PARAMS = load_physical_params(CONFIG / 'physical.yaml')
 
 
 def _shipped(node: str) -> dict:
-    return yaml.safe_load((CONFIG / f'{node}.yaml').read_text())[node]['ros__parameters']
+    return yaml.safe_load((CONFIG / f'{node}.yaml').read_text())['/**']['ros__parameters']
 
 
 def test_defaults_are_the_shipped_node_parameters() -> None:

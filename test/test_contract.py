@@ -42,7 +42,8 @@ def contract_names() -> set[str]:
 
 # Names that are also ordinary identifiers of the code: only a wire position counts for them.
 COMMON_WORDS = {contract.GAIN_TOPIC, contract.DISTURBANCE_TOPIC, contract.REARM_SERVICE,
-                contract.RESET_SERVICE, contract.DIAG_X_REF, contract.basename(
+                contract.RESET_SERVICE, contract.basename(contract.REARM_SERVICE),
+                contract.basename(contract.RESET_SERVICE), contract.DIAG_X_REF, contract.basename(
                     contract.DIAGNOSTICS_TOPIC), contract.basename(contract.CLOCK_TOPIC)}
 
 
@@ -109,6 +110,7 @@ def test_no_contract_name_is_written_outside_the_contract(path: Path) -> None:
 @pytest.mark.parametrize('source, expected', [
     ("pub = node.create_publisher(Float64, 'motor_voltage', 10)\n", [(1, 'motor_voltage')]),
     ("node.create_subscription(M, topic='gain', callback=f, qos_profile=1)\n", [(1, 'gain')]),
+    ("node.create_service(Trigger, '~/rearm', cb)\n", [(1, '~/rearm')]),
     ("node.create_service(Trigger, 'rearm', cb)\n", [(1, 'rearm')]),
     ("names = ['cart_joint', 'pendulum_joint']\n", [(1, 'cart_joint'), (1, 'pendulum_joint')]),
     ("TOPICS = ('/joint_states', '/controller/command_info')\n",

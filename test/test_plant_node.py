@@ -122,7 +122,7 @@ class Probe:
         return list(future.result().results)
 
     def reset(self) -> Trigger.Response:
-        client = self.node.create_client(Trigger, 'reset')
+        client = self.node.create_client(Trigger, 'plant/reset')
         assert client.wait_for_service(timeout_sec=STARTUP_TIMEOUT)
         future = client.call_async(Trigger.Request())
         rclpy.spin_until_future_complete(self.node, future, timeout_sec=STARTUP_TIMEOUT)
@@ -397,7 +397,7 @@ def test_bad_start_up_values_end_the_plant_with_a_message() -> None:
 
 def test_shipped_parameter_file_lists_every_parameter_with_its_default() -> None:
     shipped = yaml.safe_load((ROOT / 'config' / 'plant.yaml').read_text())
-    values = shipped['plant']['ros__parameters']
+    values = shipped['/**']['ros__parameters']
     assert values == {name: default for name, (default, _) in PARAMETERS.items()}
     for name, (_, descriptor) in PARAMETERS.items():
         assert descriptor.description, name

@@ -29,8 +29,8 @@ from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterDescriptor, P
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import (
-    get_parameter_value, parameter_dict_from_yaml_file, parameter_value_to_python,
-    PARAMETER_SEPARATOR_STRING)
+    get_parameter_value, parameter_dict_from_yaml_file, PARAMETER_SEPARATOR_STRING,
+    parameter_value_to_python)
 from rclpy.parameter_client import AsyncParameterClient
 import yaml
 

@@ -326,7 +326,7 @@ class ControllerNode(Node):
         fault = self._monitor.take_new_fault()
         if fault is not None:
             self.get_logger().error(f'FAULT {fault.kind}: {fault.message}; commanding 0 V '
-                                    'until re-armed (service rearm)')
+                                    'until re-armed (service ~/rearm)')
 
     def _on_timer(self) -> None:
         wall = time.monotonic()

@@ -159,6 +159,10 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         ParameterType.PARAMETER_STRING, 'YAML file of the physical parameters (masses, rod '
         'half-length, motor alpha/beta, gravity); empty = share/ipc_lmi/config/'
         'physical.yaml. The URDF is built from it.', read_only=True)),
+    'publish_clock': (True, _descriptor(
+        _BOOL, 'publish the sim time on /clock (for nodes with use_sim_time:=true). One '
+        'plant per ROS domain should: set false on the others (e.g. a second robot in its own '
+        'namespace), so /clock has one publisher.', read_only=True)),
     'gui': (False, _descriptor(_BOOL, 'open the pybullet GUI (needs a display).',
                                read_only=True)),
 }
@@ -205,8 +209,10 @@ class PlantNode(Node):
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
         self._state_pub = self.create_publisher(
             JointState, JOINT_STATES_TOPIC, PLANT_STATE_QOS, event_callbacks=quiet)
-        self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, PLANT_CLOCK_QOS,
-                                                event_callbacks=quiet)
+        self._clock_pub = None
+        if value('publish_clock'):
+            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, PLANT_CLOCK_QOS,
+                                                    event_callbacks=quiet)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                       DIAGNOSTICS_QOS, event_callbacks=quiet)
         self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_voltage,
@@ -446,7 +452,8 @@ class PlantNode(Node):
         msg.effort = [core.applied_force, 0.0]
         self._state_pub.publish(msg)
         self._clock_msg.clock = stamp
-        self._clock_pub.publish(self._clock_msg)
+        if self._clock_pub is not None:
+            self._clock_pub.publish(self._clock_msg)
         self._rates.tick(core.sim_time)
 
     def _publish_diagnostics(self, paused: bool = False) -> None:
