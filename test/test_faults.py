@@ -16,7 +16,7 @@ from typing import Callable
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3, Wrench
 from ipc_lmi.contract import (
-    DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC,
+    basename, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC,
     REARM_SERVICE, RESET_SERVICE)
 from node_process import NodeProcess
 import pytest
@@ -152,10 +152,10 @@ def test_push_over_recover_and_balance_three_times(
         probe.push.publish(Wrench(force=Vector3(x=PUSH_TO_FALL_N)))
         assert probe.spin_until(lambda: probe.fault() != 'none', 10.0), 'the push did not topple'
         probe.spin_for(1.0)  # lies on its stop now
-        reset = probe.trigger(RESET_SERVICE)
+        reset = probe.trigger(basename(RESET_SERVICE))
         assert reset.success, reset.message
         probe.spin_for(0.5)   # held at initial_state: the faulted controller is silent
-        rearm = probe.trigger(REARM_SERVICE)
+        rearm = probe.trigger(basename(REARM_SERVICE))
         assert rearm.success, f'attempt {attempt}: {rearm.message}'
         rearmed = time.time()
         probe.spin_for(SETTLE_S)
