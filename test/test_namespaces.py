@@ -1,0 +1,183 @@
+"""
+Namespaces and remaps the ROS way; two complete robots run side by side.
+
+Shipped parameter files apply under any namespace or node name, private services live under
+their node.
+
+The two robots (plant, gain_service, controller each, in /robot1 and /robot2) run in the
+plant's lockstep mode, so each loop's result does not depend on machine load; wall timeouts
+only bound how long the test waits for processes.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+import time
+from typing import Callable
+
+from ipc_lmi.physical import default_config_dir
+from node_process import NodeProcess
+import pytest
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+import yaml
+
+pytestmark = pytest.mark.ros
+
+START_TIMEOUT = 60.0   # wall s for processes to come up on a loaded machine
+SIM_TIMEOUT = 120.0    # wall s for a stretch of lockstep sim time (two robots on two cores)
+CALL_TIMEOUT = 30.0
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+THETA0 = 0.05           # rad, each robot starts tilted
+BALANCED_THETA = 0.01   # rad: the paper's gain brings 0.05 rad below this within 3 s
+X_REF = 0.1             # m, robot1's new set-point
+X_TOLERANCE = 0.02      # m: after 6 s the cart is within 2 cm (rise time ~1.6 s, design.md)
+
+
+def spin_until(node: Node, predicate: Callable[[], bool], timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.01)
+        if predicate():
+            return True
+    return predicate()
+
+
+def get_values(node: Node, target: str, *names: str) -> list[object]:
+    client = AsyncParameterClient(node, target)
+    assert client.wait_for_services(timeout_sec=START_TIMEOUT), target
+    future = client.get_parameters(list(names))
+    assert spin_until(node, future.done, CALL_TIMEOUT), target
+    values = [parameter_value_to_python(v) for v in future.result().values]
+    return [list(v) if hasattr(v, 'tolist') else v for v in values]
+
+
+def set_values(node: Node, target: str, **values: object) -> list:
+    client = AsyncParameterClient(node, target)
+    assert client.wait_for_services(timeout_sec=START_TIMEOUT), target
+    future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+    assert spin_until(node, future.done, CALL_TIMEOUT), target
+    return list(future.result().results)
+
+
+def shipped_copy(tmp_path: Path, name: str, **changes: object) -> Path:
+    """Return a copy of config/NAME.yaml (its `/**` key kept) with some values changed."""
+    data = yaml.safe_load((default_config_dir() / f'{name}.yaml').read_text())
+    assert list(data) == ['/**'], f'{name}.yaml must be keyed /** to apply under any name'
+    data['/**']['ros__parameters'].update(changes)
+    path = tmp_path / f'{name}.yaml'
+    path.write_text(yaml.dump(data))
+    return path
+
+
+@pytest.mark.parametrize('remap, fqn', [
+    (('-r', '__ns:=/robot3'), '/robot3/controller'),
+    (('-r', '__node:=ctl4'), '/ctl4'),
+    (('-r', '__ns:=/robot5', '-r', '__node:=ctl5'), '/robot5/ctl5'),
+])
+def test_shipped_parameter_files_apply_under_a_namespace_or_node_remap(
+        remap, fqn, start_node, ros_node, tmp_path: Path) -> None:
+    controller = start_node('controller', '--ros-args', *remap, '--params-file',
+                            str(shipped_copy(tmp_path, 'controller', x_ref=0.3, lockstep=True)))
+    namespace = fqn.rsplit('/', 1)[0] or '/'
+    service = start_node('gain_service', '--ros-args', '-r', f'__ns:={namespace}',
+                         '--params-file', str(shipped_copy(
+                             tmp_path, 'gain_service', q=[400.0, 1.0, 2000.0, 1.0])))
+    assert controller.wait_for_output('control loop mode', START_TIMEOUT), controller.output()
+    assert service.wait_for_output('initial design', START_TIMEOUT), service.output()
+    assert get_values(ros_node, fqn, 'x_ref', 'lockstep') == [0.3, True]
+    gain_service = f'{namespace.rstrip("/")}/gain_service'
+    assert get_values(ros_node, gain_service, 'q') == [[400.0, 1.0, 2000.0, 1.0]]
+    # The private service follows the node: <namespace>/<node name>/rearm.
+    names = dict(ros_node.get_service_names_and_types())
+    assert spin_until(ros_node, lambda: f'{fqn}/rearm' in dict(
+        ros_node.get_service_names_and_types()), START_TIMEOUT), sorted(names)
+
+
+class Robot:
+    """What the test sees of one robot: its states, gains and /clock publishers."""
+
+    def __init__(self, node: Node, namespace: str) -> None:
+        self.namespace = namespace
+        self.states: list[tuple[float, float, float]] = []  # (stamp, x, theta)
+        self.gains: list[list[float]] = []
+        node.create_subscription(JointState, f'{namespace}/joint_states', self._on_state, DEEP)
+        node.create_subscription(Float64MultiArray, f'{namespace}/gain',
+                                 lambda m: self.gains.append(list(m.data)), LATCHED)
+
+    def _on_state(self, msg: JointState) -> None:
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self.states.append((stamp, msg.position[0], msg.position[1]))
+
+    def sim_time(self) -> float:
+        return self.states[-1][0] if self.states else -math.inf
+
+
+def start_robot(start_node: Callable[..., NodeProcess], namespace: str,
+                *plant_args: str) -> list[NodeProcess]:
+    ns = ('-r', f'__ns:={namespace}')
+    return [
+        start_node('plant', '--ros-args', *ns, '-p', 'lockstep:=true',
+                   '-p', 'lockstep_timeout:=5.0',
+                   '-p', f'initial_state:=[0.0, 0.0, {THETA0}, 0.0]', *plant_args),
+        start_node('gain_service', '--ros-args', *ns),
+        start_node('controller', '--ros-args', *ns, '-p', 'lockstep:=true'),
+    ]
+
+
+def test_two_robots_in_two_namespaces_do_not_touch_each_other(start_node, ros_node) -> None:
+    robots = {ns: Robot(ros_node, ns) for ns in ('/robot1', '/robot2')}
+    processes = start_robot(start_node, '/robot1')
+    processes += start_robot(start_node, '/robot2', '-p', 'publish_clock:=false')
+    clocks: list[float] = []
+    ros_node.create_subscription(Clock, '/clock', lambda m: clocks.append(m.clock.sec), 10)
+
+    def advance(seconds: float) -> None:
+        targets = {ns: robot.sim_time() + seconds for ns, robot in robots.items()}
+        assert spin_until(ros_node, lambda: all(
+            robots[ns].sim_time() >= t for ns, t in targets.items()), SIM_TIMEOUT), (
+            {ns: r.sim_time() for ns, r in robots.items()},
+            [p.output()[-1500:] for p in processes if not p.alive()])
+
+    assert spin_until(ros_node, lambda: all(r.states and r.gains for r in robots.values()),
+                      START_TIMEOUT), [p.output()[-1500:] for p in processes]
+    advance(3.0)
+    for robot in robots.values():
+        assert abs(robot.states[-1][2]) < BALANCED_THETA, (robot.namespace, robot.states[-1])
+        assert len(robot.gains) == 1
+    # /clock: one publisher, robot1's plant (robot2's was started with publish_clock:=false).
+    publishers = ros_node.get_publishers_info_by_topic('/clock')
+    assert [(p.node_namespace, p.node_name) for p in publishers] == [('/robot1', 'plant')]
+    assert clocks
+    # Each robot's private services under its own names.
+    services = dict(ros_node.get_service_names_and_types())
+    for ns in robots:
+        assert f'{ns}/plant/reset' in services and f'{ns}/controller/rearm' in services
+    # Retune robot2 and move robot1's set-point: each change stays in its robot.
+    assert set_values(ros_node, '/robot2/gain_service', q=[400.0, 1.0, 2000.0, 1.0])[0].successful
+    assert set_values(ros_node, '/robot1/controller', x_ref=X_REF)[0].successful
+    assert spin_until(ros_node, lambda: len(robots['/robot2'].gains) == 2, CALL_TIMEOUT)
+    advance(6.0)
+    assert len(robots['/robot1'].gains) == 1, 'robot2 retuning reached robot1'
+    x1, theta1 = robots['/robot1'].states[-1][1:]
+    x2, theta2 = robots['/robot2'].states[-1][1:]
+    assert abs(x1 - X_REF) < X_TOLERANCE and abs(theta1) < BALANCED_THETA
+    assert abs(x2) < X_TOLERANCE and abs(theta2) < BALANCED_THETA, 'robot1 set-point moved robot2'
+    assert get_values(ros_node, '/robot2/controller', 'x_ref') == [0.0]
+    # A reset of robot2's plant leaves robot1 running.
+    client = ros_node.create_client(Trigger, '/robot2/plant/reset')
+    assert client.wait_for_service(timeout_sec=START_TIMEOUT)
+    future = client.call_async(Trigger.Request())
+    assert spin_until(ros_node, future.done, CALL_TIMEOUT) and future.result().success
+    assert processes[3].wait_for_output('reset to initial_state', CALL_TIMEOUT)
+    assert all(p.alive() for p in processes)
+    assert 'reset to initial_state' not in processes[0].output(), 'robot1 was reset'
