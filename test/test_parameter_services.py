@@ -84,6 +84,26 @@ def param_values(dumped: dict[str, object], name: str) -> dict[str, object]:
     return dumped[f'/{name}']['ros__parameters']
 
 
+@pytest.mark.parametrize('name, args, ready', [
+    ('record', ('--output', 'BAG'), 'record: recording'),
+    ('relay', ('--ros-args', '-p', 'loss:=0.1'), ''),
+])
+def test_record_and_relay_refuse_malformed_entries(name, args, ready, start_node, ros_node,
+                                                   tmp_path: Path) -> None:
+    args = tuple(str(tmp_path / 'bag') if a == 'BAG' else a for a in args)
+    proc = start_node(name, *args)
+    if ready:
+        assert proc.wait_for_output(ready, START_TIMEOUT), proc.output()[-3000:]
+    bad_type = ParameterMsg(name='use_sim_time', value=ParameterValue(type=99))
+    empty = ParameterMsg(name='', value=ParameterValue(type=ParameterType.PARAMETER_BOOL))
+    results = raw_set(ros_node, name, [bad_type, empty]).results
+    assert [r.successful for r in results] == [False, False]
+    assert 'unknown ParameterValue type 99' in results[0].reason
+    assert not raw_set(ros_node, name, [bad_type], atomic=True).result.successful
+    assert None not in param_values(dump(name), name).values()
+    assert proc.alive() and 'Traceback' not in proc.output()
+
+
 @pytest.mark.parametrize('name', sorted(NODES))
 def test_malformed_entries_are_refused_and_the_node_lives(name, start_node, ros_node) -> None:
     proc = start(start_node, name)
@@ -165,6 +185,11 @@ def test_gain_service_entries_apply_one_by_one_and_equal_values_do_not_solve(
 def test_dump_load_round_trip_and_dump_as_params_file(name, start_node, ros_node,
                                                       tmp_path: Path) -> None:
     proc = start(start_node, name)
+    gains: list[list[float]] = []
+    if name == 'gain_service':
+        ros_node.create_subscription(Float64MultiArray, 'gain', lambda m: gains.append(
+            list(m.data)), LATCHED)
+        assert spin_until(ros_node, lambda: gains, START_TIMEOUT)
     dumped = dump(name)
     values = param_values(dumped, name)
     assert None not in values.values(), values   # every parameter has a type and a value
@@ -195,4 +220,9 @@ def test_dump_load_round_trip_and_dump_as_params_file(name, start_node, ros_node
     # The dump as --params-file: the node starts and has the same parameters.
     again = start(start_node, name, '--params-file', str(path))
     assert param_values(dump(name), name) == values, again.output()[-2000:]
+    if name == 'gain_service':
+        # The same design: the restarted service publishes the same gain (same solver, same
+        # inputs; 1e-9 relative covers a different thread interleaving of the BLAS sums).
+        assert spin_until(ros_node, lambda: len(gains) >= 2, START_TIMEOUT)
+        assert gains[-1] == pytest.approx(gains[0], rel=1e-9)
     assert again.alive() and 'Traceback' not in again.output()

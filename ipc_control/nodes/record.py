@@ -30,7 +30,7 @@ from ipc_lmi.contract import (
     RECORD_NODE, TOPIC_TYPES)
 from ipc_lmi.errors import BagError
 from ipc_lmi.ros_common import (
-    LATCHED_QOS, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS, run_node)
+    LATCHED_QOS, ParameterServices, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS, run_node)
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -70,7 +70,8 @@ class RecordNode(Node):
     """Subscribes raw to the requested topics and hands every message to a BagRecorder."""
 
     def __init__(self, recorder: BagRecorder, topics: Sequence[str]) -> None:
-        super().__init__(RECORD_NODE)
+        super().__init__(RECORD_NODE, start_parameter_services=False)
+        self._parameter_services = ParameterServices(self)
         self._recorder = recorder
         self._subscriptions_by_topic: dict[str, Any] = {}
         self._pending: dict[str, str | None] = {}

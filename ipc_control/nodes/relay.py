@@ -24,7 +24,8 @@ from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_T
 from ipc_lmi.errors import ConfigError, IpcLmiError
 from ipc_lmi.link import LinkEmulator, LinkFaults
 from ipc_lmi.ros_common import (
-    descriptor, DIAGNOSTICS_QOS, install_shutdown_signals, key_values, spin_until_signal)
+    descriptor, DIAGNOSTICS_QOS, install_shutdown_signals, key_values, ParameterServices,
+    spin_until_signal)
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
@@ -54,7 +55,7 @@ class RelayNode(Node):
     """Move raw messages from one topic to another through a LinkEmulator."""
 
     def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+        super().__init__(NODE_NAME, start_parameter_services=False)
         declare = self.declare_parameter
         declare('input_topic', JOINT_STATES_TOPIC, descriptor('topic to read', read_only=True))
         declare('output_topic', JOINT_STATES_TOPIC + '_relayed', descriptor(
@@ -74,6 +75,7 @@ class RelayNode(Node):
         declare('seed', 0, descriptor('random seed of the fault decisions', read_only=True))
         declare('reliable', True, descriptor(
             'RELIABLE QoS on both sides (false: BEST_EFFORT)', read_only=True))
+        self._parameter_services = ParameterServices(self)
         value = self._value
         faults = LinkFaults(loss=value('loss'), delay=value('delay'), jitter=value('jitter'),
                             duplicate=value('duplicate'), reorder=value('reorder'))
