@@ -26,7 +26,11 @@ ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / 'docs'
 PARAMS = load_physical_params(ROOT / 'config' / 'physical.yaml')
 SETTINGS = ReproductionSettings()
-COMMAND_TIMEOUT_S = 240.0
+# The report (designs with the spec search, every run on the robot, sweeps) takes about 80 s
+# on an idle machine here; the limit allows for two busy loops beside it.
+COMMAND_TIMEOUT_S = 480.0
+# pytest-timeout counts the module fixture's setup against the first test that needs it.
+REPORT_TEST_TIMEOUT_S = 600
 SAME_GAIN = 1.0e-4
 VOLTAGE_TOLERANCE = 1.0e-6
 # Tolerances of the comparison with the committed report, each from the accuracy of what
@@ -49,7 +53,11 @@ SOLVED_METRIC_ABSOLUTE = 1.0e-3
 # stabilised and not with such a K: a count may differ by a few of the sweep's 2000 samples.
 SOLVED_SWEEP_COUNT = 3
 # The bisection stops within its tolerance; a K that moved may end one step to either side.
-BISECTION_KEYS = ('max_recoverable_tilt_rad', 'tilt_rad')
+BISECTION_KEYS = ('max_recoverable_tilt_rad', 'tilt_rad', 'measured_rad')
+# Numbers an SDP computes for any gain (the sampled loop's input-bound certificate, the
+# certified region of attraction): repeated solves agree to 5e-5 (relative); 1e-3 here.
+SDP_CERTIFICATE_KEYS = ('peak_input_v', 'certified_rad')
+SDP_CERTIFICATE_RELATIVE = 1.0e-3
 BISECTION_DEGREES_KEYS = ('max_recoverable_tilt_deg',)
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 
@@ -81,12 +89,13 @@ def simulator() -> ClosedLoopSimulator:
 
 def _solved_designs(summary: dict[str, Any]) -> set[str]:
     """Return the names of the designs whose gain came from a constrained SDP."""
-    return {name for name, design in summary['designs'].items()
-            if design.get('v_max') or design.get('decay_rate') or design.get('vertices')}
+    return {name for name, design in summary['designs'].items() if design['sdp']}
 
 
 def _tolerance(path: tuple[str, ...], solved: set[str], n_samples: int) -> dict[str, float]:
     """Return pytest.approx's rel and abs for the number at ``path`` (see the constants)."""
+    if path[-1] in SDP_CERTIFICATE_KEYS:
+        return {'rel': SDP_CERTIFICATE_RELATIVE, 'abs': 0.0}
     if not solved.intersection(path):
         return {'rel': EXACT_RELATIVE, 'abs': EXACT_ABSOLUTE}
     if 'K' in path:
@@ -126,6 +135,8 @@ def _tilted(tilt: float) -> list[float]:
 
 # -- the command and the committed files ------------------------------------------------------
 @pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(REPORT_TEST_TIMEOUT_S)
 def test_command_writes_report_json_and_every_figure(generated: Path) -> None:
     markdown = (generated / MARKDOWN_NAME).read_text()
     summary = json.loads((generated / JSON_NAME).read_text())
@@ -138,6 +149,8 @@ def test_command_writes_report_json_and_every_figure(generated: Path) -> None:
 
 
 @pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.timeout(REPORT_TEST_TIMEOUT_S)
 def test_generated_numbers_equal_the_committed_report(generated: Path) -> None:
     committed = json.loads((DOCS / JSON_NAME).read_text())
     _assert_same(json.loads((generated / JSON_NAME).read_text()), committed,

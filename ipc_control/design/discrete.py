@@ -102,20 +102,28 @@ def certify_sampled(a: np.ndarray, b: np.ndarray, gain: np.ndarray, q: np.ndarra
     # Cost certificate: the discrete Lyapunov equation gives the smallest P (exact, no SDP).
     p = _discrete_lyapunov(closed, cost)
     gamma = float(xi0 @ p @ xi0)
-    # Input bound: the smallest invariant ellipsoid through xi0 in the direction of Kbar.
+    # Input bound: the smallest invariant ellipsoid through xi0 in the direction of Kbar,
+    # solved in coordinates xi = T z, T = Pl^(-1/2) (Fc^T Pl Fc - Pl = -I): the LMIs are
+    # invariant under the congruence, the conditioning is not (m, rad and V mixed).
+    lyapunov = _discrete_lyapunov(closed, np.eye(n + 1))
+    values, vectors = np.linalg.eigh(lyapunov)
+    to_z = (vectors / np.sqrt(values)) @ vectors.T
+    from_z = (vectors * np.sqrt(values)) @ vectors.T
+    closed_z = from_z @ closed @ to_z
     size = n + 1
     s = cp.Variable((size, size), symmetric=True)
     peak = cp.Variable()
-    xi0_col = xi0.reshape(-1, 1)
-    kbar_row = kbar.reshape(1, -1)
+    xi0_col = (from_z @ xi0).reshape(-1, 1)
+    kbar_row = (kbar @ to_z).reshape(1, -1)
     problem = cp.Problem(cp.Minimize(peak), [
-        _sym(cp.bmat([[s, s @ closed.T], [closed @ s, s]])) >> 0,
+        _sym(cp.bmat([[s, s @ closed_z.T], [closed_z @ s, s]])) >> 0,
         _sym(cp.bmat([[np.eye(1), xi0_col.T], [xi0_col, s]])) >> 0,
         _sym(cp.bmat([[cp.reshape(peak, (1, 1), order='C'), kbar_row @ s],
                       [s @ kbar_row.T, s]])) >> 0,
     ])
     _solve(problem, 'sampled-loop input-bound certificate')
-    ellipsoid = (s.value + s.value.T) / 2.0
+    ellipsoid = to_z @ ((s.value + s.value.T) / 2.0) @ to_z.T
+    ellipsoid = (ellipsoid + ellipsoid.T) / 2.0
     residuals = _residuals(closed, cost, p, gamma, xi0, radius, ellipsoid, kbar)
     worst = min(residuals.items(), key=lambda item: item[1])
     if worst[1] < -RESIDUAL_TOLERANCE:

@@ -330,15 +330,66 @@ def _footer(summary: dict[str, Any]) -> list[str]:
     s = summary['settings']
     return [
         '## Reproduce', '',
-        f'`{COMMAND} [--out DIR]` (default: this `docs/` folder) regenerates this page, the '
+        f'`{COMMAND} [--out DIR]` (default: the ignored `runs/report/`; `make docs` writes '
+        'this `docs/` copy) regenerates this page, the '
         f'JSON and the figures; `test/test_reproduction.py` checks that it does. Deterministic: '
         f'the sweep seed is {s["sweep_seed"]}, the lockstep simulation has no randomness.', '']
+
+
+def _certificate_text(cert: dict[str, Any]) -> str:
+    if 'peak_input_v' not in cert:
+        return cert['what']
+    return (f'J <= {cert["gamma"]:.3f}; decay |z| <= {cert["spectral_radius"]:.4f} per step; '
+            f'|u| <= {cert["peak_input_v"]:.2f} V from every start in an invariant ellipsoid '
+            'through the tilt')
+
+
+def _beyond(summary: dict[str, Any]) -> list[str]:
+    """Return the specification table, the certificates and the regions of attraction."""
+    extra = summary.get('beyond') or {}
+    if not extra:
+        return []
+    designs = summary['designs']
+    spec = extra['spec']
+    names = list(spec['table'])
+    first = spec['table'][names[0]]
+    lines = ["## The paper's specification on the robot, certificates, regions of attraction",
+             '', f'Rows: the lines of the paper\'s specification (`{spec["source"]}`); '
+             f'columns: every gain, each cell measured on the {spec["verified_on"]}. '
+             'The spec design is `design --config config/design_spec.yaml` '
+             '([maths.md](maths.md) section 7).', '']
+    rows = []
+    for index, line in enumerate(first):
+        cells = []
+        for name in names:
+            cell = spec['table'][name][index]
+            value = MISSING if cell['value'] is None else f'{cell["value"]:.3f}'
+            cells.append(f'{value} ({"met" if cell["met"] else "NOT met"})')
+        rows.append([f'{line["case"]}: {line["metric"]} {line["required"]}', *cells])
+    lines += _table(['line', *(designs[name]['label'] for name in names)], rows)
+    lines += ['**Certificates per gain, and the loop each covers** (each evaluated with the '
+              "matrices found, not taken from the solver's word; [maths.md](maths.md) sections "
+              '5 and 8):', '']
+    cert_rows = [[designs[name]['label'], cert['loop'], _certificate_text(cert)]
+                 for name in names for cert in extra['certificates'][name]]
+    lines += _table(['gain', 'loop', 'certified'], cert_rows)
+    attraction = extra['attraction']
+    some = attraction[names[0]]
+    lines += ['**Regions of attraction** (largest tilt from rest, rad): certified = an '
+              f'invariant ellipsoid under saturation on the {some["certified_on"]} (polytopic '
+              'model of the saturation, Hu & Lin); measured = bisection on the '
+              f'{some["measured_on"]}. The certificate is for the linear model; the robot\'s '
+              'own nonlinearity is what the measured column adds.', '']
+    lines += _table(['gain', 'certified (rad)', 'measured (rad)'],
+                    [[designs[name]['label'], _num(attraction[name]['certified_rad']),
+                      _num(attraction[name]['measured_rad'])] for name in names])
+    return lines
 
 
 def render_markdown(summary: dict[str, Any]) -> str:
     """Return the report as Markdown, from the plain record written as JSON."""
     sections = (_intro, _agreement, _designs, _performance, _max_tilt, _robustness,
-                _requirements, _claim, _footer)
+                _requirements, _claim, _beyond, _footer)
     return '\n'.join(line for section in sections for line in section(summary))
 
 

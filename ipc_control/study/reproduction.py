@@ -21,6 +21,7 @@ from ipc_control.design.lmi import (
     DesignOptions, DesignResult, LmiDesigner, lqr_gain, vertices_from_ranges)
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_K, PAPER_Q, PAPER_R
 from ipc_control.design.robustness import DEFAULT_SPREAD, robustness_sweep
+from ipc_control.study.beyond import beyond, spec_gain
 from ipc_lmi.physical import PhysicalParams
 from ipc_sim.closed_loop import (
     ClosedLoopSimulator, FALLEN_ANGLE, LoopSettings, RECOVERED_THETA, RECOVERED_X, Trajectory)
@@ -104,6 +105,7 @@ class Design:
     promise_kind: str      # 'none', 'cost', 'input_bound', 'decay', 'polytope'
     K: np.ndarray
     result: DesignResult | None = None
+    sdp: bool = False      # K from a constrained SDP: reproduces to the solver's accuracy
 
 
 @dataclass(frozen=True)
@@ -131,6 +133,7 @@ class Reproduction:
     designs: dict[str, Design]
     evaluations: dict[str, Evaluation]
     sweeps: dict[str, dict[str, Any]]
+    beyond: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """Return the plain (JSON-ready) record of every number the report shows."""
@@ -143,6 +146,7 @@ class Reproduction:
             'robustness': self.sweeps,
             'two_second_claim': two_second_claim(self.evaluations['paper'].tilt,
                                                  self.settings.tilt_rad),
+            'beyond': self.beyond,
         })
 
 
@@ -183,7 +187,7 @@ def design_all(params: PhysicalParams, settings: ReproductionSettings) -> dict[s
             f'eq. 19 + input-bound LMI, v_max = {bound:g} V, x0 = '
             f'{settings.bound_tilt_rad:g} rad tilt',
             f'|V| <= {bound:g} V from every start in the ellipsoid through x0 (linear loop)',
-            'input_bound', result.K, result))
+            'input_bound', result.K, result, sdp=True))
     decay = LmiDesigner(PAPER_A, PAPER_B, DesignOptions(decay_rate=settings.decay_rate))
     result = decay.solve(q, r, x0)
     designs.append(Design(
@@ -191,7 +195,8 @@ def design_all(params: PhysicalParams, settings: ReproductionSettings) -> dict[s
         f'eq. 19 + decay-rate LMI, rate {settings.decay_rate:g} 1/s, x0 = '
         f'{settings.bound_tilt_rad:g} rad tilt',
         f'every pole Re < -{settings.decay_rate:g} 1/s; x^T P x decays at least like '
-        f'exp(-{2.0 * settings.decay_rate:g} t) (linear loop)', 'decay', result.K, result))
+        f'exp(-{2.0 * settings.decay_rate:g} t) (linear loop)', 'decay', result.K, result,
+        sdp=True))
     vertices = vertices_from_ranges(params, settings.robust_ranges)
     result = LmiDesigner(PAPER_A, PAPER_B, DesignOptions(vertices=tuple(vertices))).solve(
         q, r, x0)
@@ -201,7 +206,14 @@ def design_all(params: PhysicalParams, settings: ReproductionSettings) -> dict[s
         f'{_ranges_text(settings.robust_ranges)}, one certificate; x0 = '
         f'{settings.bound_tilt_rad:g} rad tilt',
         'one Lyapunov function for the nominal plant and every corner (linear loop)',
-        'polytope', result.K, result))
+        'polytope', result.K, result, sdp=True))
+    gain, outcome = spec_gain(params)
+    designs.append(Design(
+        'spec', 'spec design (12 V)', 'LMI regional pole placement with |V| <= 12 V on the test '
+        f'states, grid search verified on the robot ({outcome["region"]}; '
+        '`design --config config/design_spec.yaml`)',
+        "every line of the paper's specification on the nonlinear robot (200 Hz, one sample "
+        'of delay, 12 V)' + ('' if outcome['met'] else ': NOT met'), 'none', gain, sdp=True))
     return {design.name: design for design in designs}
 
 
@@ -384,8 +396,15 @@ def reproduce(params: PhysicalParams, settings: ReproductionSettings = Reproduct
         simulator.close()
         for corner in corners.values():
             corner.close()
+    continuous = {name: {'loop': d.result.certificate.loop,
+                         'what': 'every design LMI holds with the returned P and K'}
+                  for name, d in designs.items()
+                  if d.result is not None and d.result.certificate is not None}
+    extra = beyond({name: d.K for name, d in designs.items()}, continuous, params,
+                   settings.loop, settings.duration_s, settings.bisection_upper_rad,
+                   settings.bisection_tolerance_rad, progress)
     return Reproduction(settings, params, designs, evaluations,
-                        sweep(designs, params, settings, progress))
+                        sweep(designs, params, settings, progress), extra)
 
 
 # -- JSON-ready summaries -----------------------------------------------------------------------
@@ -422,7 +441,7 @@ def _design_summary(design: Design) -> dict[str, Any]:
     summary = {'label': design.label, 'method': design.method, 'promise': design.promise,
                'K': design.K.tolist(), 'poles': _poles(check.continuous_eigenvalues),
                'sampled_spectral_radius': check.sampled_spectral_radius,
-               'gamma': None, 'x0': None}
+               'gamma': None, 'x0': None, 'sdp': design.sdp}
     if design.result is not None:
         result = design.result
         summary.update({'gamma': result.gamma, 'x0': result.x0.tolist(),

@@ -1,0 +1,105 @@
+"""
+A certified region of attraction under saturation, for the loop as it runs.
+
+The loop of ``discrete``: ``xi_(k+1) = F xi_k + G sat(Kbar xi_k)``, ``xi = [x; u_prev]``,
+``F = [[Ad, Bd], [0, 0]]``, ``G = [0; 1]``, with ``|u| <= u_max``. The polytopic model of the
+saturation (Hu & Lin 2001): if ``|H xi| <= u_max`` on the ellipsoid ``E = {xi^T S^-1 xi <= 1}``
+then ``sat(Kbar xi)`` lies in the convex hull of ``Kbar xi`` and ``H xi``, so E is invariant
+when it is for both vertex loops. With ``Y = H S`` (free) every condition is an LMI in (S, Y):
+
+    [[rho S, (F S + G Kbar S)^T], [F S + G Kbar S, rho S]] >= 0
+    [[rho S, (F S + G Y)^T],      [F S + G Y,      rho S]] >= 0       (rho < 1: contraction)
+    [[u_max^2, Y], [Y^T, S]] >= 0                                   (E inside |H xi| <= u_max)
+    [[1, beta d^T], [beta d, S]] >= 0                               (beta d in E)
+
+Maximise beta for the direction ``d`` of a tilt from rest: every start inside E (so every tilt
+up to beta) returns to upright on the linear model with saturation. It speaks about the linear
+sampled model; the robot's own nonlinearity is measured beside it (``study.reproduction``).
+"""
+from __future__ import annotations
+
+import math
+import warnings
+
+import cvxpy as cp
+from ipc_control.design.gain_check import discretise_zoh
+from ipc_lmi.errors import SolverFailureError
+import numpy as np
+from scipy.linalg import solve_discrete_lyapunov
+
+SOLVER = 'CLARABEL'
+# Contraction per step asked of both vertex loops: between the loop's own spectral radius
+# and 1, so that the unsaturated vertex is feasible and E is strictly contractive.
+CONTRACTION_SHARE = 0.5
+ATTRACTION_LOOP = ('linear model sampled at {rate:g} Hz, zero-order hold, one sample of delay, '
+                   'saturation at {u_max:g} V')
+
+
+def certified_tilt(a: np.ndarray, b: np.ndarray, gain: np.ndarray, u_max: float,
+                   rate_hz: float = 200.0) -> float:
+    """Return the largest tilt from rest certified to recover under saturation (rad)."""
+    n = a.shape[0]
+    ad, bd = discretise_zoh(a, b, rate_hz)
+    f = np.zeros((n + 1, n + 1))
+    f[:n, :n] = ad
+    f[:n, n:] = bd
+    g = np.zeros((n + 1, 1))
+    g[n, 0] = 1.0
+    kbar = np.append(np.asarray(gain, dtype=float), 0.0).reshape(1, -1)
+    closed = f + g @ kbar
+    radius = float(np.max(np.abs(np.linalg.eigvals(closed))))
+    rho = radius + CONTRACTION_SHARE * (1.0 - radius)
+    d = np.zeros((n + 1, 1))
+    d[2, 0] = 1.0
+    # Solver coordinates xi = T z with T = Pl^(-1/2), Pl the loop's own Lyapunov matrix
+    # (Fc^T Pl Fc - Pl = -I): every LMI is invariant under the congruence, only the
+    # conditioning changes (states in m, rad and V differ by orders of magnitude).
+    lyapunov = solve_discrete_lyapunov(closed.T, np.eye(n + 1))
+    values, vectors = np.linalg.eigh((lyapunov + lyapunov.T) / 2.0)
+    to_z = (vectors / np.sqrt(values)) @ vectors.T
+    from_z = (vectors * np.sqrt(values)) @ vectors.T
+    f, g, kbar, d = from_z @ f @ to_z, from_z @ g, kbar @ to_z, from_z @ d
+    s = cp.Variable((n + 1, n + 1), symmetric=True)
+    y = cp.Variable((1, n + 1))
+    beta = cp.Variable()
+    constraints = []
+    for m in (f @ s + g @ kbar @ s, f @ s + g @ y):
+        constraints.append(_sym(cp.bmat([[rho * s, m.T], [m, rho * s]])) >> 0)
+    constraints += [
+        _sym(cp.bmat([[np.array([[u_max ** 2]]), y], [y.T, s]])) >> 0,
+        _sym(cp.bmat([[np.eye(1), beta * d.T], [beta * d, s]])) >> 0,
+    ]
+    problem = cp.Problem(cp.Maximize(beta), constraints)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings('ignore', message='Solution may be inaccurate')
+            problem.solve(solver=SOLVER)
+    except cp.SolverError as err:
+        raise SolverFailureError(f'region of attraction: the solver stopped ({err})') from err
+    if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or s.value is None:
+        raise SolverFailureError(f'region of attraction: solver status {problem.status!r}')
+    return _checked(f, g, kbar, s.value, y.value, float(beta.value), rho, u_max, d)
+
+
+def _checked(f: np.ndarray, g: np.ndarray, kbar: np.ndarray, s: np.ndarray, y: np.ndarray,
+             beta: float, rho: float, u_max: float, d: np.ndarray) -> float:
+    """Check the certificate with the returned S, Y; return the tilt it certifies."""
+    s = (s + s.T) / 2.0
+    if np.min(np.linalg.eigvalsh(s)) <= 0.0:
+        raise SolverFailureError('region of attraction: singular certificate')
+    norm = float(np.linalg.norm(s, 2))
+    for m in (f @ s + g @ kbar @ s, f @ s + g @ y):
+        block = np.block([[rho * s, m.T], [m, rho * s]])
+        if np.min(np.linalg.eigvalsh((block + block.T) / 2.0)) < -1.0e-7 * norm:
+            raise SolverFailureError('region of attraction: invariance LMI does not hold '
+                                     'with the returned S (inaccurate answer)')
+    # |H xi| <= u_max on E: H S H^T <= u_max^2 with H = Y S^-1, i.e. Y S^-1 Y^T.
+    if float((y @ np.linalg.solve(s, y.T))[0, 0]) > u_max ** 2 * (1.0 + 1.0e-6):
+        raise SolverFailureError('region of attraction: E leaves the linear region of H')
+    # The tilt actually inside E along the direction: 1 / sqrt(d^T S^-1 d), no solver word.
+    inside = 1.0 / math.sqrt(float((d.T @ np.linalg.solve(s, d))[0, 0]))
+    return min(beta, inside)
+
+
+def _sym(matrix: cp.Expression) -> cp.Expression:
+    return (matrix + matrix.T) / 2.0

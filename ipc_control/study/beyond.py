@@ -1,0 +1,116 @@
+"""
+Beyond the paper, per gain: the spec table, the certificates, the region of attraction.
+
+Which loop each certificate covers is recorded beside it; the region of attraction is both
+certified under saturation and measured.
+
+Pure computation for ``study.reproduction``: every cell of the specification table is measured
+on the nonlinear pybullet robot with the spec's loop (``study.spec_verify``: 200 Hz, zero-order
+hold, one sample of delay, saturation at the supply); the measured largest recoverable tilt is
+bisected with the controller's safety limit lifted (the rail's end and the rod's rest stop
+remain), so that it shows the gain's own region of attraction.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from ipc_control.design.attraction import ATTRACTION_LOOP, certified_tilt
+from ipc_control.design.config import load_design_config
+from ipc_control.design.discrete import certify_sampled
+from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_Q, PAPER_R
+from ipc_control.design.spec import measure_lines, parse_spec, spec_search, Specification
+from ipc_control.study.spec_verify import describe_loop, robot_verifier, spec_loop
+from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.physical import default_config_dir, PhysicalParams
+from ipc_sim.closed_loop import ClosedLoopSimulator, LoopSettings
+import numpy as np
+
+SPEC_CONFIG = 'design_spec.yaml'
+# The controller's safety limit lifted for the measured region of attraction: only the plant's
+# own stops (rod at rest on its stop, cart at the end of the rail) end a run.
+LIFTED_THETA_LIMIT_RAD = 10.0
+LIFTED_X_LIMIT_M = 10.0
+# The measured region of attraction runs the loop the certified one speaks about.
+CERTIFIED_DELAY_SAMPLES = 1
+
+
+def paper_spec() -> tuple[Specification, Any]:
+    """Return the shipped specification (config/design_spec.yaml) and its design config."""
+    config = load_design_config(default_config_dir() / SPEC_CONFIG)
+    return parse_spec(config.spec, config.source), config
+
+
+def spec_gain(params: PhysicalParams) -> tuple[np.ndarray, dict[str, Any]]:
+    """Run the spec design of config/design_spec.yaml; return K and what it met."""
+    spec, config = paper_spec()
+    with robot_verifier(params, spec, config.rate_hz) as verify:
+        outcome = spec_search(spec, config.a, config.b, config.q, config.r, verify,
+                              config.rate_hz)
+    if outcome.chosen is None:
+        raise IpcLmiError(f'spec design: {outcome.explanation}')
+    region = outcome.chosen.region
+    return outcome.chosen.result.K, {'met': outcome.met, 'region': region.label(),
+                                     'explanation': outcome.explanation}
+
+
+def lifted_loop(loop: LoopSettings) -> LoopSettings:
+    """Return ``loop`` with the safety limits lifted and the certificates' one-sample delay."""
+    return LoopSettings(loop.control_rate_hz, loop.physics_rate_hz, loop.supply_voltage,
+                        loop.v_max, LIFTED_THETA_LIMIT_RAD, LIFTED_X_LIMIT_M,
+                        CERTIFIED_DELAY_SAMPLES)
+
+
+def beyond(gains: Mapping[str, np.ndarray], continuous: Mapping[str, Any],
+           params: PhysicalParams, loop: LoopSettings, duration_s: float, upper_rad: float,
+           tolerance_rad: float, progress: Any) -> dict[str, Any]:
+    """Return the spec table, certificates and regions of attraction of every gain."""
+    spec, config = paper_spec()
+    verified_on = describe_loop(spec_loop(spec, config.rate_hz))
+    table, certificates, attraction = {}, {}, {}
+    x0 = spec.test_states()[0]
+    with robot_verifier(params, spec, config.rate_hz) as verify, \
+            ClosedLoopSimulator(params, lifted_loop(loop)) as lifted:
+        for name in progress(gains, desc='spec table, certificates, attraction',
+                             total=len(gains)):
+            gain = gains[name]
+            table[name] = [line.as_dict() for line in measure_lines(spec, *verify(gain))]
+            certificates[name] = _certificates(gain, continuous.get(name), x0, config.rate_hz)
+            attraction[name] = _attraction(gain, lifted, loop, duration_s, upper_rad,
+                                           tolerance_rad, config.rate_hz)
+    return {'spec': {'source': f'config/{SPEC_CONFIG}', 'verified_on': verified_on,
+                     'supply_voltage': spec.supply_voltage, 'table': table},
+            'certificates': certificates, 'attraction': attraction}
+
+
+def _certificates(gain: np.ndarray, continuous: Any, x0: np.ndarray,
+                  rate_hz: float) -> list[dict[str, Any]]:
+    certs = []
+    if continuous is not None:
+        certs.append(continuous)
+    try:
+        sampled = certify_sampled(PAPER_A, PAPER_B, gain, PAPER_Q, float(PAPER_R[0, 0]), x0,
+                                  rate_hz)
+    except IpcLmiError as err:
+        certs.append({'loop': 'sampled loop with delay', 'what': f'no certificate: {err}'})
+        return certs
+    certs.append({
+        'loop': sampled.loop,
+        'what': f'J <= gamma from the {x0[2]:g} rad tilt; decay |z| <= rho per step; |u| <= '
+                'peak from every start in an invariant ellipsoid through it',
+        'gamma': sampled.gamma, 'spectral_radius': sampled.spectral_radius,
+        'peak_input_v': sampled.peak_input})
+    return certs
+
+
+def _attraction(gain: np.ndarray, lifted: ClosedLoopSimulator, loop: LoopSettings,
+                duration_s: float, upper_rad: float, tolerance_rad: float,
+                rate_hz: float) -> dict[str, Any]:
+    try:
+        certified = certified_tilt(PAPER_A, PAPER_B, gain, loop.v_max, rate_hz)
+    except IpcLmiError:
+        certified = None
+    measured = lifted.largest_recoverable_tilt(gain, duration_s, upper_rad, tolerance_rad)
+    return {'certified_rad': certified,
+            'certified_on': ATTRACTION_LOOP.format(rate=rate_hz, u_max=loop.v_max),
+            'measured_rad': measured,
+            'measured_on': describe_loop(lifted_loop(loop)) + ' (safety limit lifted)'}
