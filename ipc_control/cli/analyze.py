@@ -1,9 +1,9 @@
 """
-The ``analyze`` executable: a bag in, report.json + report.md + PNG plots out.
+The ``analyze`` executable: a bag in, report.json + report.md + PNG plots (+ run.gif) out.
 
 Usage::
 
-    analyze BAG [--out DIR] [--x-ref M] [--recover] [--strict] [--no-progress]
+    analyze BAG [--out DIR] [--x-ref M] [--recover] [--video] [--strict] [--no-progress]
 
 Expected problems (missing path, unfinished, corrupt or truncated bag, missing topics,
 undecodable messages, unwritable output) print one line on stderr and exit 1. With
@@ -19,16 +19,19 @@ from pathlib import Path
 import sys
 from typing import Any, Sequence
 
-from ipc_control.analysis import plots, segments as analysis
+from ipc_control.analysis import plots, segments as analysis, video
 from ipc_control.analysis.render import (
     clean_json, markdown, RESPONSE_PNG, terminal_table, TIMING_PNG)
 from ipc_control.bag.reader import read_bag
 from ipc_control.bag.recorder import recover
 from ipc_lmi.arguments import finite_float
 from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.physical import default_config_dir, load_physical_params
 
 REPORT_JSON = 'report.json'
 REPORT_MD = 'report.md'
+VIDEO_GIF = 'run.gif'
+PHYSICAL_FILE = 'physical.yaml'
 EXIT_ERROR = 1
 # analyze --strict: the report is written, but the recording lost something.
 EXIT_GAPS = 2
@@ -49,14 +52,24 @@ def _parser() -> argparse.ArgumentParser:
                         help='cart set-point (m) when the bag has no x_ref in /diagnostics')
     parser.add_argument('--recover', action='store_true',
                         help='first make a killed recording readable (record recover)')
+    parser.add_argument('--video', action='store_true',
+                        help=f'also render the run as an animation of the robot ({VIDEO_GIF})')
     parser.add_argument('--strict', action='store_true',
                         help=f'exit {EXIT_GAPS} if any recorded stream has a gap')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
     return parser
 
 
+def _rod_length() -> float:
+    """Return the robot's rod length (m) from the shipped physical parameters, for the animation."""
+    try:
+        return 2.0 * load_physical_params(default_config_dir() / PHYSICAL_FILE).rod_half_length
+    except IpcLmiError:
+        return video.ROD_LENGTH
+
+
 def run(bag_path: Path, out: Path, x_ref: float, do_recover: bool,
-        progress: bool | None) -> dict[str, Any]:
+        progress: bool | None, with_video: bool = False) -> dict[str, Any]:
     """Analyse one bag and write the report files; return the report."""
     if do_recover:
         result = recover(bag_path)
@@ -69,6 +82,9 @@ def run(bag_path: Path, out: Path, x_ref: float, do_recover: bool,
         plots.response_plot(bag, report, out / RESPONSE_PNG)
         plots.timing_plot(bag, report, out / TIMING_PNG)
         report['outputs'] = [REPORT_JSON, REPORT_MD, RESPONSE_PNG, TIMING_PNG]
+        if with_video:
+            report['video'] = video.write_video(bag, out / VIDEO_GIF, x_ref, _rod_length())
+            report['outputs'].append(VIDEO_GIF)
         (out / REPORT_JSON).write_text(json.dumps(report, indent=2, allow_nan=False) + '\n')
         (out / REPORT_MD).write_text(markdown(report))
     except OSError as err:
@@ -82,7 +98,7 @@ def main(args: Sequence[str] | None = None) -> int:
     out = opts.out or default_out(opts.bag)
     try:
         report = run(opts.bag, out, opts.x_ref, opts.recover,
-                     False if opts.no_progress else None)
+                     False if opts.no_progress else None, opts.video)
     except IpcLmiError as err:
         print(f'analyze: error: {err}', file=sys.stderr)
         return EXIT_ERROR

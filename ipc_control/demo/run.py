@@ -353,9 +353,10 @@ def clear(run_dir: Path) -> None:
 
 
 def analyse(run_dir: Path, log: ScenarioLog) -> bool:
-    """Run ``analyze --strict --video`` on the bag; True if it wrote the report."""
+    """Run ``analyze --video`` on the bag; True if it wrote the report and the animation."""
     # Run in the run's folder, so the report names the bag by its relative path.
-    analysis = run_executable('analyze', ['bag', '--out', '.', '--no-progress'], cwd=run_dir)
+    analysis = run_executable('analyze', ['bag', '--out', '.', '--video', '--no-progress'],
+                              cwd=run_dir)
     print(analysis.stdout)
     written = (run_dir / 'report.json').is_file() and analysis.returncode == 0
     log.record('bag analysed', written,
