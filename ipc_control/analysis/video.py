@@ -48,7 +48,7 @@ def robot_pose(x: float, theta: float, rod_length: float = ROD_LENGTH) -> RobotP
 
 
 def frame_indices(t_stamp: np.ndarray, fps: float = FPS) -> np.ndarray:
-    """Return the indices of the states shown: the newest at or before each frame time (plant time)."""
+    """Return the states shown: the newest at or before each frame time (plant time)."""
     times = np.arange(t_stamp[0], t_stamp[-1] + 0.5 / fps, 1.0 / fps)
     return np.maximum(np.searchsorted(t_stamp, times + 1e-9, side='right') - 1, 0)
 

@@ -61,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _rod_length() -> float:
-    """Return the robot's rod length (m) from the shipped physical parameters, for the animation."""
+    """Return the rod length (m) of the shipped physical parameters, for the animation."""
     try:
         return 2.0 * load_physical_params(default_config_dir() / PHYSICAL_FILE).rod_half_length
     except IpcLmiError:
