@@ -182,7 +182,7 @@ def test_corrupt_metadata(tmp_path: Path) -> None:
     bag.mkdir()
     (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information:\n  version: [\n')
     (bag / 'corrupt_0.mcap').write_bytes(np.random.default_rng(1).bytes(4096))
-    expect_error(bag, 'cannot open bag')
+    expect_error(bag, 'is not valid YAML (line 3)', 'record recover')
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
@@ -249,4 +249,37 @@ def test_no_commands(tmp_path: Path) -> None:
 def test_metadata_naming_a_missing_file(tmp_path: Path) -> None:
     bag = SimulatedRun(duration_s=1.0).write(tmp_path / 'run')
     shutil.move(bag / 'run.mcap', tmp_path / 'elsewhere.mcap')
-    expect_error(bag, 'cannot open bag')
+    expect_error(bag, 'names run.mcap, which is not in')
+
+
+# Texts of the libraries underneath that a user should never see (issue 14 item 9).
+LIBRARY_TEXT = ('File end magic', 'codec can', 'KeyError', 'A metadata key is missing',
+                'Invalid', 'Traceback', 'ruamel', 'apsw', 'struct.error')
+
+
+def _bad_metadata(tmp_path: Path, name: str, content: bytes) -> Path:
+    bag = SimulatedRun(duration_s=1.0).write(tmp_path / name)
+    (bag / 'metadata.yaml').write_bytes(content)
+    return bag
+
+
+def test_bad_bag_messages_are_ours_and_point_to_recover(tmp_path: Path) -> None:
+    truncated = SimulatedRun(duration_s=5.0).write(tmp_path / 'cut')
+    data = (truncated / 'cut.mcap').read_bytes()
+    (truncated / 'cut.mcap').write_bytes(data[:len(data) // 2])
+    missing_key = SimulatedRun(duration_s=1.0).write(tmp_path / 'nokey')
+    meta = (missing_key / 'metadata.yaml').read_text()
+    (missing_key / 'metadata.yaml').write_text(
+        '\n'.join(line for line in meta.splitlines() if 'relative_file_paths' not in line
+                  and not line.startswith('  - nokey.mcap')))
+    cases = {
+        truncated: ('truncated or damaged', 'record recover'),
+        _bad_metadata(tmp_path, 'binary', b'\xff\xfe\x00garbage\xff'): (
+            'is not text', 'record recover'),
+        _bad_metadata(tmp_path, 'yaml', b'rosbag2_bagfile_information:\n  version: [\n'): (
+            'is not valid YAML', 'record recover'),
+        missing_key: ('lacks relative_file_paths', 'record recover'),
+    }
+    for bag, words in cases.items():
+        text = expect_error(bag, *words)
+        assert not any(phrase in text for phrase in LIBRARY_TEXT), text

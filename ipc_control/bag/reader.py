@@ -37,6 +37,7 @@ from rosbags.rosbag2 import ReaderError
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 from tqdm import tqdm
+import yaml
 
 # Keys of the streams in BagData.dropped and the reader's buffers: the topics' last components.
 JOINT_STATES = basename(JOINT_STATES_TOPIC)
@@ -63,6 +64,10 @@ READ_ERRORS = (ReaderError, AnyReaderError, SerdeError, TypesysError, ZstdError,
                OSError, EOFError, ValueError, KeyError, IndexError, TypeError, struct.error,
                AssertionError, RuntimeError)
 STORAGE_SUFFIXES = ('.mcap', '.db3')
+# What metadata.yaml of a rosbag2 bag holds (checked before rosbags reads it).
+METADATA_ROOT = 'rosbag2_bagfile_information'
+METADATA_KEYS = ('version', 'storage_identifier', 'relative_file_paths',
+                 'topics_with_message_count')
 
 
 @dataclass(frozen=True)
@@ -352,6 +357,47 @@ def _check_path(path: Path) -> None:
         raise BagError(f'{path} is not a rosbag2 bag (no metadata.yaml, no .mcap/.db3 file)')
 
 
+def _check_metadata(path: Path) -> None:
+    """Check a bag folder's metadata.yaml before rosbags reads it; BagError in our words."""
+    if not path.is_dir():
+        return
+    meta = path / 'metadata.yaml'
+    advice = (f'if its storage files are intact, move metadata.yaml away and run '
+              f'"record recover {path}" to rebuild it')
+    try:
+        info = yaml.safe_load(meta.read_bytes().decode('utf-8'))
+    except UnicodeDecodeError:
+        raise BagError(f'{meta} is not text (binary data): not a rosbag2 bag, or a damaged one; '
+                       f'{advice}') from None
+    except yaml.YAMLError as err:
+        mark = getattr(err, 'problem_mark', None)
+        where = f' (line {mark.line + 1})' if mark is not None else ''
+        raise BagError(f'{meta} is not valid YAML{where}: a damaged bag; {advice}') from err
+    except OSError as err:
+        raise BagError(f'cannot read {meta}: {err.strerror or "unreadable"}') from err
+    body = info.get(METADATA_ROOT) if isinstance(info, dict) else None
+    if not isinstance(body, dict):
+        raise BagError(f'{meta} has no {METADATA_ROOT} section: not rosbag2 metadata; {advice}')
+    missing = [key for key in METADATA_KEYS if key not in body]
+    if missing:
+        raise BagError(f'{meta} lacks {", ".join(missing)}, which rosbag2 metadata has: a '
+                       f'damaged or hand-written file; {advice}')
+    files = body.get('relative_file_paths') or []
+    absent = [name for name in files if not (path / str(name)).exists()]
+    if absent:
+        raise BagError(f'{meta} names {", ".join(map(str, absent))}, which is not in {path}: '
+                       'copy the whole bag folder')
+
+
+def _storage_problem(path: Path) -> str:
+    """Say in our words that a bag's storage file cannot be read, and what to do."""
+    files = [p.name for p in _storage_files(path) if p.suffix in STORAGE_SUFFIXES]
+    what = ', '.join(files) or 'its storage file'
+    return (f'{what} of {path} is truncated or damaged (an MCAP file without its end, or a '
+            f'sqlite3 file cut short, is what a killed recorder leaves); run '
+            f'"record recover {path}" (or analyze --recover) to keep what is readable')
+
+
 def _select(reader: AnyReader, specs: Sequence[TopicSpec]) -> dict[str, list[Any]]:
     """Pick the connections of each wanted topic: exact name first, else a unique suffix."""
     by_topic: dict[str, list[Any]] = {}
@@ -398,8 +444,9 @@ def _collect(reader: AnyReader, selected: dict[str, list[Any]], progress: bool |
             if not count % PROGRESS_BATCH:
                 bar.update(PROGRESS_BATCH)
     except READ_ERRORS as err:
-        raise BagError(f'corrupt or truncated bag {path} (after {count} messages): '
-                       f'{one_line(err)}') from err
+        raise BagError(f'{path} is truncated or damaged after {count} readable messages; run '
+                       f'"record recover {path}" (or analyze --recover) to keep what is '
+                       'readable') from err
     finally:
         bar.close()
     return buckets
@@ -507,11 +554,12 @@ def read_bag(path: str | Path, *, progress: bool | None = None,
     """
     path = Path(path)
     _check_path(path)
+    _check_metadata(path)
     try:
         reader = AnyReader([path])
         reader.open()
     except READ_ERRORS as err:
-        raise BagError(f'cannot open bag {path}: {one_line(err)}') from err
+        raise BagError(f'cannot open bag {path}: {_storage_problem(path)}') from err
     try:
         selected = _select(reader, topics)
         buckets = _collect(reader, selected, progress, path)
