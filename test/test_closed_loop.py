@@ -21,6 +21,7 @@ from ipc_control.design.gain_check import discretise_zoh
 from ipc_control.design.gain_file import read_gain_file
 from ipc_control.design.model import linearise
 from ipc_lmi.physical import default_config_dir, load_physical_params
+from ipc_lmi.ros_common import LATCHED_QOS, RECORD_STREAM_QOS
 from node_process import NodeProcess, run_executable
 import numpy as np
 import pytest
@@ -28,7 +29,6 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import (
@@ -37,9 +37,8 @@ from std_srvs.srv import Trigger
 
 pytestmark = pytest.mark.ros
 
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = LATCHED_QOS
+DEEP = RECORD_STREAM_QOS  # every command record, like the recorder
 THETA0 = 0.1
 V_MAX = 10.0
 RATE_HZ = 200.0

@@ -138,6 +138,7 @@ def test_command_line_overrides() -> None:
 
 # -- the executable on the nonlinear robot ----------------------------------------------------
 @pytest.mark.slow
+@pytest.mark.ros
 def test_paper_spec_with_12_v_is_met_on_the_robot(tmp_path: Path) -> None:
     run = run_executable('design', ['--config', str(CONFIG), '--output', 'spec.yaml',
                                     '--quiet'], timeout=CLI_TIMEOUT_S, cwd=tmp_path)
@@ -157,6 +158,7 @@ def test_paper_spec_with_12_v_is_met_on_the_robot(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.ros
 def test_unreachable_spec_names_the_line_and_writes_nothing(tmp_path: Path) -> None:
     run = run_executable('design', ['--config', str(CONFIG), '--output', 'spec.yaml',
                                     '--quiet', '--spec', 'cart_step.rise_time_s=0.05',

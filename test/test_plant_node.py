@@ -18,6 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Wrench
 from ipc_control.design.model import PAPER_K
 from ipc_lmi.physical import load_physical_params
+from ipc_lmi.ros_common import RECORD_STREAM_QOS
 from ipc_sim.motor import Motor
 from ipc_sim.plant.node import PARAMETERS
 from ipc_sim.robot import Robot
@@ -28,7 +29,6 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -41,7 +41,7 @@ PARAMS = load_physical_params(PHYSICAL)
 PERIOD_NS = 5_000_000
 STEPS_PER_PERIOD = 5
 STARTUP_TIMEOUT = 30.0   # wall s for a plant to start and be discovered on a loaded machine
-QUEUE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+QUEUE = RECORD_STREAM_QOS  # deep enough that the probe loses nothing
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 

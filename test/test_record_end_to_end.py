@@ -14,11 +14,11 @@ import time
 from typing import Any
 
 from ipc_control.analysis import metrics
+from ipc_lmi.ros_common import RECORD_STREAM_QOS
 from node_process import run_executable, wait_until
 import numpy as np
 import pytest
 import rclpy
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
@@ -29,8 +29,7 @@ THETA0 = 0.1
 CONTROLLED_SIM_S = 8.0
 START_TIMEOUT_S = 60.0
 RUN_TIMEOUT_S = 90.0
-QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+QOS = RECORD_STREAM_QOS  # a deep reader, like the recorder
 
 
 class Observer:

@@ -9,9 +9,9 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from ipc_lmi.ros_common import LATCHED_QOS, PLANT_STATE_QOS
 from node_process import run_executable, wait_until
 import pytest
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
@@ -28,12 +28,8 @@ MATCH_TIMEOUT_S = 20.0
 START_TIMEOUT_S = 30.0
 # The bound on what a SIGKILL may lose.
 MAX_LOSS_S = 1.0
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Publish as the plant and the gain service do.
+STREAM_QOS = PLANT_STATE_QOS
 
 
 @dataclass
