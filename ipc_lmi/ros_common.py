@@ -135,7 +135,7 @@ def spin_node(node: Node, start: Callable[[], None] | None = None) -> None:
 def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], NodeT], *,
              run: Callable[[NodeT], None] | None = None,
              close: Callable[[NodeT], None] | None = None,
-             consequence: str = '') -> int:
+             consequence: str = '', rclpy_signals: bool = False) -> int:
     """
     Run a node as every ``main()`` does: initialise, build, run until a signal, close.
 
@@ -145,9 +145,16 @@ def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], Node
     the context shutdown, whatever happened. Returns ``EXIT_OK`` after a signal or a shutdown;
     ``EXIT_FAILURE`` when building, running or closing fails with one of ``EXPECTED_ERRORS``,
     logged as one FATAL line (``consequence`` is appended, e.g. 'not commanding anything').
+
+    ``rclpy_signals``: keep rclpy's own handlers instead (a signal shuts the context down and
+    wakes every executor at once), for a node whose main thread runs its own loop on
+    ``context.ok()`` while an executor spins in another thread (the plant).
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    install_shutdown_signals()
+    if rclpy_signals:
+        rclpy.init(args=args)
+    else:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        install_shutdown_signals()
     logger = get_logger(name)
     suffix = f'; {consequence}' if consequence else ''
     code = EXIT_OK

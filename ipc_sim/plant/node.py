@@ -494,8 +494,8 @@ def _spin(executor: SingleThreadedExecutor, stop: threading.Event) -> None:
     except ExternalShutdownException:
         pass
     except RuntimeError:
-        # An external shutdown ends the context at any moment, also between the check above
-        # and the wait (rclpy then raises its RCLError, a RuntimeError): that is a normal end.
+        # SIGINT shuts the context down at any moment, also between the check above and the
+        # wait (rclpy then raises its RCLError, a RuntimeError): that is the normal end.
         if executor.context.ok():
             raise
 
@@ -522,7 +522,10 @@ def _run(node: PlantNode) -> None:
 def main(args: list[str] | None = None) -> int:
     """Start the plant; SIGINT/SIGTERM end it cleanly (0), a bad start-up value exits 1."""
     sys.setswitchinterval(SWITCH_INTERVAL)
-    return run_node(NODE_NAME, args, PlantNode, run=_run, close=PlantNode.close)
+    # rclpy's signal handlers: a signal ends the context, so the simulation loop (on
+    # context.ok()) and the callback thread both stop at once, wherever they are.
+    return run_node(NODE_NAME, args, PlantNode, run=_run, close=PlantNode.close,
+                    rclpy_signals=True)
 
 
 if __name__ == '__main__':
