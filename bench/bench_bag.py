@@ -25,7 +25,7 @@ import sys
 import tempfile
 import time
 
-from ipc_control.bag.recorder import BagRecorder, FLUSH_PERIOD_S
+from ipc_control.bag.writer import BagRecorder, FLUSH_PERIOD_S
 from ipc_control.design.model import PAPER_K
 from ipc_lmi.arguments import positive_int
 from ipc_lmi.contract import (

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from ipc_control.bag.recorder import qos_from_values
+from ipc_control.bag.writer import qos_from_values
 from ipc_control.design.gain_check import discretise_zoh
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_K
 from ipc_lmi.physical import default_config_dir, load_physical_params

@@ -7,7 +7,7 @@ import shutil
 
 from bag_fixtures import float64_cdr, joint_state_cdr, simulated_theta_settling, SimulatedRun
 from ipc_control.analysis import metrics
-from ipc_control.bag.recorder import BagRecorder
+from ipc_control.bag.writer import BagRecorder
 from ipc_control.cli import analyze as analyze_cli
 from ipc_control.design.model import PAPER_K
 from node_process import run_executable

@@ -7,7 +7,8 @@ import shutil
 from bag_fixtures import (
     EPOCH_NS, float64_cdr, JAZZY_QOS, joint_state_cdr, PUSH_DELAY_NS, SimulatedRun, STATE_DELAY_NS,
     STORAGE, TYPESTORE, wrench_cdr)
-from ipc_control.bag.reader import decode_float64, decode_joint_states, read_bag
+from ipc_control.bag.cdr import decode_float64, decode_joint_states
+from ipc_control.bag.reader import read_bag
 from ipc_lmi.errors import BagError
 import numpy as np
 import pytest

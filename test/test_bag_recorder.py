@@ -5,7 +5,9 @@ from pathlib import Path
 import shutil
 
 from bag_fixtures import float64_cdr, JAZZY_QOS, joint_state_cdr
-from ipc_control.bag.recorder import BagRecorder, DAMAGED_SUFFIX, recover
+from ipc_control.bag import writer
+from ipc_control.bag.recovery import DAMAGED_SUFFIX, recover
+from ipc_control.bag.writer import BagRecorder
 from ipc_lmi.errors import BagError
 import pytest
 from rosbags.highlevel import AnyReader
@@ -44,6 +46,7 @@ def test_bag_is_jazzy_v9_with_hashes_qos_and_unchanged_bytes(tmp_path: Path,
     info = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())[
         'rosbag2_bagfile_information']
     assert info['version'] == 9 and info['storage_identifier'] == storage
+    assert info['ros_distro'] == 'jazzy'  # as a bag of Jazzy's ros2 bag says
     store = get_typestore(Stores.ROS2_JAZZY)
     for entry in info['topics_with_message_count']:
         meta = entry['topic_metadata']
@@ -160,3 +163,14 @@ def test_split_bag_with_a_killed_last_file(tmp_path: Path) -> None:
         values = [reader.deserialize(raw, conn.msgtype).data
                   for _, _, raw in reader.messages(connections=[conn])]
     assert values == [float(k) for k in range(150)]
+
+
+def test_create_refuses_a_rosbags_without_flush(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    # flush() uses attributes of rosbags' storage writers (rosbags 0.11.9): a version without
+    # them must not record without crash safety.
+    monkeypatch.setitem(writer.FLUSH_NEEDS, 'mcap', ('chunk', 'no_such_attribute'))
+    recorder = BagRecorder(tmp_path / 'bag', 'mcap')
+    with pytest.raises(BagError, match='does not expose what flush'):
+        recorder.create()
+    assert not recorder.is_open

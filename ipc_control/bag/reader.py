@@ -9,33 +9,28 @@ sqlite3. Topics: ``joint_states`` and ``motor_voltage`` are required; ``gain``,
 problem (missing path, unfinished or corrupt bag, missing topic, wrong or undecodable type)
 raises ``BagError`` with one clear sentence.
 
-Speed: a JointState with a fixed set of joint names has a fixed CDR layout, so all messages of
-one length are decoded at once with numpy after checking that their structural bytes (name
-strings, sequence lengths) equal those of a template message that was also decoded by rosbags'
-deserializer. Messages that differ fall back to the deserializer, one by one.
+Speed: the messages are decoded vectorised where their CDR layout allows
+(``ipc_control.bag.cdr``).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
-import struct
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Sequence
 
-import apsw
-from backports.zstd import ZstdError
+from ipc_control.bag.cdr import (
+    decode_float64, decode_joint_states, deserialize_checked, JointStates, NS_PER_S,
+    READ_ERRORS)
 from ipc_lmi.contract import (
-    basename, CART_JOINT, COMMAND_INFO_FIELDS, COMMAND_INFO_RESOLVED, COMMAND_INFO_STAMP,
+    basename, COMMAND_INFO_FIELDS, COMMAND_INFO_RESOLVED, COMMAND_INFO_STAMP,
     COMMAND_INFO_TOPIC, COMMAND_INFO_X_REF, DIAG_MODE, DIAG_X_REF, DIAGNOSTICS_TOPIC,
     DIAGNOSTICS_TYPE, DISTURBANCE_TOPIC, FLOAT64_ARRAY_TYPE, FLOAT64_TYPE, GAIN_SIZE,
     GAIN_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC, LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC,
-    PENDULUM_JOINT, resolved_name, WRENCH_TYPE)
+    resolved_name, WRENCH_TYPE)
 from ipc_lmi.errors import BagError
 import numpy as np
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.rosbag2 import ReaderError
-from rosbags.serde import SerdeError
-from rosbags.typesys import TypesysError
+from rosbags.highlevel import AnyReader
 from tqdm import tqdm
 import yaml
 
@@ -50,19 +45,9 @@ COMMAND_INFO_SIZE = len(COMMAND_INFO_FIELDS)
 # How x_ref_source ends when the set-point came with every command.
 X_REF_EVERY_COMMAND = '(every command)'
 
-NS_PER_S = 1.0e9
-CDR_LE = b'\x00\x01'
-CDR_HEADER_BYTES = 4
-FLOAT64_CDR_BYTES = CDR_HEADER_BYTES + 8
 # Show a progress bar from this many messages on; update it in batches of this size.
 PROGRESS_MIN_MESSAGES = 100_000
 PROGRESS_BATCH = 16_384
-# rosbags parses untrusted files and signals bad content with these (its own errors, plus
-# what its parsers raise on truncated records: struct/EOF/type errors, zstd/lz4/sqlite errors,
-# and assert statements in the MCAP reader).
-READ_ERRORS = (ReaderError, AnyReaderError, SerdeError, TypesysError, ZstdError, apsw.Error,
-               OSError, EOFError, ValueError, KeyError, IndexError, TypeError, struct.error,
-               AssertionError, RuntimeError)
 STORAGE_SUFFIXES = ('.mcap', '.db3')
 # What metadata.yaml of a rosbag2 bag holds (checked before rosbags reads it).
 METADATA_ROOT = 'rosbag2_bagfile_information'
@@ -88,24 +73,6 @@ DEFAULT_TOPICS = (
     TopicSpec(COMMAND_INFO, COMMAND_INFO_RESOLVED, FLOAT64_ARRAY_TYPE, False),
     TopicSpec(DISTURBANCE, resolved_name(DISTURBANCE_TOPIC), WRENCH_TYPE, False),
 )
-
-
-@dataclass(frozen=True)
-class JointStates:
-    """
-    The plant's state: header stamps (sim time) and the recorder's receive times, in s.
-
-    Receive times of every series count from ``BagData.recv_origin_ns`` (bag clock, ns): the
-    receive time of the first joint_states.
-    """
-
-    t_stamp: np.ndarray
-    t_recv: np.ndarray
-    x: np.ndarray
-    xdot: np.ndarray
-    theta: np.ndarray
-    thetadot: np.ndarray
-    effort: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -167,183 +134,6 @@ class BagData:
         if self.command_info is None:
             return None
         return self.command_info[np.argsort(self.command_info_stamps, kind='stable')]
-
-
-@dataclass(frozen=True)
-class _JointStateLayout:
-    """Byte offsets of one JointState CDR layout and the mask of its structural bytes."""
-
-    mask: np.ndarray
-    structure: np.ndarray
-    names: tuple[str, ...]
-    position: tuple[int, int]
-    velocity: tuple[int, int]
-    effort: tuple[int, int]
-
-
-def one_line(err: BaseException) -> str:
-    """Return an exception's text on one line (YAML and sqlite errors span several)."""
-    return ' '.join(str(err).split()) or type(err).__name__
-
-
-def _align(offset: int, size: int) -> int:
-    body = offset - CDR_HEADER_BYTES
-    return CDR_HEADER_BYTES + (body + size - 1) // size * size
-
-
-def _joint_state_layout(raw: bytes) -> _JointStateLayout | None:
-    """Parse a little-endian JointState CDR message; None if it is not one we can vectorise."""
-    if raw[:2] != CDR_LE:
-        return None
-    structural = np.zeros(len(raw), dtype=bool)
-    structural[:2] = True
-    try:
-        pos = 12  # after the header and stamp.sec, stamp.nanosec
-
-        def read_string(pos: int) -> tuple[str, int]:
-            pos = _align(pos, 4)
-            (length,) = struct.unpack_from('<I', raw, pos)
-            end = pos + 4 + length
-            if length == 0 or end > len(raw) or raw[end - 1] != 0:
-                raise ValueError('bad string')
-            structural[pos:end] = True
-            return raw[pos + 4:end - 1].decode(), end
-
-        def read_count(pos: int) -> tuple[int, int]:
-            pos = _align(pos, 4)
-            (count,) = struct.unpack_from('<I', raw, pos)
-            structural[pos:pos + 4] = True
-            return count, pos + 4
-
-        _, pos = read_string(pos)  # frame_id
-        n_names, pos = read_count(pos)
-        names = []
-        for _ in range(n_names):
-            name, pos = read_string(pos)
-            names.append(name)
-        arrays = []
-        for _ in range(3):
-            count, pos = read_count(pos)
-            if count:
-                pos = _align(pos, 8)
-            arrays.append((pos, count))
-            pos += 8 * count
-        if pos > len(raw) or len(raw) - pos >= 8:
-            return None
-    except (struct.error, ValueError, UnicodeDecodeError):
-        return None
-    data = np.frombuffer(raw, dtype=np.uint8)
-    return _JointStateLayout(structural, data[structural], tuple(names), *arrays)
-
-
-def _doubles(block: np.ndarray, span: tuple[int, int]) -> np.ndarray:
-    offset, count = span
-    return np.ascontiguousarray(block[:, offset:offset + 8 * count]).view('<f8')
-
-
-class _JointStateColumns:
-    """Output arrays of the joint states, filled by the fast path and the fallback."""
-
-    def __init__(self, size: int) -> None:
-        self.t_stamp = np.full(size, np.nan)
-        self.columns = {name: np.full(size, np.nan)
-                        for name in ('x', 'xdot', 'theta', 'thetadot', 'effort')}
-
-    def fill(self, idx: np.ndarray | int, names: Sequence[str], stamp: Any,
-             position: Any, velocity: Any, effort: Any) -> None:
-        try:
-            i_cart, i_pend = names.index(CART_JOINT), names.index(PENDULUM_JOINT)
-        except ValueError:
-            raise BagError(f'joint_states lacks the joints {CART_JOINT!r} and '
-                           f'{PENDULUM_JOINT!r} (it has {list(names)})') from None
-        n = len(names)
-        if np.shape(position)[-1] != n:
-            raise BagError(f'joint_states has {np.shape(position)[-1]} positions for {n} names')
-        self.t_stamp[idx] = stamp
-        self.columns['x'][idx] = np.asarray(position)[..., i_cart]
-        self.columns['theta'][idx] = np.asarray(position)[..., i_pend]
-        if np.shape(velocity)[-1] == n:
-            self.columns['xdot'][idx] = np.asarray(velocity)[..., i_cart]
-            self.columns['thetadot'][idx] = np.asarray(velocity)[..., i_pend]
-        if np.shape(effort)[-1] == n:
-            self.columns['effort'][idx] = np.asarray(effort)[..., i_cart]
-
-
-def _length_groups(raws: Sequence[bytes]) -> Iterable[tuple[int, np.ndarray]]:
-    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=len(raws))
-    for length in np.unique(lengths):
-        yield int(length), np.flatnonzero(lengths == length)
-
-
-def _stack(raws: Sequence[bytes], idx: np.ndarray, length: int) -> np.ndarray:
-    joined = b''.join([raws[i] for i in idx])
-    return np.frombuffer(joined, dtype=np.uint8).reshape(idx.size, length)
-
-
-def decode_joint_states(t_recv_ns: np.ndarray, raws: Sequence[bytes],
-                        deserialize: Callable[[bytes, str], Any]) -> JointStates:
-    """Decode JointState CDR messages (vectorised where the layout allows) into arrays."""
-    out = _JointStateColumns(len(raws))
-    slow: list[int] = []
-    for length, idx in _length_groups(raws):
-        layout = _joint_state_layout(raws[idx[0]])
-        if layout is None or not _template_agrees(layout, raws[idx[0]], deserialize):
-            slow.extend(idx.tolist())
-            continue
-        block = _stack(raws, idx, length)
-        same = np.all(block[:, layout.mask] == layout.structure, axis=1)
-        if not same.all():
-            slow.extend(idx[~same].tolist())
-            block, idx = block[same], idx[same]
-        sec = np.ascontiguousarray(block[:, 4:8]).view('<i4')[:, 0]
-        nsec = np.ascontiguousarray(block[:, 8:12]).view('<u4')[:, 0]
-        out.fill(idx, layout.names, sec + nsec / NS_PER_S, _doubles(block, layout.position),
-                 _doubles(block, layout.velocity), _doubles(block, layout.effort))
-    for i in slow:
-        msg = _deserialize(deserialize, raws[i], JOINT_STATE_TYPE, JOINT_STATES)
-        out.fill(i, list(msg.name), msg.header.stamp.sec + msg.header.stamp.nanosec / NS_PER_S,
-                 msg.position, msg.velocity, msg.effort)
-    return JointStates(t_stamp=out.t_stamp, t_recv=t_recv_ns / NS_PER_S, **out.columns)
-
-
-def _template_agrees(layout: _JointStateLayout, raw: bytes,
-                     deserialize: Callable[[bytes, str], Any]) -> bool:
-    """Check the layout's reading of one message against rosbags' deserializer."""
-    msg = _deserialize(deserialize, raw, JOINT_STATE_TYPE, JOINT_STATES)
-    block = np.frombuffer(raw, dtype=np.uint8)[None, :]
-    stamp = struct.unpack_from('<iI', raw, 4)
-    return (tuple(msg.name) == layout.names
-            and (msg.header.stamp.sec, msg.header.stamp.nanosec) == stamp
-            and np.array_equal(_doubles(block, layout.position)[0], msg.position)
-            and np.array_equal(_doubles(block, layout.velocity)[0], msg.velocity)
-            and np.array_equal(_doubles(block, layout.effort)[0], msg.effort))
-
-
-def decode_float64(raws: Sequence[bytes], deserialize: Callable[[bytes, str], Any],
-                   label: str) -> np.ndarray:
-    """Decode std_msgs/Float64 CDR messages: 12 little-endian bytes at once, others singly."""
-    values = np.full(len(raws), np.nan)
-    for length, idx in _length_groups(raws):
-        block = _stack(raws, idx, length)
-        fast = np.zeros(idx.size, dtype=bool)
-        if length == FLOAT64_CDR_BYTES:
-            fast = np.all(block[:, :2] == np.frombuffer(CDR_LE, np.uint8), axis=1)
-            values[idx[fast]] = np.ascontiguousarray(block[fast, 4:12]).view('<f8')[:, 0]
-            first = int(np.argmax(fast))
-            if fast.any() and _deserialize(deserialize, raws[idx[first]], FLOAT64_TYPE,
-                                           label).data != values[idx[first]]:
-                fast[:] = False
-        for i in idx[~fast]:
-            values[i] = _deserialize(deserialize, raws[i], FLOAT64_TYPE, label).data
-    return values
-
-
-def _deserialize(deserialize: Callable[[bytes, str], Any], raw: bytes, msgtype: str,
-                 label: str) -> Any:
-    try:
-        return deserialize(raw, msgtype)
-    except READ_ERRORS as err:
-        raise BagError(f'cannot decode a {label} message as {msgtype}: {one_line(err)}') from err
 
 
 def _check_path(path: Path) -> None:
@@ -459,7 +249,7 @@ def _diagnostics(
     x_ref_t, x_ref_v = [], []
     events: dict[tuple[str, int, str], DiagnosticEvent] = {}
     for t, raw in zip(t_recv, raws):
-        msg = _deserialize(deserialize, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
+        msg = deserialize_checked(deserialize, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
         for status in msg.status:
             level = int.from_bytes(bytes(status.level), 'little') if isinstance(
                 status.level, (bytes, bytearray)) else int(status.level)
@@ -487,7 +277,7 @@ def _command_info_rows(raws: Sequence[bytes],
     """Every command_info record as a row (receive order); records of another size dropped."""
     rows = []
     for raw in raws:
-        data = _deserialize(deserialize, raw, FLOAT64_ARRAY_TYPE, COMMAND_INFO).data
+        data = deserialize_checked(deserialize, raw, FLOAT64_ARRAY_TYPE, COMMAND_INFO).data
         if len(data) == COMMAND_INFO_SIZE:
             rows.append(np.asarray(data, dtype=float))
     return np.vstack(rows) if rows else np.zeros((0, COMMAND_INFO_SIZE))
@@ -497,7 +287,8 @@ def _loop_mode(raws: Sequence[bytes], deserialize: Callable[[bytes, str], Any]) 
     """Whether a /diagnostics status reported the lockstep mode (None: no mode reported)."""
     modes = set()
     for raw in raws:
-        for status in _deserialize(deserialize, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC).status:
+        msg = deserialize_checked(deserialize, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
+        for status in msg.status:
             modes.update(item.value for item in status.values if item.key == DIAG_MODE)
     return (LOCKSTEP_MODE in modes) if modes else None
 
@@ -506,7 +297,7 @@ def _command_info_x_ref(t_recv: np.ndarray, raws: Sequence[bytes],
                         deserialize: Callable[[bytes, str], Any]) -> Series | None:
     keep_t, keep_v = [], []
     for t, raw in zip(t_recv, raws):
-        data = _deserialize(deserialize, raw, FLOAT64_ARRAY_TYPE, COMMAND_INFO).data
+        data = deserialize_checked(deserialize, raw, FLOAT64_ARRAY_TYPE, COMMAND_INFO).data
         if len(data) > COMMAND_INFO_X_REF and math.isfinite(data[COMMAND_INFO_X_REF]):
             keep_t.append(t)
             keep_v.append(float(data[COMMAND_INFO_X_REF]))
@@ -517,7 +308,7 @@ def _gains(t_recv: np.ndarray, raws: Sequence[bytes],
            deserialize: Callable[[bytes, str], Any]) -> tuple[Series | None, int]:
     keep_t, keep_k, dropped = [], [], 0
     for t, raw in zip(t_recv, raws):
-        data = np.asarray(_deserialize(deserialize, raw, FLOAT64_ARRAY_TYPE, GAIN).data)
+        data = np.asarray(deserialize_checked(deserialize, raw, FLOAT64_ARRAY_TYPE, GAIN).data)
         if data.shape == (GAIN_SIZE,) and np.all(np.isfinite(data)):
             keep_t.append(t)
             keep_k.append(data)
@@ -533,7 +324,7 @@ def _disturbances(t_recv: np.ndarray, raws: Sequence[bytes],
     """Extract force.x (N) of each push; a non-finite force is dropped and counted."""
     keep_t, keep_f, dropped = [], [], 0
     for t, raw in zip(t_recv, raws):
-        force = float(_deserialize(deserialize, raw, WRENCH_TYPE, DISTURBANCE).force.x)
+        force = float(deserialize_checked(deserialize, raw, WRENCH_TYPE, DISTURBANCE).force.x)
         if math.isfinite(force):
             keep_t.append(t)
             keep_f.append(force)

@@ -23,7 +23,7 @@ from ipc_control.analysis import plots, segments as analysis, video
 from ipc_control.analysis.render import (
     clean_json, markdown, RESPONSE_PNG, terminal_table, TIMING_PNG)
 from ipc_control.bag.reader import read_bag
-from ipc_control.bag.recorder import recover
+from ipc_control.bag.recovery import recover
 from ipc_lmi.arguments import finite_float
 from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import default_config_dir, load_physical_params

@@ -22,8 +22,8 @@ import importlib
 import sys
 from typing import Any, Sequence
 
-from ipc_control.bag.recorder import (
-    BagRecorder, FLUSH_PERIOD_S, qos_from_values, recover, STORAGES)
+from ipc_control.bag.recovery import recover
+from ipc_control.bag.writer import BagRecorder, FLUSH_PERIOD_S, qos_from_values, STORAGES
 from ipc_lmi.contract import (
     basename as _basename, CLOCK_TOPIC, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAGNOSTICS_TOPIC,
     DISTURBANCE_TOPIC, GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, RECORD_DEPTH,

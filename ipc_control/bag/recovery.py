@@ -1,17 +1,11 @@
 """
-Write received CDR messages into a rosbag2 bag with rosbags, and recover a killed recording.
+Recover the bag of a killed recorder: MCAP rewritten, sqlite3 repaired, metadata rebuilt.
 
-Pure (no ROS). The bag is what Jazzy's ``ros2 bag record`` writes: metadata version 9, MCAP
-(default) or sqlite3, each topic with its message definition, RIHS01 type hash and the
-publishers' offered QoS profiles.
-
-Crash safety: ``flush()`` (the recorder calls it every 0.5 s) closes the MCAP chunk in
-progress and hands it to the operating system, or commits the sqlite3 transaction. A recorder
-killed with SIGKILL leaves everything up to its last flush in the storage file, but no
-``metadata.yaml`` (and an MCAP file without summary and footer). ``recover()`` makes such a
-bag readable again: it rewrites each incomplete MCAP file from its complete records (the
-original is kept as ``<file>.damaged``), rolls back / checkpoints sqlite3 journals, and
-rebuilds ``metadata.yaml`` from the storage files.
+Pure (no ROS). ``recover()`` makes a bag that ``ipc_control.bag.writer`` (or a killed Jazzy
+``ros2 bag record``) left without ``metadata.yaml`` readable again: it rewrites each incomplete
+MCAP file from its complete records (the original is kept as ``<file>.damaged``), rolls back /
+checkpoints sqlite3 journals, and rebuilds ``metadata.yaml`` from the storage files. The MCAP
+records are parsed here from the public specification (https://mcap.dev/spec).
 """
 from __future__ import annotations
 
@@ -25,25 +19,17 @@ import struct
 from typing import Any, BinaryIO, Iterator, Sequence
 
 from backports.zstd import decompress as zstd_decompress, ZstdError
+from ipc_control.bag.writer import METADATA_VERSION, ROS_DISTRO, SUFFIX
 from ipc_lmi.errors import BagError
 from lz4.frame import decompress as lz4_decompress
-from rosbags.interfaces import (
-    Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores, TypesysError
 import yaml
 
-METADATA_VERSION = 9
-STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
-SUFFIX = {'mcap': '.mcap', 'sqlite3': '.db3'}
-FLUSH_PERIOD_S = 0.5
-NS_PER_S = 1_000_000_000
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 DAMAGED_SUFFIX = '.damaged'
 RECOVERED_BY = 'ipc_lmi record recover'
-# What metadata.yaml says, as in a bag of Jazzy's ros2 bag.
-ROS_DISTRO = 'jazzy'
 
 # MCAP record opcodes (https://mcap.dev/spec).
 OP_HEADER = 0x01
@@ -56,128 +42,6 @@ OP_DATA_END = 0x0F
 RECORD_HEAD = struct.Struct('<BQ')
 MESSAGE_HEAD = struct.Struct('<HIQQ')
 CHUNK_HEAD = struct.Struct('<QQQI')
-
-
-def qos_from_values(history: int, depth: int, reliability: int, durability: int,
-                    deadline_ns: int, lifespan_ns: int, liveliness: int,
-                    liveliness_lease_ns: int, avoid_ros_namespace_conventions: bool) -> Qos:
-    """Build a rosbags Qos from rmw's numbers (rclpy's policy enums use the same values)."""
-    def duration(ns: int) -> QosTime:
-        sec, nsec = divmod(int(ns), NS_PER_S)
-        return QosTime(sec, nsec)
-
-    return Qos(QosHistory(history), int(depth), QosReliability(reliability),
-               QosDurability(durability), duration(deadline_ns), duration(lifespan_ns),
-               QosLiveliness(liveliness), duration(liveliness_lease_ns),
-               bool(avoid_ros_namespace_conventions))
-
-
-class BagRecorder:
-    """A rosbag2 bag being written: topics added on first use, raw CDR bytes stored as given."""
-
-    def __init__(self, path: str | Path, storage: str = 'mcap',
-                 custom_data: dict[str, str] | None = None) -> None:
-        if storage not in STORAGES:
-            raise BagError(f'unknown storage {storage!r}; use one of {", ".join(STORAGES)}')
-        self.path = Path(path)
-        self.storage = storage
-        if self.path.exists():
-            raise BagError(f'{self.path} exists already; choose a new output directory')
-        self._typestore = get_typestore(Stores.ROS2_JAZZY)
-        self._writer = Writer(self.path, version=METADATA_VERSION,
-                              storage_plugin=STORAGES[storage])
-        for key, value in (custom_data or {}).items():
-            self._writer.set_custom_data(key, value)
-        self._connections: dict[str, Any] = {}
-        self.counts: dict[str, int] = {}
-        self._open = False
-
-    @property
-    def is_open(self) -> bool:
-        return self._open
-
-    def set_custom_data(self, key: str, value: str) -> None:
-        """Add a key to the metadata's custom_data (before create)."""
-        self._writer.set_custom_data(key, value)
-
-    def create(self) -> None:
-        """Create the bag directory and its storage file."""
-        try:
-            self._writer.open()
-        except (WriterError, OSError) as err:
-            raise BagError(f'cannot create bag {self.path}: {err}') from err
-        storage = self._writer.storage
-        needed = ('chunk', 'close_chunk', 'bio') if self.storage == 'mcap' else ('conn',)
-        if not all(hasattr(storage, name) for name in needed):
-            self._writer.abort()
-            raise BagError('this rosbags version does not expose what flush() needs; '
-                           'crash safety would be lost')
-        self._open = True
-        self.flush()
-
-    def has_topic(self, topic: str) -> bool:
-        return topic in self._connections
-
-    def type_hash(self, msgtype: str) -> str:
-        """Return the RIHS01 hash of a message type from the Jazzy type store."""
-        try:
-            return self._typestore.hash_rihs01(msgtype)
-        except (TypesysError, KeyError) as err:
-            raise BagError(f'message type {msgtype} is unknown to the rosbags Jazzy type '
-                           f'store; cannot record it') from err
-
-    def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[Qos]) -> None:
-        """Add a topic with its message definition, type hash and offered QoS profiles."""
-        rihs01 = self.type_hash(msgtype)
-        msgdef, _ = self._typestore.generate_msgdef(msgtype, ros_version=2)
-        try:
-            self._connections[topic] = self._writer.add_connection(
-                topic, msgtype, msgdef=msgdef, rihs01=rihs01,
-                offered_qos_profiles=list(offered_qos))
-        except WriterError as err:
-            raise BagError(f'cannot add topic {topic}: {err}') from err
-        self.counts[topic] = 0
-
-    def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
-        """Store one message's CDR bytes unchanged, stamped with the receive time (ns)."""
-        self._writer.write(self._connections[topic], timestamp_ns, data)
-        self.counts[topic] += 1
-
-    def flush(self) -> None:
-        """Make every message written so far survive a SIGKILL of this process."""
-        if not self._open:
-            return
-        storage = self._writer.storage
-        if self.storage == 'mcap':
-            if storage.chunk.msgs:
-                storage.close_chunk()
-            storage.bio.flush()
-        else:
-            storage.conn.commit()
-
-    def close(self) -> None:
-        """Finish the storage file and write metadata.yaml."""
-        if self._open:
-            self._open = False
-            try:
-                self._writer.close()
-                set_ros_distro(self.path / 'metadata.yaml')
-            except (WriterError, OSError, sqlite3.Error, yaml.YAMLError) as err:
-                raise BagError(f'cannot finish bag {self.path}: {err}') from err
-
-
-def set_ros_distro(metadata: Path, distro: str = ROS_DISTRO) -> None:
-    """
-    Say ``distro`` in a bag's metadata.yaml, as Jazzy's ``ros2 bag`` does.
-
-    rosbags' Writer writes ``ros_distro: rosbags`` and has no option for it; the file is
-    rewritten (atomically) with only that key changed.
-    """
-    info = yaml.safe_load(metadata.read_text())
-    info['rosbag2_bagfile_information']['ros_distro'] = distro
-    tmp = metadata.with_suffix('.yaml.tmp')
-    tmp.write_text(yaml.safe_dump(info, default_flow_style=False, sort_keys=False))
-    tmp.replace(metadata)
 
 
 @dataclass

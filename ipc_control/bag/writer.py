@@ -1,0 +1,168 @@
+"""
+Write received CDR messages into a rosbag2 bag with rosbags' Writer (the recorder's storage).
+
+Pure (no ROS). The bag is what Jazzy's ``ros2 bag record`` writes: metadata version 9, MCAP
+(default) or sqlite3, each topic with its message definition, RIHS01 type hash and the
+publishers' offered QoS profiles, and ``ros_distro: jazzy``.
+
+Crash safety: ``flush()`` (the recorder calls it every 0.5 s) closes the MCAP chunk in
+progress and hands it to the operating system, or commits the sqlite3 transaction. A recorder
+killed with SIGKILL leaves everything up to its last flush in the storage file, but no
+``metadata.yaml`` (and an MCAP file without summary and footer); ``ipc_control.bag.recovery``
+makes such a bag readable again.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+import sqlite3
+from typing import Any, Sequence
+
+from ipc_lmi.errors import BagError
+from rosbags.interfaces import (
+    Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.typesys import get_typestore, Stores, TypesysError
+import yaml
+
+METADATA_VERSION = 9
+STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+SUFFIX = {'mcap': '.mcap', 'sqlite3': '.db3'}
+FLUSH_PERIOD_S = 0.5
+NS_PER_S = 1_000_000_000
+# What metadata.yaml says, as in a bag of Jazzy's ros2 bag.
+ROS_DISTRO = 'jazzy'
+# The attributes of rosbags' storage writers flush() uses (not public API; see flush()).
+FLUSH_NEEDS = {'mcap': ('chunk', 'close_chunk', 'bio'), 'sqlite3': ('conn',)}
+
+
+def qos_from_values(history: int, depth: int, reliability: int, durability: int,
+                    deadline_ns: int, lifespan_ns: int, liveliness: int,
+                    liveliness_lease_ns: int, avoid_ros_namespace_conventions: bool) -> Qos:
+    """Build a rosbags Qos from rmw's numbers (rclpy's policy enums use the same values)."""
+    def duration(ns: int) -> QosTime:
+        sec, nsec = divmod(int(ns), NS_PER_S)
+        return QosTime(sec, nsec)
+
+    return Qos(QosHistory(history), int(depth), QosReliability(reliability),
+               QosDurability(durability), duration(deadline_ns), duration(lifespan_ns),
+               QosLiveliness(liveliness), duration(liveliness_lease_ns),
+               bool(avoid_ros_namespace_conventions))
+
+
+class BagRecorder:
+    """A rosbag2 bag being written: topics added on first use, raw CDR bytes stored as given."""
+
+    def __init__(self, path: str | Path, storage: str = 'mcap',
+                 custom_data: dict[str, str] | None = None) -> None:
+        if storage not in STORAGES:
+            raise BagError(f'unknown storage {storage!r}; use one of {", ".join(STORAGES)}')
+        self.path = Path(path)
+        self.storage = storage
+        if self.path.exists():
+            raise BagError(f'{self.path} exists already; choose a new output directory')
+        self._typestore = get_typestore(Stores.ROS2_JAZZY)
+        self._writer = Writer(self.path, version=METADATA_VERSION,
+                              storage_plugin=STORAGES[storage])
+        for key, value in (custom_data or {}).items():
+            self._writer.set_custom_data(key, value)
+        self._connections: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+        self._open = False
+
+    @property
+    def is_open(self) -> bool:
+        return self._open
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Add a key to the metadata's custom_data (before create)."""
+        self._writer.set_custom_data(key, value)
+
+    def create(self) -> None:
+        """Create the bag directory and its storage file."""
+        try:
+            self._writer.open()
+        except (WriterError, OSError) as err:
+            raise BagError(f'cannot create bag {self.path}: {err}') from err
+        storage = self._writer.storage
+        needed = FLUSH_NEEDS[self.storage]
+        if not all(hasattr(storage, name) for name in needed):
+            self._writer.abort()
+            raise BagError('this rosbags version does not expose what flush() needs; '
+                           'crash safety would be lost')
+        self._open = True
+        self.flush()
+
+    def has_topic(self, topic: str) -> bool:
+        return topic in self._connections
+
+    def type_hash(self, msgtype: str) -> str:
+        """Return the RIHS01 hash of a message type from the Jazzy type store."""
+        try:
+            return self._typestore.hash_rihs01(msgtype)
+        except (TypesysError, KeyError) as err:
+            raise BagError(f'message type {msgtype} is unknown to the rosbags Jazzy type '
+                           f'store; cannot record it') from err
+
+    def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[Qos]) -> None:
+        """Add a topic with its message definition, type hash and offered QoS profiles."""
+        rihs01 = self.type_hash(msgtype)
+        msgdef, _ = self._typestore.generate_msgdef(msgtype, ros_version=2)
+        try:
+            self._connections[topic] = self._writer.add_connection(
+                topic, msgtype, msgdef=msgdef, rihs01=rihs01,
+                offered_qos_profiles=list(offered_qos))
+        except WriterError as err:
+            raise BagError(f'cannot add topic {topic}: {err}') from err
+        self.counts[topic] = 0
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        """Store one message's CDR bytes unchanged, stamped with the receive time (ns)."""
+        self._writer.write(self._connections[topic], timestamp_ns, data)
+        self.counts[topic] += 1
+
+    def flush(self) -> None:
+        """
+        Make every message written so far survive a SIGKILL of this process.
+
+        rosbags' public Writer API has no flush: it writes the MCAP chunk and commits the
+        sqlite3 transaction only on close, so a killed recorder would lose the whole run. This
+        reaches into the storage object it holds (``Writer.storage``: the MCAP writer's
+        ``chunk``, ``close_chunk()`` and ``bio``, the sqlite3 writer's ``conn``), checked
+        against rosbags 0.11.9 (requirements.txt). ``create()`` refuses to record when a
+        rosbags version lacks them, and ``test/test_bag_recorder.py`` fails when a version
+        changes what they do (``test_a_kill_after_flush_loses_nothing_flushed``,
+        ``test_create_refuses_a_rosbags_without_flush``).
+        """
+        if not self._open:
+            return
+        storage = self._writer.storage
+        if self.storage == 'mcap':
+            if storage.chunk.msgs:
+                storage.close_chunk()
+            storage.bio.flush()
+        else:
+            storage.conn.commit()
+
+    def close(self) -> None:
+        """Finish the storage file and write metadata.yaml."""
+        if self._open:
+            self._open = False
+            try:
+                self._writer.close()
+                set_ros_distro(self.path / 'metadata.yaml')
+            except (WriterError, OSError, sqlite3.Error, yaml.YAMLError) as err:
+                raise BagError(f'cannot finish bag {self.path}: {err}') from err
+
+
+def set_ros_distro(metadata: Path, distro: str = ROS_DISTRO) -> None:
+    """
+    Say ``distro`` in a bag's metadata.yaml, as Jazzy's ``ros2 bag`` does.
+
+    rosbags' Writer writes ``ros_distro: rosbags`` and has no option for it; the file is
+    rewritten (atomically) with only that key changed.
+    """
+    info = yaml.safe_load(metadata.read_text())
+    info['rosbag2_bagfile_information']['ros_distro'] = distro
+    tmp = metadata.with_suffix('.yaml.tmp')
+    tmp.write_text(yaml.safe_dump(info, default_flow_style=False, sort_keys=False))
+    tmp.replace(metadata)
