@@ -21,19 +21,13 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC
-from ipc_lmi.errors import ConfigError, IpcLmiError
+from ipc_lmi.errors import ConfigError
 from ipc_lmi.link import LinkEmulator, LinkFaults
 from ipc_lmi.ros_common import (
-    descriptor, DIAGNOSTICS_QOS, install_shutdown_signals, key_values, ParameterServices,
-    spin_until_signal)
-import rclpy
+    descriptor, DIAGNOSTICS_QOS, key_values, ParameterServices, run_node, spin_node)
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Header
 
 NODE_NAME = 'relay'
@@ -149,23 +143,6 @@ class RelayNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the relay until SIGINT or SIGTERM; exit 1 on a bad configuration."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    install_shutdown_signals()
-    node = None
-    try:
-        node = RelayNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.start()
-        spin_until_signal(executor)
-    except (IpcLmiError, ParameterException) as err:
-        get_logger(NODE_NAME).fatal(f'{err}; relaying nothing')
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(NODE_NAME, args, RelayNode,
+                    run=lambda node: spin_node(node, start=node.start), close=RelayNode.stop,
+                    consequence='relaying nothing')
