@@ -19,3 +19,4 @@
     physical_params_file: ''      # '' = share/ipc_lmi/config/physical.yaml (read-only)
     rate_hz: 200.0                # controller loop rate the design is checked at (read-only)
     diagnostics_period: 1.0       # /diagnostics period (wall s)
+    persist_file: '$HOME/.ros/ipc_lmi/gain_service_design.yaml'  # accepted retunes survive a restart; '' = off

@@ -18,10 +18,12 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ipc_control.design.model import linearise, PAPER_Q, PAPER_R
+from ipc_control.design.persist import expand, load_design, save_design
 from ipc_control.design.request import DESIGN_PARAMETERS, ROBUST_FIELDS, ROBUST_PREFIX
-from ipc_control.design.session import DesignSession, poles_text, summary
+from ipc_control.design.session import DesignSession, format_gain, poles_text, summary
 from ipc_lmi.contract import DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC
-from ipc_lmi.physical import default_config_dir, load_physical_params
+from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
 from ipc_lmi.ros_common import (
     declare_typed, descriptor, DIAGNOSTICS_QOS, key_values, LATCHED_QOS, ParameterServices,
     run_node)
@@ -53,10 +55,14 @@ class GainServiceNode(Node):
         physical_path = self.get_parameter('physical_params_file').value or str(
             default_config_dir() / PHYSICAL_FILE_NAME)
         params = load_physical_params(physical_path)
-        a, b = linearise(params)
-        self._session = DesignSession(
-            a, b, params, self._rate_hz,
+        persist = self.get_parameter('persist_file').value
+        self._persist = expand(persist) if persist else None
+        self._session = self._restore(params) or DesignSession(
+            *linearise(params), params, self._rate_hz,
             {name: self.get_parameter(name).value for name in DESIGN_PARAMETERS})
+        if self._persist is None:
+            self.get_logger().info('persist_file is empty: accepted retunes are not saved, and '
+                                   'a restart publishes the design of the parameters')
         self.get_logger().info(
             f'initial design ({self._session.design.request.describe()}; model '
             f'{physical_path}): {summary(self._session.design.result)}')
@@ -100,8 +106,46 @@ class GainServiceNode(Node):
         self.declare_parameter('rate_hz', 200.0, descriptor(
             "the controller's loop rate (Hz): designs are checked sampled at this rate",
             read_only=True, float_range=(1.0, MAX_RATE_HZ)))
+        self.declare_parameter('persist_file', '', descriptor(
+            'YAML file the accepted design is saved to and restored from at start-up (~ and '
+            '$VARS expanded), so a retune survives a restart; empty = off', read_only=True))
         self.declare_parameter('diagnostics_period', 1.0, descriptor(
             'period (s, wall clock) of /diagnostics', read_only=True, float_range=(0.05, 60.0)))
+
+    def _restore(self, params: PhysicalParams) -> DesignSession | None:
+        """Start from the saved design and take its parameters; None (logged) if none."""
+        if self._persist is None:
+            return None
+        try:
+            loaded = load_design(self._persist, DESIGN_PARAMETERS)
+            if loaded is None:
+                self.get_logger().info(f'no saved design at {self._persist} yet')
+                return None
+            saved_values, saved = loaded
+            values = {name: self.get_parameter(name).value for name in DESIGN_PARAMETERS}
+            session = DesignSession(*linearise(params), params, self._rate_hz,
+                                    {**values, **saved_values})
+        except IpcLmiError as err:
+            self.get_logger().warning(f'saved design {self._persist} not used: {err}; '
+                                      'starting from the parameters')
+            return None
+        # Before any on-set callback exists: the saved values were solved just now.
+        self.set_parameters([
+            Parameter(name, Parameter.Type.DOUBLE_ARRAY, [])
+            if isinstance(value, list) and not value else Parameter(name, value=value)
+            for name, value in saved_values.items()])
+        self.get_logger().warning(
+            f'restored the design accepted at {saved} from {self._persist} (it replaces the '
+            f'start-up parameters): K={format_gain(session.design.result.K)}')
+        return session
+
+    def _save(self) -> None:
+        if self._persist is None:
+            return
+        try:
+            save_design(self._persist, self._session.values, self._session.design.result.K)
+        except IpcLmiError as err:
+            self.get_logger().warning(f'{err}; the design is applied but not saved')
 
     def _propose(self, parameters: list[Parameter]) -> SetParametersResult:
         proposal = self._session.propose({p.name: p.value for p in parameters})
@@ -115,6 +159,7 @@ class GainServiceNode(Node):
     def _commit(self, parameters: list[Parameter]) -> None:
         if self._session.commit() is not None:
             self._publish_gain()
+            self._save()
 
     # ---------------------------------------------------------------- output
     def _publish_gain(self) -> None:
