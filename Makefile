@@ -8,7 +8,7 @@ BUILD_STAMP := install/.built
 BUILD_INPUTS := setup.py setup.cfg package.xml resource/ipc_lmi $(wildcard config/*.yaml urdf/*)
 ENV := source ./env.sh >/dev/null &&
 
-.PHONY: setup venv build test demo bench lint report docs docs-demo clean
+.PHONY: setup venv build test demo bench lint report docs docs-demo reliability clean
 
 setup: build
 
@@ -42,6 +42,10 @@ bench: $(BUILD_STAMP)
 
 # `make report` writes a fresh run to the ignored runs/report/; `make docs` regenerates the
 # committed reference copies in docs/ (the only target that rewrites them).
+# Fault and bad-input probes (the fault ones start processes); rewrites docs/reliability.md.
+reliability: $(BUILD_STAMP)
+	$(ENV) python -m bench.reliability
+
 report: $(BUILD_STAMP)
 	$(ENV) python -m ipc_control.cli.report
 

@@ -57,6 +57,10 @@ def test_defaults_are_the_papers_problem() -> None:
     ({'x0': [0.0, 0.0, 1e300, 0.0]}, 'x0 entry 2'),
     ({'x0': [0.0, 0.0, 1e154, 0.0]}, 'x0 entry 2'),
     ({'x0': [11.0, 0.0, 0.0, 0.0]}, 'x0 entry 0'),
+    ({'x0': [1e-300, 0.0, 0.0, 0.0]}, 'too small'),
+    ({'q': [1e300, 1.0, 1.0, 1.0]}, 'plausible range'),
+    ({'r': 1e300}, 'plausible range'),
+    ({'q_full': ''}, 'list of doubles'),
 ])
 def test_bad_inputs_name_the_parameter(changes, message) -> None:
     with pytest.raises(DesignInputError, match=message.replace('.', r'\.')):

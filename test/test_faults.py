@@ -8,6 +8,7 @@ own delay to what is measured.
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -16,8 +17,8 @@ from typing import Callable
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3, Wrench
 from ipc_lmi.contract import (
-    basename, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC,
-    REARM_SERVICE, RESET_SERVICE)
+    basename, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC,
+    MOTOR_VOLTAGE_TOPIC, REARM_SERVICE, RESET_SERVICE)
 from node_process import NodeProcess
 import pytest
 import rclpy
@@ -41,6 +42,15 @@ SETTLE_S = 3.0
 MAX_TILT = 0.2
 PUSH_TO_FALL_N = 30.0   # issue 10: a 30 N push topples the robot
 SMALL_PUSH_N = 1.0      # issue 14: the lossy link must carry the robot through 1 N pushes
+PROBE_LOG_ENV = 'IPC_LMI_PROBE_LOG'
+
+
+def record(probe: str, **values: object) -> None:
+    """Append a measurement for ``make reliability`` (bench/reliability.py) when it asks."""
+    path = os.environ.get(PROBE_LOG_ENV)
+    if path:
+        with open(path, 'a') as stream:
+            stream.write(json.dumps({'probe': probe, **values}) + '\n')
 
 
 class Probe:
@@ -100,6 +110,10 @@ class Probe:
         return max(recent)
 
 
+def request_mode(args: list[str]) -> str:
+    return 'use_sim_time' if args else 'loop thread'
+
+
 def first_zero_after(volts: list[tuple[float, float]], start: float) -> float | None:
     for stamp, value in volts:
         if stamp > start and value == 0.0:
@@ -133,6 +147,8 @@ def test_a_stopped_plant_gets_zero_volts_within_20_ms(
         probe.spin_for(1.0)
         assert probe.fault() == 'none', probe.diagnostics[-1]['fault_reason']
     print(f'0 V after the last state: {[round(t * 1e3, 1) for t in latencies]} ms')
+    record(f'stopped plant ({request_mode(mode_args)})', tried=len(latencies),
+           zero_volt_ms=[round(t * 1e3, 1) for t in latencies], fault=probe.fault())
     assert sorted(latencies)[1] <= ZERO_VOLT_DEADLINE_S, f'0 V after {latencies} s'
     assert max(latencies) <= ZERO_VOLT_DEADLINE_S + SCHEDULING_ALLOWANCE_S, latencies
 
@@ -146,6 +162,7 @@ def test_push_over_recover_and_balance_three_times(
     plant = start_node('plant', '--ros-args', '-p', 'initial_state:=[0.1, 0.0, 0.05, 0.0]')
     assert probe.spin_until(lambda: probe.diagnostics and len(probe.states) > 100,
                             START_TIMEOUT)
+    recovered = 0
     for attempt in range(3):
         probe.spin_for(SETTLE_S)
         assert probe.fault() == 'none', (attempt, probe.diagnostics[-1]['fault_reason'])
@@ -162,6 +179,9 @@ def test_push_over_recover_and_balance_three_times(
         assert probe.fault() == 'none', (attempt, probe.diagnostics[-1]['fault_reason'],
                                          controller.output()[-3000:], plant.output()[-3000:])
         assert probe.tilt_since(rearmed + 1.0) < MAX_TILT
+        recovered += 1
+    record('push over, reset, rearm', tried=3, recovered=recovered,
+           balanced=recovered == 3)
 
 
 @pytest.mark.slow
@@ -186,5 +206,40 @@ def test_five_percent_loss_and_2_ms_delay_stay_balanced_through_1_n_pushes(
     delivered = len([s for s, _ in probe.states if s >= start]) / ((time.time() - start) * 200.0)
     print(f'lossy link: {delivered:.1%} of 200 Hz states arrived, peak tilt '
           f'{probe.tilt_since(start):.3f} rad')
+    record('5 % loss, 2 ms delay, 1 N pushes', tried=5, delivered=round(delivered, 3),
+           tilt=round(probe.tilt_since(start), 3), fault=probe.fault(),
+           balanced=probe.fault() == 'none' and probe.tilt_since(start) < MAX_TILT)
     # 5 % loss leaves 95 % of the 200 Hz states; a loaded machine slips the plant a little.
     assert delivered > 0.8, f'{delivered:.0%} of the states arrived'
+
+
+@pytest.mark.slow
+def test_a_flood_of_invalid_states_does_not_starve_the_plants(
+        start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
+    """Issue 14 item 4: NaN states as fast as this process can send them, beside the plant."""
+    probe = Probe(ros_node)
+    start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.5')
+    start_node('plant', '--ros-args', '-p', 'initial_state:=[0.0, 0.0, 0.05, 0.0]')
+    assert probe.spin_until(lambda: len(probe.states) > 100, START_TIMEOUT)
+    probe.spin_for(SETTLE_S)
+    flood = ros_node.create_publisher(JointState, JOINT_STATES_TOPIC, 10)
+    bad = JointState(name=list(JOINT_NAMES), position=[float('nan'), 0.0],
+                     velocity=[0.0, 0.0])
+    start, sent = time.time(), 0
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end:
+        for _ in range(20):
+            flood.publish(bad)
+        sent += 20
+        rclpy.spin_once(ros_node, timeout_sec=0.0)
+    rate = sent / (time.time() - start)
+    probe.spin_for(1.0)
+    diag = probe.diagnostics[-1]
+    tilt = probe.tilt_since(start)
+    record('NaN flood beside the plant', tried=sent, rate_hz=round(rate), tilt=round(tilt, 3),
+           fault=diag['fault'], dropped=int(diag['states_dropped_non_finite']),
+           balanced=diag['fault'] == 'none' and tilt < MAX_TILT)
+    assert diag['fault'] == 'none', diag['fault_reason']
+    assert tilt < MAX_TILT
+    assert int(diag['states_dropped_non_finite']) > 0
+    assert diag['foreign_state_publishers'] != 'none'

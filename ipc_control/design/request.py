@@ -14,6 +14,7 @@ import math
 from typing import Any, Mapping
 
 from ipc_control.design.lmi import DesignOptions, vertices_from_ranges
+from ipc_control.design.lmi_inputs import MAX_WEIGHT, MIN_INITIAL_STATE_NORM, MIN_R
 from ipc_lmi.contract import N_STATES
 from ipc_lmi.errors import DesignInputError
 from ipc_lmi.physical import PhysicalParams
@@ -85,6 +86,9 @@ class DesignRequest:
             raise DesignInputError(f'q must have entries >= 0, got {_fmt(q)}')
         if not any(q):
             raise DesignInputError('q is all zeros: Q would not weigh any state')
+        if max(q) > MAX_WEIGHT:
+            raise DesignInputError(f'q = {_fmt(q)} is outside the plausible range '
+                                   f'0..{MAX_WEIGHT:g}')
         q_full = () if _is_empty(values['q_full']) else _doubles(
             'q_full', values['q_full'], N_STATES * N_STATES)
         if q_full:
@@ -96,9 +100,15 @@ class DesignRequest:
         r = _double('r', values['r'])
         if r <= 0.0:
             raise DesignInputError(f'r must be > 0 (R positive definite), got {r:g}')
+        if not MIN_R <= r <= MAX_WEIGHT:
+            raise DesignInputError(f'r = {r:g} is outside the plausible range '
+                                   f'{MIN_R:g}..{MAX_WEIGHT:g}')
         x0 = _doubles('x0', values['x0'], N_STATES)
         if not any(x0):
             raise DesignInputError('x0 must not be all zeros: gamma bounds the cost from x0')
+        if max(abs(entry) for entry in x0) < MIN_INITIAL_STATE_NORM:
+            raise DesignInputError(f'x0 = {_fmt(x0)} is too small: the plausible range is a '
+                                   f'largest entry >= {MIN_INITIAL_STATE_NORM:g}')
         for index, (entry, limit) in enumerate(zip(x0, X0_LIMITS)):
             if abs(entry) > limit:
                 raise DesignInputError(
@@ -170,6 +180,8 @@ def _is_empty(value: Any) -> bool:
     """
     if value is None:
         return True
+    if isinstance(value, str):
+        return False  # '' is a string, not an empty list: refused as not a list of doubles
     try:
         return len(value) == 0
     except TypeError:
