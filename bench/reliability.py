@@ -247,7 +247,7 @@ The recorder must record every message: reliable, depth 1000 (the recorder is no
 
 **Recovery after a fall** (issue 10): `reset` the plant, then `rearm` the controller:
 
-    ros2 service call /plant/reset std_srvs/srv/Trigger       # or /reset before namespacing
+    ros2 service call /plant/reset std_srvs/srv/Trigger
     ros2 service call /controller/rearm std_srvs/srv/Trigger
 
 A latched controller sends 5 commands of 0 V and then nothing (the plant holds 0 V by its
