@@ -52,3 +52,13 @@ def ros_node() -> Iterator[object]:
     finally:
         node.destroy_node()
         rclpy.shutdown()
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Skip the soak tests unless the run asks for them (``-m soak``): not in ``make test``."""
+    if 'soak' in (config.option.markexpr or ''):
+        return
+    skip = pytest.mark.skip(reason='soak test: run with -m soak')
+    for item in items:
+        if 'soak' in item.keywords:
+            item.add_marker(skip)

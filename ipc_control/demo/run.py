@@ -155,10 +155,10 @@ def start_support(run_dir: Path, config: Path) -> list[NodeProcess]:
     logs = run_dir / 'logs'
     # No topic list: record's default records everything the analysis uses.
     record = NodeProcess('record', ['--output', str(run_dir / 'bag')], logs)
-    # The demo's retunes are saved in its own run folder: it never restores a user's retune.
+    # Persistence off: a scripted run must not restore a user's (or its last run's) retune.
     gain = NodeProcess('gain_service', [
         '--ros-args', '--params-file', str(config / 'gain_service.yaml'),
-        '-p', f'persist_file:={run_dir / "gain_service_design.yaml"}'], logs)
+        '-p', "persist_file:=''"], logs)
     controller = NodeProcess('controller', [
         '--ros-args', '--params-file', str(config / 'controller.yaml'),
         '-p', 'lockstep:=true', '-p', 'use_sim_time:=true',
