@@ -186,7 +186,7 @@ def render(rows: list[ProbeRow], fault_status: int, fault_summary: str) -> str:
     """Return the Markdown of docs/reliability.md."""
     stamp = datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')
     table = ['| probe | inputs tried | accepted bad values | crashes | time to 0 V (after the '
-             'last state) | data lost | states delivered (of 200 Hz) | balanced |',
+             'last state) | data lost | states delivered (of those sent) | balanced |',
              '|---|---|---|---|---|---|---|---|']
     for row in rows:
         table.append(f'| {row.probe} | {row.tried} | {row.accepted_bad} | {row.crashes} | '

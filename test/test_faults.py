@@ -190,6 +190,15 @@ def test_five_percent_loss_and_2_ms_delay_stay_balanced_through_1_n_pushes(
     """Issue 14 item 7: the relay on the state path; no fault, small tilt, states delivered."""
     lossy = JOINT_STATES_TOPIC + '_lossy'
     probe = Probe(ros_node, state_topic=lossy)
+    # Header stamps of what the plant sent and of what came out of the relay.
+    sent: list[float] = []
+    relayed: list[float] = []
+
+    def stamps(into: list[float]) -> Callable[[JointState], None]:
+        return lambda msg: into.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+
+    ros_node.create_subscription(JointState, JOINT_STATES_TOPIC, stamps(sent), 1000)
+    ros_node.create_subscription(JointState, lossy, stamps(relayed), 1000)
     start_node('relay', '--ros-args', '-p', f'output_topic:={lossy}', '-p', 'loss:=0.05',
                '-p', 'delay:=0.002', '-p', 'seed:=7')
     start_node('controller', '--ros-args', '-r', f'{JOINT_STATES_TOPIC}:={lossy}',
@@ -198,19 +207,21 @@ def test_five_percent_loss_and_2_ms_delay_stay_balanced_through_1_n_pushes(
     assert probe.spin_until(lambda: len(probe.states) > 100, START_TIMEOUT)
     probe.spin_for(SETTLE_S)
     start = time.time()
+    first = len(sent)
     for sign in (1.0, -1.0, 1.0, -1.0, 1.0):
         probe.push.publish(Wrench(force=Vector3(x=sign * SMALL_PUSH_N)))
         probe.spin_for(2.0)
-    assert probe.fault() == 'none', probe.diagnostics[-1]['fault_reason']
-    assert probe.tilt_since(start) < MAX_TILT
-    delivered = len([s for s, _ in probe.states if s >= start]) / ((time.time() - start) * 200.0)
-    print(f'lossy link: {delivered:.1%} of 200 Hz states arrived, peak tilt '
-          f'{probe.tilt_since(start):.3f} rad')
+    window = set(sent[first:-10])  # the last few may still be in the relay
+    delivered = len(window.intersection(relayed)) / max(1, len(window))
+    tilt, fault = probe.tilt_since(start), probe.fault()
+    print(f'lossy link: {delivered:.1%} of the plant states came through, peak tilt '
+          f'{tilt:.3f} rad, fault {fault}')
     record('5 % loss, 2 ms delay, 1 N pushes', tried=5, delivered=round(delivered, 3),
-           tilt=round(probe.tilt_since(start), 3), fault=probe.fault(),
-           balanced=probe.fault() == 'none' and probe.tilt_since(start) < MAX_TILT)
-    # 5 % loss leaves 95 % of the 200 Hz states; a loaded machine slips the plant a little.
-    assert delivered > 0.8, f'{delivered:.0%} of the states arrived'
+           tilt=round(tilt, 3), fault=fault, balanced=fault == 'none' and tilt < MAX_TILT)
+    assert fault == 'none', probe.diagnostics[-1]['fault_reason']
+    assert tilt < MAX_TILT
+    # 5 % loss leaves 95 % (binomial sd over ~2000 states: 0.5 %); the relay adds no loss.
+    assert delivered > 0.92, f'{delivered:.1%} of the states came through'
 
 
 @pytest.mark.slow
