@@ -8,7 +8,6 @@ from bag_fixtures import SimulatedRun
 from ipc_control.analysis import video
 from ipc_control.bag.reader import read_bag
 from ipc_control.cli import analyze as analyze_cli
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 import numpy as np
 from PIL import Image
 import pytest
@@ -36,9 +35,7 @@ def test_one_frame_draws_the_robot_at_the_recorded_state(tmp_path: Path) -> None
     assert animation.cart.get_x() == pytest.approx(x - video.CART_WIDTH / 2.0, abs=1e-12)
     assert list(animation.rod.get_xdata()) == pytest.approx([x, pose.tip[0]], abs=1e-12)
     # The pixels: the middle of the rod, where the bag's state puts it, is rod-coloured.
-    canvas = FigureCanvasAgg(animation.figure)
-    canvas.draw()
-    image = np.asarray(canvas.buffer_rgba())[:, :, :3].astype(int)
+    image = animation.frame(k).astype(int)
     middle = ((pose.pivot[0] + pose.tip[0]) / 2.0, (pose.pivot[1] + pose.tip[1]) / 2.0)
     px, py = animation.scene.transData.transform(middle)
     row, col = int(round(image.shape[0] - py)), int(round(px))

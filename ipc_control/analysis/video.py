@@ -16,13 +16,15 @@ from pathlib import Path
 from typing import Any
 
 from ipc_control.bag.reader import BagData
-from matplotlib.animation import PillowWriter
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 import numpy as np
+from PIL import Image
 
 FPS = 10                  # frames per second of plant time (and of the animation)
 DPI = 64
+GIF_COLOURS = 64          # palette size of each frame (the drawing has few colours)
 SIZE_IN = (10.0, 4.5)
 CART_WIDTH = 0.12         # m, drawn only
 CART_HEIGHT = 0.06        # m
@@ -91,6 +93,22 @@ class RunAnimation:
         ax.set_xlabel('plant time (s)')
         self.cursors.append(ax.axvline(0.0, color=COLORS['cursor'], linewidth=1.0))
         self.figure.tight_layout()
+        # Blitting: the traces are drawn once; each frame restores them and draws only what
+        # moves (cart, rod, set-point, cursors, title), ten times faster than a full redraw.
+        self._moving = [self.cart, self.rod, self.ref, self.title, *self.cursors]
+        for artist in self._moving:
+            artist.set_animated(True)
+        self.canvas = FigureCanvasAgg(self.figure)
+        self.canvas.draw()
+        self._background = self.canvas.copy_from_bbox(self.figure.bbox)
+
+    def frame(self, k: int) -> np.ndarray:
+        """Render state ``k`` and return the image (rows x columns x RGB, uint8)."""
+        self.show(k)
+        self.canvas.restore_region(self._background)
+        for artist in self._moving:
+            artist.axes.draw_artist(artist)
+        return np.asarray(self.canvas.buffer_rgba())[:, :, :3].copy()
 
     def show(self, k: int) -> RobotPose:
         """Draw state ``k`` of the bag; return the pose drawn."""
@@ -126,9 +144,8 @@ def write_video(bag: BagData, path: Path, x_ref_default: float = 0.0,
     """Render the run as a GIF at ``path``; return how many frames and what they span."""
     animation = RunAnimation(bag, x_ref_per_state(bag, x_ref_default), rod_length)
     frames = frame_indices(bag.joint_states.t_stamp, fps)
-    writer = PillowWriter(fps=fps)
-    with writer.saving(animation.figure, str(path), DPI):
-        for k in frames:
-            animation.show(int(k))
-            writer.grab_frame()
+    images = [Image.fromarray(animation.frame(int(k))).quantize(colors=GIF_COLOURS)
+              for k in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], loop=0,
+                   duration=round(1000.0 / fps))
     return {'path': path.name, 'frames': int(frames.size), 'fps': fps}

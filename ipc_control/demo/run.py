@@ -20,6 +20,7 @@ import json
 import os
 from pathlib import Path
 import shutil
+import subprocess
 import sys
 import time
 from typing import Callable, Sequence
@@ -55,6 +56,7 @@ STOP_WAIT = 60.0          # s wall: the plant reaching one scripted stop
 CONFIRM_TIMEOUT = 20.0    # s wall: an action's effect confirmed
 PARAM_TIMEOUT = 20.0      # s wall: one SetParameters call
 STOP_TIMEOUT = 15.0       # s wall: a node ending after SIGINT
+ANALYSIS_TIMEOUT = 600.0  # s wall: analyze with the animation, on a loaded machine
 DISCOVERY_SETTLE = 1.0    # s wall: let DDS finish matching before plant time starts
 PUBLISH_PERIOD = 0.005    # s: the plant's publish period (plant.yaml, publish_rate_hz 200)
 TIME_TOL = 1e-6           # s: plant times compare equal this close (stamps are whole ns)
@@ -357,8 +359,12 @@ def clear(run_dir: Path) -> None:
 def analyse(run_dir: Path, log: ScenarioLog) -> bool:
     """Run ``analyze --video`` on the bag; True if it wrote the report and the animation."""
     # Run in the run's folder, so the report names the bag by its relative path.
-    analysis = run_executable('analyze', ['bag', '--out', '.', '--video', '--no-progress'],
-                              cwd=run_dir)
+    try:
+        analysis = run_executable('analyze', ['bag', '--out', '.', '--video', '--no-progress'],
+                                  cwd=run_dir, timeout=ANALYSIS_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        log.record('bag analysed', False, f'analyze did not finish in {ANALYSIS_TIMEOUT:.0f} s')
+        return False
     print(analysis.stdout)
     written = (run_dir / 'report.json').is_file() and analysis.returncode == 0
     log.record('bag analysed', written,
