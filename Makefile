@@ -29,8 +29,14 @@ $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
 	    --paths . --build-base build --install-base install --event-handlers console_direct-
 	touch build/COLCON_IGNORE install/COLCON_IGNORE log/COLCON_IGNORE $@
 
+# The suite in two parts: everything but the real-time measurements in TEST_JOBS parallel
+# workers (pytest-xdist; a whole module per worker, so module fixtures run once; each worker
+# claims its own ROS domain), then the `serial` tests alone, so their deadlines see no load but
+# the machine's own. `soak` runs are left out (run them with `pytest -m soak`).
+TEST_JOBS ?= 2
 test: $(BUILD_STAMP)
-	$(ENV) python -m pytest test
+	$(ENV) python -m pytest test -m 'not soak and not serial' -n $(TEST_JOBS) --dist loadfile
+	$(ENV) python -m pytest test -m 'serial and not soak'
 
 # `make demo` writes its bag, logs and analysis to the ignored runs/demo/ and checks the run
 # against the previous one there (identical, or the demo fails).

@@ -121,6 +121,7 @@ def first_zero_after(volts: list[tuple[float, float]], start: float) -> float | 
     return None
 
 
+@pytest.mark.serial  # a 20 ms deadline: measured without the parallel tests' load
 @pytest.mark.parametrize('mode_args', [[], ['-p', 'use_sim_time:=true']],
                          ids=['loop_thread', 'ros_timer'])
 def test_a_stopped_plant_gets_zero_volts_within_20_ms(

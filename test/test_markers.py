@@ -95,3 +95,14 @@ def test_every_process_test_is_marked_ros() -> None:
 ])
 def test_the_check_finds_unmarked_process_tests(source: str, expected: list[str]) -> None:
     assert unmarked_process_tests(source) == expected
+
+
+def test_make_test_runs_both_parts_and_the_serial_part_is_not_empty() -> None:
+    """`make test` = parallel part + serial part; an empty part would exit 5 and fail CI."""
+    makefile = (TEST_DIR.parent / 'Makefile').read_text()
+    recipe = makefile.split('\ntest: ', 1)[1].split('\n\n', 1)[0]
+    assert "-m 'not soak and not serial' -n $(TEST_JOBS)" in recipe
+    assert "-m 'serial and not soak'" in recipe
+    serial = [path.name for path in TEST_DIR.glob('test_*.py')
+              if 'mark.serial' in path.read_text() and path.name != 'test_markers.py']
+    assert serial, 'no test is marked serial: the second part of make test would collect none'

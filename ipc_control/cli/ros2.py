@@ -23,6 +23,7 @@ import sys
 import time
 from typing import Any, Sequence
 
+from ipc_lmi.arguments import positive_float
 import yaml
 
 PACKAGE = 'ipc_lmi'
@@ -231,7 +232,7 @@ def topic(argv: Sequence[str]) -> int:
     pub.add_argument('values', nargs='?', default='')
     echo = verbs.add_parser('echo')
     echo.add_argument('--once', action='store_true', required=True)
-    echo.add_argument('--timeout', type=float, default=None)
+    echo.add_argument('--timeout', type=positive_float, default=None)
     echo.add_argument('topic')
     echo.add_argument('type', nargs='?', default=None)
     if not argv or argv[0] not in ('pub', 'echo') or '--once' not in argv and '-1' not in argv:
