@@ -25,6 +25,7 @@ import sys
 import tempfile
 import time
 
+from bench.common import RESULTS, save_json
 from ipc_control.bag.writer import BagRecorder, FLUSH_PERIOD_S
 from ipc_control.design.model import PAPER_K
 from ipc_lmi.arguments import positive_int
@@ -42,7 +43,6 @@ STATE_DELAY_NS = 300_000
 COMMAND_DELAY_NS = 800_000
 TARGET_S = 30.0
 TARGET_BYTES = 1 << 30
-RESULTS = Path(__file__).resolve().parent / 'results'
 FULL_RUN_MINUTES = 60
 GAIN_SCALES = (1.0, 1.2)
 THETA0 = 0.1
@@ -191,8 +191,7 @@ def main() -> None:
     if args.minutes == FULL_RUN_MINUTES:
         name = 'bag.json' if args.storage == 'mcap' else f'bag_{args.storage}.json'
         RESULTS.mkdir(exist_ok=True)
-        (RESULTS / name).write_text(json.dumps(figures, indent=2) + '\n')
-        print(f'saved {RESULTS / name}')
+        save_json(RESULTS / name, figures)
 
 
 if __name__ == '__main__':

@@ -42,6 +42,7 @@ import sys
 import tempfile
 import time
 
+from bench.common import BENCH_DOMAINS, RESULTS, save_json
 from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_control.loop.periodic import PeriodicLoop
@@ -54,8 +55,6 @@ import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-RESULTS = Path(__file__).resolve().parent / 'results'
-BENCH_DOMAINS = range(101, 120)  # tests 1..100, acceptance 120..219, demo 220..232
 RATE_HZ = 200.0
 TARGET_RATE_ERROR = 0.005
 TARGET_P99_MS = 0.25
@@ -264,9 +263,7 @@ def main() -> None:
         options.output = RESULTS / name
     result = run(options.seconds, shlex.split(options.controller_args), options.busy_loops)
     print(json.dumps(result, indent=2))
-    options.output.parent.mkdir(parents=True, exist_ok=True)
-    options.output.write_text(json.dumps(result, indent=2) + '\n')
-    print(f'saved {options.output}')
+    save_json(options.output, result)
 
 
 if __name__ == '__main__':

@@ -30,6 +30,7 @@ import random
 import tempfile
 import time
 
+from bench.common import BENCH_DOMAINS, RESULTS, save_json
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_control.loop.control_law import saturate
 from ipc_lmi.arguments import positive_int
@@ -44,8 +45,6 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Float64MultiArray
 
-RESULTS = Path(__file__).resolve().parent / 'results'
-BENCH_DOMAINS = range(101, 120)  # tests 1..100, acceptance 120..219, demo 220..232
 Q_CYCLE = ([100.0, 1.0, 2000.0, 1.0], [150.0, 1.0, 2000.0, 1.0])
 PAUSE_S = (0.2, 0.4)
 START_TIMEOUT_S = 60.0
@@ -175,9 +174,7 @@ def main() -> None:
     result = run(options.changes)
     summary = {key: value for key, value in result.items() if key != 'per_change'}
     print(json.dumps(summary, indent=2))
-    options.output.parent.mkdir(parents=True, exist_ok=True)
-    options.output.write_text(json.dumps(result, indent=2) + '\n')
-    print(f'saved {options.output}')
+    save_json(options.output, result)
 
 
 if __name__ == '__main__':

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import argparse
 from datetime import datetime, timezone
-import json
 import os
 from pathlib import Path
 import platform
 import statistics
 import time
 
+from bench.common import RESULTS, save_json
 import clarabel
 import cvxpy as cp
 from ipc_control.design.lmi import (
@@ -38,7 +38,7 @@ RICCATI_REPEATS = 5        # CARE is fast: time each Q several times, keep the m
 TARGET_MEDIAN_S = 10e-3
 TARGET_RATIO = 15.0
 PERCENTILE = 95
-DEFAULT_OUTPUT = Path(__file__).resolve().parent / 'results' / 'lmi.json'
+DEFAULT_OUTPUT = RESULTS / 'lmi.json'
 
 
 def _q_samples(count: int) -> list[np.ndarray]:
@@ -147,10 +147,7 @@ def main() -> None:
         parser.error(f'--solves must be at least {MIN_SOLVES}')
     figures = measure(args.solves)
     print(_table(figures))
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps({'environment': _environment(), 'figures': figures},
-                                      indent=2) + '\n')
-    print(f'wrote {args.output}')
+    save_json(args.output, {'environment': _environment(), 'figures': figures})
 
 
 if __name__ == '__main__':

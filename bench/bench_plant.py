@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 from datetime import datetime, timezone
-import json
 import os
 from pathlib import Path
 import platform
@@ -36,6 +35,7 @@ import statistics
 import tempfile
 import time
 
+from bench.common import BENCH_DOMAINS, RESULTS, save_json
 from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_lmi.arguments import positive_float
@@ -47,9 +47,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-RESULTS = Path(__file__).resolve().parent / 'results'
 DEFAULT_OUTPUT = RESULTS / 'plant.json'
-BENCH_DOMAINS = range(101, 120)  # tests 1..100, acceptance 120..219, demo 220..232
 PHYSICAL = Path(__file__).resolve().parent.parent / 'config' / 'physical.yaml'
 TARGET_FREE_RUNNING = 20.0
 TARGET_LOCKSTEP_CONTROLLER = 15.0
@@ -197,8 +195,7 @@ def main() -> int:
                    'lockstep_controller_real_time_factor_min': TARGET_LOCKSTEP_CONTROLLER,
                    'lockstep_controller_met': paired >= TARGET_LOCKSTEP_CONTROLLER},
     }
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(summary, indent=2) + '\n')
+    save_json(args.output, summary)
     print(f'free-running x{free:.1f} real time (target >= x{TARGET_FREE_RUNNING:g}): '
           f'{"met" if free >= TARGET_FREE_RUNNING else "NOT met"}; saved {args.output}')
     return 0

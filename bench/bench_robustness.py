@@ -9,18 +9,18 @@ from __future__ import annotations
 
 import argparse
 from datetime import datetime, timezone
-import json
 import os
 from pathlib import Path
 import time
 
+from bench.common import RESULTS, save_json
 from ipc_control.design.model import PAPER_K
 from ipc_control.design.robustness import DEFAULT_SPREAD, robustness_sweep
 from ipc_lmi.arguments import positive_int
 from ipc_lmi.physical import load_physical_params
 
 ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_OUTPUT = ROOT / 'bench' / 'results' / 'robustness.json'
+DEFAULT_OUTPUT = RESULTS / 'robustness.json'
 DEFAULT_SAMPLES = 1000
 WIDE_SPREAD = {name: 0.5 for name in DEFAULT_SPREAD}
 
@@ -49,8 +49,7 @@ def main() -> None:
         'load_average_before': os.getloadavg()[0],
         'figures': figures,
     }
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(report, indent=2) + '\n')
+    save_json(args.output, report)
     print(f'robustness sweep: {args.samples} plants in {elapsed:.2f} s '
           f'({figures["per_sample_ms"]:.3f} ms each); paper gain stabilises '
           f'{100 * result.share("paper"):.1f} % of the ±50 % box -> {args.output}')
