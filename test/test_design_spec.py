@@ -137,6 +137,7 @@ def test_command_line_overrides() -> None:
 
 
 # -- the executable on the nonlinear robot ----------------------------------------------------
+@pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.ros
 def test_paper_spec_with_12_v_is_met_on_the_robot(tmp_path: Path) -> None:
@@ -157,6 +158,7 @@ def test_paper_spec_with_12_v_is_met_on_the_robot(tmp_path: Path) -> None:
                for loop in loops)
 
 
+@pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.ros
 def test_unreachable_spec_names_the_line_and_writes_nothing(tmp_path: Path) -> None:
