@@ -253,7 +253,8 @@ def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
     """Split the controlled part of the run at gain and set-point changes, pushes and holds."""
     js = bag.joint_states
     t_start = float(bag.voltage.t_recv[0])
-    i_command = int(state_index(js.t_recv, t_start))
+    answered = command_states(bag)
+    i_command = int(answered[0])
     i_start = hold_end(bag, i_command)
     gain0, x_ref, events, hold_starts = _events(bag, t_start, i_start, x_ref_default)
     gain = None if gain0 is None else tuple(float(k) for k in gain0)
@@ -277,7 +278,7 @@ def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
             push = prev.push if push is None else push
         bounds.append(_Bound(event.i_state, cause, gain, x_ref, before, push))
     # Control ends with the last command: the state it answered is the last one measured.
-    i_last = int(state_index(js.t_recv, float(bag.voltage.t_recv[-1]))) + 1
+    i_last = int(answered[-1]) + 1
     segments = []
     for n, bound in enumerate(bounds):
         end = bounds[n + 1].i_state if n + 1 < len(bounds) else max(i_last, bound.i_state + 1)
