@@ -251,7 +251,6 @@ class _Bound:
 
 def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
     """Split the controlled part of the run at gain and set-point changes, pushes and holds."""
-    js = bag.joint_states
     t_start = float(bag.voltage.t_recv[0])
     answered = command_states(bag)
     i_command = int(answered[0])
