@@ -123,6 +123,9 @@ class SimulatedRun:
     pushes: list[tuple[float, float]] = field(default_factory=list)
     push_duration_s: float = 0.1
     diagnostics_period_s: float = 0.5
+    # (time after control start in s, hold length in s): a reset there puts the robot back to
+    # its initial state and holds it (commands ignored) for that long, then control resumes.
+    reset: tuple[float, float] | None = None
 
     def push_index(self, t_push: float) -> int:
         """Index of the state a push at ``t_push`` follows (it acts from the next period)."""
@@ -153,10 +156,15 @@ class SimulatedRun:
             for t_change, new_ref in self.x_ref_changes:
                 if abs(t - t_change) < 0.5 / RATE_HZ:
                     ref = new_ref
+            held = self.reset is not None and (
+                self.reset[0] - 0.5 / RATE_HZ < t < self.reset[0] + self.reset[1] - 0.5 / RATE_HZ)
+            if held:
+                x = np.array([0.0, 0.0, self.theta0, 0.0])
             states[k], x_ref[k] = x, ref
             if k >= n_hold:
                 voltage[k] = float(gain @ (x - np.array([ref, 0.0, 0.0, 0.0])))
-                x = ad @ x + bd[:, 0] * voltage[k] + ed[:, 0] * push[k]
+                if not held:
+                    x = ad @ x + bd[:, 0] * voltage[k] + ed[:, 0] * push[k]
         return stamps, states, voltage, x_ref
 
     def write(self, path: Path, storage: str = 'mcap', qos: Sequence[Qos] = (),

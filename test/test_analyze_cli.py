@@ -342,3 +342,27 @@ def test_commands_ignored_during_the_hold_do_not_start_the_response(tmp_path: Pa
     t, theta = simulated_theta_settling(run)
     expected = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0)['settling_time_s']
     assert first['metrics']['settling_time_s'] == pytest.approx(expected, abs=1e-9)
+
+
+def test_a_reset_ends_the_segment_and_the_response_starts_at_the_end_of_its_hold(
+        tmp_path: Path) -> None:
+    # Reset at 4 s after control start, held 0.5 s, released from the 0.1 rad tilt again: the
+    # new response is measured from the last held state, like the first one.
+    run = SimulatedRun(theta0=0.1, duration_s=10.0, reset=(4.0, 0.5))
+    out = tmp_path / 'out'
+    assert analyze_cli.main([str(run.write(tmp_path / 'reset')), '--out', str(out)]) == 0
+    report = json.loads((out / 'report.json').read_text())
+    first, second = report['segments']
+    assert second['cause'] == 'hold end' and second['kind'] == 'tilt_recovery'
+    # The hold's last state, the one the first effective command answers: 0.5 s (the first
+    # hold) + 4.0 s + 0.5 s, as the first response starts at the end of the first hold.
+    assert second['t_start_s'] == pytest.approx(run.hold_s + 4.5, abs=1e-9)
+    assert first['t_start_s'] == pytest.approx(run.hold_s, abs=1e-9)
+    # The first segment ends where the hold starts (the held stretch is no response).
+    assert first['t_start_s'] + first['duration_s'] == pytest.approx(run.hold_s + 4.0,
+                                                                     abs=0.0051)
+    # Both releases start from the same tilt: the same recovery, the same settling time.
+    assert second['metrics']['initial_theta_deg'] == pytest.approx(
+        first['metrics']['initial_theta_deg'], abs=1e-12)
+    assert second['metrics']['settling_time_s'] == pytest.approx(
+        first['metrics']['settling_time_s'], abs=1e-9)

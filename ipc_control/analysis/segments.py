@@ -282,7 +282,7 @@ def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
     for n, bound in enumerate(bounds):
         end = bounds[n + 1].i_state if n + 1 < len(bounds) else max(i_last, bound.i_state + 1)
         # A hold (a reset) inside the segment ends it: the held stretch is no response.
-        cut = [a + 1 for a in hold_starts if bound.i_state < a < end]
+        cut = [a for a in hold_starts if bound.i_state < a < end]
         end = min(cut) if cut else end
         segments.append(Segment(
             n, bound.cause, bound.i_state, end, bound.gain, bound.x_ref, bound.x_ref_before,
