@@ -35,12 +35,21 @@ SETTLE_S = 4.0
 
 
 def answers_parameters(node: Node, name: str) -> bool:
-    client = AsyncParameterClient(node, name)
-    if not client.wait_for_services(timeout_sec=ALIVE_TIMEOUT):
-        return False
-    future = client.get_parameters(['rate_hz'])
-    rclpy.spin_until_future_complete(node, future, timeout_sec=ALIVE_TIMEOUT)
-    return future.done() and future.result() is not None
+    """
+    Return True once ``name`` answers a GetParameters request (asked again every 2 s).
+
+    A request sent while only a killed node's stale endpoints are known is never answered
+    (service requests are not kept for servers that join later), so it is sent again.
+    """
+    end = time.monotonic() + ALIVE_TIMEOUT
+    while time.monotonic() < end:
+        client = AsyncParameterClient(node, name)
+        if client.wait_for_services(timeout_sec=2.0):
+            future = client.get_parameters(['rate_hz'])
+            rclpy.spin_until_future_complete(node, future, timeout_sec=2.0)
+            if future.done() and future.result() is not None:
+                return True
+    return False
 
 
 def test_random_stops_and_kills_of_every_node(
