@@ -5,7 +5,7 @@ import math
 
 from ipc_control.loop.safety import (
     derive_state_bounds, FAULT_STALE, FAULT_THETA, FAULT_WATCHDOG, FAULT_X, JointStateParser,
-    SafetyLimits, SafetyMonitor)
+    SafetyLimits, SafetyMonitor, x_ref_violation)
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 import pytest
@@ -203,3 +203,11 @@ def test_stale_holds_before_it_latches() -> None:
     assert not monitor.check(GOOD, 0.11, 1.2) and monitor.fault.kind == FAULT_STALE
     with pytest.raises(ConfigError, match='stale_latch_timeout'):
         SafetyLimits(theta_limit=0.5, x_limit=1.0, stale_timeout=0.1, stale_latch_timeout=0.05)
+
+
+@pytest.mark.parametrize('x_ref, ok', [
+    (0.0, True), (0.999, True), (-0.999, True), (1.0, False), (-1.0, False), (1.5, False),
+    (math.nan, False), (math.inf, False), (1, False), (True, False), ('0.2', False)])
+def test_x_ref_has_one_check_with_a_strict_edge(x_ref: object, ok: bool) -> None:
+    """Issue 12: start-up and live sets use this one check; the edge is strict everywhere."""
+    assert (x_ref_violation(x_ref, 1.0) is None) == ok
