@@ -98,6 +98,9 @@ def test_random_stops_and_kills_of_every_node(
             assert rearm.success, f'rearm after {faults[-1]}: {rearm.message}'
         probe.spin_for(SETTLE_S)
         assert probe.fault() == 'none', (faults[-5:], probe.diagnostics[-1]['fault_reason'])
-        assert probe.tilt_since(time.time() - 1.0) < MAX_TILT, faults[-5:]
+        recent = [abs(theta) for stamp, theta in probe.states if stamp >= time.time() - 1.0]
+        assert recent, (f'no state in the last second after {faults[-5:]}; plant: '
+                        + nodes['plant'].output()[-2000:])
+        assert max(recent) < MAX_TILT, faults[-5:]
     assert all(node.alive() for node in nodes.values()), faults
     print(f'soak: {len(faults)} faults over {SOAK_S:g} s, all recovered')
