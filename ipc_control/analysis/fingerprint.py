@@ -13,11 +13,13 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 import hashlib
 import json
-from typing import Any
+from pathlib import Path
+from typing import Any, Sequence
 
 from ipc_control.bag.reader import BagData
 import numpy as np
 
+CODE_SUFFIXES = ('.py', '.yaml')
 # Which parts of a report's segments are a function of the run (wall-clock timing is not).
 SEGMENT_KEYS = ('index', 'cause', 'kind', 't_start_s', 'duration_s', 'samples', 'gain',
                 'x_ref_m', 'push_force_n', 'metrics', 'spec_table', 'verdict')
@@ -36,11 +38,15 @@ class Fingerprint:
     commands: str
     commands_count: int
     analysis: str
+    # Digest of the code and configuration that produced the run (``code_digest``): runs of
+    # different code are not expected to agree and are not compared.
+    code: str = ''
 
     def differences(self, other: Fingerprint) -> list[str]:
-        """Name every part in which ``other`` differs from this run."""
+        """Name every part of the run in which ``other`` differs from this one."""
         mine, theirs = asdict(self), asdict(other)
-        return [f'{key}: {theirs[key]} -> {mine[key]}' for key in mine if mine[key] != theirs[key]]
+        return [f'{key}: {theirs[key]} -> {mine[key]}' for key in mine
+                if key != 'code' and mine[key] != theirs[key]]
 
     def to_json(self) -> str:
         """Return the fingerprint as JSON."""
@@ -64,7 +70,17 @@ def analysis_table(report: dict[str, Any]) -> list[dict[str, Any]]:
     return [{key: seg.get(key) for key in SEGMENT_KEYS} for seg in report['segments']]
 
 
-def fingerprint(bag: BagData, report: dict[str, Any]) -> Fingerprint:
+def code_digest(roots: Sequence[Path]) -> str:
+    """Return a digest of every Python and YAML file under ``roots`` (names and contents)."""
+    sha = hashlib.sha256()
+    for root in roots:
+        for path in sorted(p for p in Path(root).rglob('*') if p.suffix in CODE_SUFFIXES):
+            sha.update(str(path.relative_to(root)).encode())
+            sha.update(path.read_bytes())
+    return sha.hexdigest()
+
+
+def fingerprint(bag: BagData, report: dict[str, Any], code: str = '') -> Fingerprint:
     """Fingerprint a run from its bag and its (JSON-clean) analysis report."""
     js = bag.joint_states
     commands = bag.command_records
@@ -77,4 +93,4 @@ def fingerprint(bag: BagData, report: dict[str, Any]) -> Fingerprint:
         motor_voltage_count=int(bag.voltage.values.size),
         commands=_digest(commands) if commands is not None else '',
         commands_count=int(commands.shape[0]) if commands is not None else 0,
-        analysis=hashlib.sha256(table).hexdigest())
+        analysis=hashlib.sha256(table).hexdigest(), code=code)

@@ -27,11 +27,13 @@ from typing import Callable, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Wrench
-from ipc_control.analysis.fingerprint import Fingerprint, fingerprint
+import ipc_control
+from ipc_control.analysis.fingerprint import code_digest, Fingerprint, fingerprint
 from ipc_control.bag.reader import read_bag
 from ipc_control.demo.processes import claim_domain, NodeProcess, run_executable
 from ipc_control.demo.scenario import (
     Action, judge_balance, Scenario, ScenarioLog, SCENARIOS)
+import ipc_lmi
 from ipc_lmi.contract import (
     CART_JOINT, COMMAND_INFO_RESOLVED, CONTROLLER_NODE, DIAG_DISTURBANCES, DIAG_GAIN_VERSION,
     DIAG_PAUSED, DIAG_SIM_TIME, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_SERVICE_NODE,
@@ -39,6 +41,7 @@ from ipc_lmi.contract import (
 from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import default_config_dir
 from ipc_lmi.ros_common import DIAGNOSTICS_QOS, install_shutdown_signals, LATCHED_QOS
+import ipc_sim
 import numpy as np
 import rclpy
 from rclpy.node import Node
@@ -295,6 +298,13 @@ def stop_system(processes: list[NodeProcess], log: ScenarioLog) -> None:
                    f'exit code {code}' + ('' if alive else ' (had already ended)'))
 
 
+def code_roots() -> list[Path]:
+    """Return the packages and the configuration whose code makes a run (its fingerprint)."""
+    roots = [Path(package.__file__).resolve().parent
+             for package in (ipc_control, ipc_lmi, ipc_sim)]
+    return roots + [default_config_dir()]
+
+
 def judge_run(run_dir: Path, scenario: Scenario, previous: Fingerprint | None,
               log: ScenarioLog) -> None:
     """Judge the run from its analysis, and compare it with the previous run here."""
@@ -309,13 +319,18 @@ def judge_run(run_dir: Path, scenario: Scenario, previous: Fingerprint | None,
                'no gap in any stream' if recording['lossless'] else
                f'{recording["gap_count"]} gaps, {recording["missing_s"]:.3f} s missing')
     try:
-        mine = fingerprint(read_bag(run_dir / 'bag', progress=False), report)
+        mine = fingerprint(read_bag(run_dir / 'bag', progress=False), report,
+                           code_digest(code_roots()))
     except IpcLmiError as err:
         log.record('run fingerprinted', False, str(err))
         return
     (run_dir / FINGERPRINT).write_text(mine.to_json())
     if previous is None:
         print(f'(no previous run in {run_dir} to compare with; fingerprint written)')
+        return
+    if previous.code != mine.code:
+        print(f'(the previous run in {run_dir} was made by other code or configuration: not '
+              'compared; fingerprint written for the next run)')
         return
     differences = mine.differences(previous)
     log.record('identical to the previous run', not differences,
