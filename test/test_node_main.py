@@ -1,6 +1,8 @@
 """The one main() shape of every node (ipc_lmi.ros_common.run_node), run in this process."""
 from __future__ import annotations
 
+import ast
+from pathlib import Path
 import signal
 from typing import Iterator
 
@@ -86,3 +88,21 @@ def test_an_unexpected_error_is_not_hidden() -> None:
     with pytest.raises(ZeroDivisionError):
         run_node('probe', [], probe.make, run=probe.run, close=probe.close)
     assert probe.events == ['made', 'ran', 'closed'] and not rclpy.ok()
+
+
+def test_every_node_main_is_run_node() -> None:
+    """Each node module's main() hands its node to run_node: one shape, one exit-code rule."""
+    root = Path(__file__).resolve().parent.parent
+    modules = [*sorted((root / 'ipc_control' / 'nodes').glob('[!_]*.py')),
+               root / 'ipc_sim' / 'plant' / 'node.py']
+    assert len(modules) >= 4
+    other_shape = []
+    for path in modules:
+        tree = ast.parse(path.read_text())
+        main = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == 'main')
+        calls = {getattr(n.func, 'id', '') for n in ast.walk(tree)
+                 if isinstance(n, ast.Call)}
+        init = any(isinstance(n, ast.Attribute) and n.attr == 'init' for n in ast.walk(main))
+        if 'run_node' not in calls or init:
+            other_shape.append(path.name)
+    assert not other_shape, f'main() not through ros_common.run_node: {other_shape}'
