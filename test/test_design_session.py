@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import array
 
+from ipc_control.design.gain_file import read_gain_file
 from ipc_control.design.lmi import lqr_gain
 from ipc_control.design.model import linearise
 from ipc_control.design.session import DesignSession
@@ -106,3 +107,45 @@ def test_names_outside_the_design_are_ignored(plant) -> None:
     made = session(plant)
     proposal = made.propose({'rate_hz': 100.0, 'use_sim_time': True})
     assert proposal.accepted and not proposal.solved and made.commit() is None
+
+
+# -- switching to a gain file (the spec-designed gain) and back ------------------------------
+def test_gain_file_switches_the_published_gain_and_back(plant, tmp_path) -> None:
+    made = session(plant)
+    designed = made.design.result.K.copy()
+    spec = read_gain_file(default_config_dir() / 'gain_spec.yaml').K
+    proposal = made.propose({'gain_file': 'gain_spec.yaml'})
+    assert proposal.accepted and 'gain_spec.yaml' in proposal.message
+    assert np.array_equal(made.published_gain, designed), 'nothing applies before commit'
+    made.commit()
+    assert np.array_equal(made.published_gain, spec) and 'gain file' in made.source
+    refused = made.propose({'q': [400.0, 1.0, 2000.0, 1.0]})
+    assert not refused.accepted and "set gain_file to ''" in refused.message
+    assert made.commit() is None and np.array_equal(made.published_gain, spec)
+    back = made.propose({'gain_file': ''})
+    assert back.accepted and made.commit() is not None
+    assert np.array_equal(made.published_gain, designed) and made.file_gain is None
+
+
+def test_a_bad_gain_file_is_refused_and_changes_nothing(plant, tmp_path) -> None:
+    made = session(plant)
+    designed = made.design.result.K.copy()
+    unstable = tmp_path / 'unstable.yaml'
+    unstable.write_text('K: [0.0, 0.0, 0.0, 0.0]\n')     # open loop: the rod falls
+    for name, why in [(str(tmp_path / 'missing.yaml'), 'cannot read'),
+                      (str(unstable), 'stab')]:
+        proposal = made.propose({'gain_file': name})
+        assert not proposal.accepted and why in proposal.message, proposal.message
+        assert made.commit() is None
+        assert np.array_equal(made.published_gain, designed) and made.file_gain is None
+    assert made.rejected == 2
+
+
+def test_an_unchanged_gain_file_value_changes_nothing(plant) -> None:
+    made = session(plant)
+    assert made.propose({'gain_file': ''}).accepted and made.commit() is None
+    made.propose({'gain_file': 'gain_spec.yaml'})
+    made.commit()
+    again = made.propose({'gain_file': 'gain_spec.yaml'})
+    assert again.accepted and 'no change' in again.message and made.commit() is None
+    assert made.accepted == 1

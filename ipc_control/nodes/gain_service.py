@@ -20,9 +20,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ipc_control.design.model import linearise, PAPER_Q, PAPER_R
 from ipc_control.design.persist import expand, load_design, save_design
 from ipc_control.design.request import DESIGN_PARAMETERS, ROBUST_FIELDS, ROBUST_PREFIX
-from ipc_control.design.session import DesignSession, format_gain, poles_text, summary
+from ipc_control.design.session import (
+    DesignSession, format_gain, GAIN_FILE_PARAMETER, poles_text, summary)
 from ipc_lmi.contract import DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC
-from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.errors import ConfigError, IpcLmiError
 from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
 from ipc_lmi.ros_common import (
     declare_typed, descriptor, DIAGNOSTICS_QOS, key_values, LATCHED_QOS, ParameterServices,
@@ -61,11 +62,12 @@ class GainServiceNode(Node):
             *linearise(params), params, self._rate_hz,
             {name: self.get_parameter(name).value for name in DESIGN_PARAMETERS})
         if self._persist is None:
-            self.get_logger().info('persist_file is empty: accepted retunes are not saved, and '
+            self.get_logger().info('persist_file is empty: retunes are not saved, and '
                                    'a restart publishes the design of the parameters')
         self.get_logger().info(
             f'initial design ({self._session.design.request.describe()}; model '
             f'{physical_path}): {summary(self._session.design.result)}')
+        self._start_on_gain_file()
 
         self._gain_pub = self.create_publisher(Float64MultiArray, GAIN_TOPIC, LATCHED_QOS)
         self._diag_pub = self.create_publisher(
@@ -100,6 +102,11 @@ class GainServiceNode(Node):
             declare_typed(self, ROBUST_PREFIX + name, Parameter.Type.DOUBLE_ARRAY, [], descriptor(
                 f'robust design: [low, high] factors on {name} of the physical parameters, '
                 '0 < low <= 1 <= high (one LMI per corner of the box); [] = nominal only'))
+        self.declare_parameter(GAIN_FILE_PARAMETER, '', descriptor(
+            'publish the gain of this gain file (e.g. config/gain_spec.yaml written by `design '
+            '--config config/design_spec.yaml`) instead of the LMI design, checked like a '
+            "design; '' = the design of q, r, x0, ... (design parameters are refused while a "
+            'gain file is in force)'))
         self.declare_parameter('physical_params_file', '', descriptor(
             "physical parameters YAML of the model; empty = the package's config/physical.yaml",
             read_only=True))
@@ -139,9 +146,20 @@ class GainServiceNode(Node):
             f'start-up parameters): K={format_gain(session.design.result.K)}')
         return session
 
-    def _save(self) -> None:
-        if self._persist is None:
+    def _start_on_gain_file(self) -> None:
+        """Start on the gain file of the start-up parameters, if any (a refusal is fatal)."""
+        name = self.get_parameter(GAIN_FILE_PARAMETER).value
+        if not name:
             return
+        proposal = self._session.propose({GAIN_FILE_PARAMETER: name})
+        if not proposal.accepted:
+            raise ConfigError(proposal.message)
+        self._session.commit()
+        self.get_logger().info(f'start-up {proposal.message}')
+
+    def _save(self) -> None:
+        if self._persist is None or self._session.file_gain is not None:
+            return  # a gain file is in force: the saved design stays the last designed one
         try:
             save_design(self._persist, self._session.values, self._session.design.result.K)
         except IpcLmiError as err:
@@ -165,13 +183,15 @@ class GainServiceNode(Node):
     def _publish_gain(self) -> None:
         layout = MultiArrayLayout(dim=[MultiArrayDimension(label='K', size=4, stride=4)])
         self._gain_pub.publish(Float64MultiArray(
-            layout=layout, data=[float(k) for k in self._session.design.result.K]))
+            layout=layout, data=[float(k) for k in self._session.published_gain]))
 
     def _publish_diagnostics(self) -> None:
         design = self._session.design
         result = design.result
         values = {
-            'K': [float(k) for k in result.K],
+            'K': [float(k) for k in self._session.published_gain],
+            'source': self._session.source,
+            'design_K': [float(k) for k in result.K],
             'gamma': result.gamma,
             'poles': poles_text(result),
             'sampled_spectral_radius': result.sampled_spectral_radius,
