@@ -76,6 +76,11 @@ DIAG_GAIN_VERSION = 'gain_version'  # the controller: version of the gain in use
 DIAG_PAUSED = 'paused'              # the plant: 'True' while stopped at pause_at
 DIAG_SIM_TIME = 'sim_time_s'        # the plant: plant time of its current state (s)
 DIAG_DISTURBANCES = 'disturbances'  # the plant: pushes taken since start
+# Matched readers of a node's recorded streams (the publisher's own count): a script waits for
+# them before plant time starts, so nothing of the start is lost.
+DIAG_STATE_READERS = 'joint_states_readers'      # the plant
+DIAG_COMMAND_READERS = 'motor_voltage_readers'   # the controller
+DIAG_INFO_READERS = 'command_info_readers'       # the controller (0 without command_info)
 
 
 def resolved_name(name: str, node: str = '') -> str:
@@ -113,8 +118,8 @@ GAIN_QOS = QosSpec(depth=1, durability='transient_local')
 # Every stream the recorder keeps is published with a history of RECORDED_DEPTH samples and
 # recorded with a reader queue as deep: a recorder process that stops (scheduling, a SIGSTOP, a
 # slow disk) for up to RECORDED_DEPTH / rate seconds loses nothing, since a reliable writer
-# resends what its history still holds: 10 s at 200 Hz in real time, about 3 s at the demo's
-# lockstep pace (~650 states a second). docs/recording.md, "How much a stall may last".
+# resends what its history still holds: 10 s at 200 Hz in real time, about 2.5 s at a lockstep
+# run's pace here (650-800 states a second). docs/recording.md, "How much a stall may last".
 RECORDED_DEPTH = 2000
 # The controller reads the newest state only (depth 1); its commands are recorded.
 CONTROL_QOS = QosSpec(depth=1)

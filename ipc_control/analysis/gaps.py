@@ -10,7 +10,10 @@ Pure numpy. Definitions (``docs/metrics.md``, "Gaps"):
 - Commands answer states. ``motor_voltage`` is paired with the newest state recorded before
   it (receive order, exact to within one state: in a fast lockstep run a command and the next
   state arrive within microseconds and their arrival stamps can swap), so a **command gap** is
-  a run of more than one consecutive controlled state that no recorded command answers.
+  a run of more than one consecutive controlled state that no recorded command answers. With
+  ``~/command_info`` recorded, one record per command: equal counts pair them exactly, a
+  count that differs is a gap of the difference over the controlled window (after a backlog,
+  receive order cannot say where).
   ``~/command_info`` carries the stamp of the state each command answered, so its gaps are
   found on the plant's grid like the states': any missing stamp in lockstep (every state is
   answered exactly once), more than one in a row on a timer (a controller on its own timer
@@ -173,12 +176,23 @@ def check_recording(t_stamp: np.ndarray, command_states: np.ndarray,
         state_name, True, int(t_stamp.size), sum(g.missing for g in state_gaps),
         tuple(state_gaps), f'stamps on a grid of {period * 1e3:g} ms')]
     slack = max(allowed, RECEIVE_ORDER_SLACK)
-    command_gaps = unanswered_gaps(command_name, np.asarray(command_states), t_stamp, i_first,
-                                   i_last, slack, period, origin)
-    streams.append(StreamCheck(
-        command_name, True, int(np.size(command_states)), sum(g.missing for g in command_gaps),
-        tuple(command_gaps), f'answers the recorded states (receive order; at most {slack} in '
-        'a row unanswered)'))
+    count = int(np.size(command_states))
+    records = (int(np.size(info_stamps))
+               if info_stamps is not None and np.size(info_stamps) else None)
+    if records is not None and records != count:
+        # One record per command: a count that differs means commands (or records) were lost;
+        # where is unknown, since receive order cannot pair them after a backlog.
+        lost = abs(records - count)
+        command_gaps = [Gap(command_name, float(t_stamp[i_first] - origin),
+                            float(t_stamp[i_last] - origin), lost, lost * period)]
+        rule = f'one command per command_info record ({count} commands, {records} records)'
+    else:
+        command_gaps = unanswered_gaps(command_name, np.asarray(command_states), t_stamp,
+                                       i_first, i_last, slack, period, origin)
+        rule = (f'answers the recorded states (at most {slack} in a row unanswered; paired '
+                'through command_info when it has one record per command)')
+    streams.append(StreamCheck(command_name, True, count, sum(g.missing for g in command_gaps),
+                               tuple(command_gaps), rule))
     if info_stamps is not None and np.size(info_stamps):
         stamps = np.unique(np.asarray(info_stamps, dtype=float))
         run = allowed * period

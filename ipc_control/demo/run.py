@@ -35,8 +35,9 @@ from ipc_control.demo.scenario import (
     Action, judge_balance, Scenario, ScenarioLog, SCENARIOS)
 import ipc_lmi
 from ipc_lmi.contract import (
-    CART_JOINT, COMMAND_INFO_RESOLVED, CONTROLLER_NODE, DIAG_DISTURBANCES, DIAG_GAIN_VERSION,
-    DIAG_PAUSED, DIAG_SIM_TIME, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_SERVICE_NODE,
+    CART_JOINT, COMMAND_INFO_RESOLVED, CONTROLLER_NODE, DIAG_COMMAND_READERS,
+    DIAG_DISTURBANCES, DIAG_GAIN_VERSION, DIAG_INFO_READERS, DIAG_PAUSED, DIAG_SIM_TIME,
+    DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_SERVICE_NODE,
     GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PENDULUM_JOINT, PLANT_NODE)
 from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import default_config_dir
@@ -73,9 +74,15 @@ FINGERPRINT = 'fingerprint.json'
 ANALYSIS_FILES = ('report.json', 'report.md', 'response.png', 'timing.png', 'run.gif',
                   FINGERPRINT)
 PROGRESS_INTERVAL = 0.5   # s wall between progress bar updates
-# Subscribers each stream needs before plant time starts (the driver counts itself).
+# Subscribers each stream needs before plant time starts, in the graph the driver sees (it
+# counts itself) and as the publishers report them on /diagnostics (which is what delivery
+# depends on): joint_states to the controller, recorder and driver; motor_voltage to the
+# plant and recorder; command_info to the recorder.
 MATCHES = ((JOINT_STATES_TOPIC, 3), (MOTOR_VOLTAGE_TOPIC, 2), (COMMAND_INFO_RESOLVED, 1),
            (DISTURBANCE_TOPIC, 2), (GAIN_TOPIC, 3))
+PUBLISHER_MATCHES = ((PLANT_NODE, DIAG_STATE_READERS, 3),
+                     (CONTROLLER_NODE, DIAG_COMMAND_READERS, 2),
+                     (CONTROLLER_NODE, DIAG_INFO_READERS, 1))
 
 
 class DemoDriver(Node):
@@ -181,7 +188,10 @@ def start_plant(run_dir: Path, scenario: Scenario, config: Path) -> NodeProcess:
 
 
 def _matched(driver: DemoDriver) -> bool:
-    return all(driver.count_subscribers(topic) >= n for topic, n in MATCHES)
+    reports = {PLANT_NODE: driver.plant, CONTROLLER_NODE: driver.controller}
+    return (all(driver.count_subscribers(topic) >= n for topic, n in MATCHES)
+            and all(int(reports[node].get(key, '0')) >= n
+                    for node, key, n in PUBLISHER_MATCHES))
 
 
 def bring_up(driver: DemoDriver, processes: list[NodeProcess], run_dir: Path,
@@ -206,7 +216,9 @@ def bring_up(driver: DemoDriver, processes: list[NodeProcess], run_dir: Path,
             return f'no parameter services on {node}'
     if not driver.wait_for(lambda: _matched(driver), left()):
         return 'not every stream was matched: ' + ', '.join(
-            f'{t} {driver.count_subscribers(t)}/{n}' for t, n in MATCHES)
+            [f'{t} {driver.count_subscribers(t)}/{n}' for t, n in MATCHES]
+            + [f'{key} {driver.plant.get(key, driver.controller.get(key))}/{n}'
+               for _, key, n in PUBLISHER_MATCHES])
     driver.wait_for(lambda: False, DISCOVERY_SETTLE)
     return None
 

@@ -33,7 +33,8 @@ from ipc_control.loop.safety import (
     x_ref_violation)
 from ipc_control.loop.stats import DeadlineGrid, LoopStats
 from ipc_lmi.contract import (
-    COMMAND_INFO_FIELDS, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_GAIN_VERSION, DIAG_MODE,
+    COMMAND_INFO_FIELDS, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_COMMAND_READERS,
+    DIAG_GAIN_VERSION, DIAG_INFO_READERS, DIAG_MODE,
     DIAG_X_REF, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_SIZE, GAIN_TOPIC, JOINT_STATES_TOPIC,
     LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, REARM_SERVICE)
 from ipc_lmi.errors import ConfigError, GainRejectedError
@@ -515,6 +516,9 @@ class ControllerNode(Node):
             'compute_max_us': summary.compute.peak * 1e6,
             'gain': list(snapshot.gain),
             DIAG_GAIN_VERSION: snapshot.version,
+            DIAG_COMMAND_READERS: self._command_pub.get_subscription_count(),
+            DIAG_INFO_READERS: (self._info_pub.get_subscription_count()
+                                if self._info_pub is not None else 0),
             'gain_source': snapshot.source,
             'gains_accepted': self._gains_accepted,
             'gains_rejected': self._gains_rejected,

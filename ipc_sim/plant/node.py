@@ -31,8 +31,8 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Wrench
 from ipc_lmi.contract import (
-    CLOCK_TOPIC, DIAG_PAUSED, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_NAMES,
-    JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE)
+    CLOCK_TOPIC, DIAG_PAUSED, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC,
+    JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE)
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
@@ -465,6 +465,7 @@ class PlantNode(Node):
             health = replace(health, message=f'paused at plant time {self._core.sim_time:.6f} s'
                              f' (pause_at); {health.message}')
         health.values.append((DIAG_PAUSED, str(paused)))
+        health.values.append((DIAG_STATE_READERS, str(self._state_pub.get_subscription_count())))
         self._reported = self._core.counters.as_dict()
         if health.slip is not None:
             self.get_logger().warning(health.slip)
