@@ -2,14 +2,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-import time
 from typing import Callable
 
 from ipc_control.design.persist import load_design, save_design
 from ipc_control.design.request import DESIGN_PARAMETERS
 from ipc_lmi.contract import GAIN_TOPIC
 from ipc_lmi.errors import ConfigError
-from node_process import NodeProcess
+from node_process import NodeProcess, spin_until
 import pytest
 import rclpy
 from rclpy.node import Node
@@ -33,13 +32,6 @@ def test_save_and_load_round_trip(tmp_path: Path) -> None:
     path.write_text('just: text\n')
     with pytest.raises(ConfigError, match='design'):
         load_design(path, DESIGN_PARAMETERS)
-
-
-def spin_until(node: Node, predicate: Callable[[], bool], timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not predicate():
-        rclpy.spin_once(node, timeout_sec=0.05)
-    return predicate()
 
 
 @pytest.mark.ros

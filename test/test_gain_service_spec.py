@@ -1,14 +1,13 @@
 """The gain service switches live to the spec-designed gain file and back (issue 13)."""
 from __future__ import annotations
 
-import time
 from typing import Callable
 
 from ipc_control.design.gain_file import read_gain_file
 from ipc_lmi.contract import GAIN_TOPIC
 from ipc_lmi.physical import default_config_dir
 from ipc_lmi.ros_common import LATCHED_QOS
-from node_process import NodeProcess
+from node_process import NodeProcess, spin_until
 import numpy as np
 import pytest
 import rclpy
@@ -22,13 +21,6 @@ pytestmark = pytest.mark.ros
 START_TIMEOUT = 60.0
 SET_TIMEOUT = 30.0
 PAPER_K0 = 10.0          # the design of the shipped parameters (LQR of the paper's Q, R)
-
-
-def spin_until(node: Node, predicate: Callable[[], bool], timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not predicate():
-        rclpy.spin_once(node, timeout_sec=0.05)
-    return predicate()
 
 
 def set_parameter(node: Node, client: AsyncParameterClient, name: str, value: object):

@@ -12,13 +12,11 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-import time
 from typing import Callable
 
 from ipc_lmi.physical import default_config_dir
-from node_process import NodeProcess
+from node_process import NodeProcess, spin_until
 import pytest
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -41,15 +39,6 @@ THETA0 = 0.05           # rad, each robot starts tilted
 BALANCED_THETA = 0.01   # rad: the paper's gain brings 0.05 rad below this within 3 s
 X_REF = 0.1             # m, robot1's new set-point
 X_TOLERANCE = 0.02      # m: after 6 s the cart is within 2 cm (rise time ~1.6 s, design.md)
-
-
-def spin_until(node: Node, predicate: Callable[[], bool], timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.01)
-        if predicate():
-            return True
-    return predicate()
 
 
 def get_values(node: Node, target: str, *names: str) -> list[object]:

@@ -11,14 +11,11 @@ started with its own dump as ``--params-file`` has the same parameters.
 from __future__ import annotations
 
 from pathlib import Path
-import time
-from typing import Callable
 
-from node_process import NodeProcess, run_executable
+from node_process import NodeProcess, run_executable, spin_until
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -43,15 +40,6 @@ READY = {'gain_service': 'initial design', 'controller': 'control loop mode',
          'plant': 'plant ready'}
 # Read-only in every rclpy 7.1 node (Jazzy), besides each node's own.
 RCLPY_READ_ONLY = {'start_type_description_service'}
-
-
-def spin_until(node: Node, predicate: Callable[[], bool], timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.01)
-        if predicate():
-            return True
-    return predicate()
 
 
 def call(node: Node, future) -> object:

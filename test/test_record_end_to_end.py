@@ -15,10 +15,9 @@ from typing import Any
 
 from ipc_control.analysis import metrics
 from ipc_lmi.ros_common import RECORD_STREAM_QOS
-from node_process import run_executable, wait_until
+from node_process import run_executable, spin_until, wait_until
 import numpy as np
 import pytest
-import rclpy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
@@ -61,15 +60,6 @@ class Observer:
     def controlled_for(self) -> float:
         start = self.control_start()
         return 0.0 if start is None else self.states[-1][0] - self.states[start][0]
-
-
-def spin_until(node: Any, predicate: Any, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.05)
-        if predicate():
-            return True
-    return False
 
 
 def test_settling_time_from_the_bag_matches_the_plant(tmp_path: Path, start_node: Any,
