@@ -88,6 +88,10 @@ class Probe:
     def spin_for(self, seconds: float) -> None:
         self.spin_until(lambda: False, seconds)
 
+    def received(self) -> int:
+        """Return the controller's count of valid states (0 before its first diagnostics)."""
+        return int(self.diagnostics[-1]['states_received']) if self.diagnostics else 0
+
     def fault(self) -> str:
         return self.diagnostics[-1]['fault'] if self.diagnostics else 'none'
 

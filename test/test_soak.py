@@ -88,9 +88,11 @@ def test_random_stops_and_kills_of_every_node(
         assert probe.spin_until(lambda: len(probe.states) > count + 20, ALIVE_TIMEOUT), (
             f'plant published no states after {faults[-1]}')
         assert answers_parameters(ros_node, GAIN_SERVICE_NODE), f'gain service after {faults}'
-        diagnostics = len(probe.diagnostics)
-        assert probe.spin_until(lambda: len(probe.diagnostics) > diagnostics, ALIVE_TIMEOUT), (
-            f'controller silent after {faults[-1]}')
+        # The controller itself gets states again (a restarted node is discovered later by
+        # some than by others): its count of valid states grows.
+        received = probe.received()
+        assert probe.spin_until(lambda: probe.received() > received + 20, ALIVE_TIMEOUT), (
+            f'controller gets no states after {faults[-1]}')
         if probe.fault() != 'none' or probe.tilt_since(time.time() - 0.5) > MAX_TILT:
             assert probe.trigger(basename(RESET_SERVICE)).success
             probe.spin_for(0.5)
