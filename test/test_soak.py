@@ -81,6 +81,8 @@ def test_random_stops_and_kills_of_every_node(
             faults.append(f'stop {name} {pause:.2f} s')
         else:
             nodes[name].kill()
+            if name == 'controller':
+                probe.diagnostics.clear()  # the new one counts its states from zero
             nodes[name] = starts[name]()
             faults.append(f'kill {name}')
         # Nothing wedged: fresh states, the controller's and gain service's services answer.
