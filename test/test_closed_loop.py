@@ -466,8 +466,11 @@ def test_a_gain_from_a_foreign_node_is_refused_and_named(start_node, ros_node) -
     assert probe.spin_until(lambda: probe.diagnostics and
                             probe.diagnostics[-1]['gains_rejected'] == '1', 10.0)
     last = probe.diagnostics[-1]
-    assert last['gain_version'] == '0' and ros_node.get_name() in last['last_gain_rejection']
-    assert ros_node.get_name() in last['foreign_gain_publishers']
+    assert last['gain_version'] == '0' and 'other than gain_service' in last['last_gain_rejection']
+    # The graph may not know the new node's name at the first refusal; the next check does.
+    assert probe.spin_until(
+        lambda: ros_node.get_name() in probe.diagnostics[-1]['foreign_gain_publishers'], 10.0)
+    assert probe.diagnostics[-1]['gain_version'] == '0'
 
 
 def test_restarted_controller_gets_the_latest_gain_not_the_file(start_node, ros_node) -> None:

@@ -52,6 +52,7 @@ def answers_parameters(node: Node, name: str) -> bool:
     return False
 
 
+@pytest.mark.timeout(SOAK_S + 600.0)  # beyond pytest.ini's 300 s: start-up and recoveries
 def test_random_stops_and_kills_of_every_node(
         start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
     probe = Probe(ros_node)
