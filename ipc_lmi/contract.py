@@ -118,9 +118,11 @@ GAIN_QOS = QosSpec(depth=1, durability='transient_local')
 # Every stream the recorder keeps is published with a history of RECORDED_DEPTH samples and
 # recorded with a reader queue as deep: a recorder process that stops (scheduling, a SIGSTOP, a
 # slow disk) for up to RECORDED_DEPTH / rate seconds loses nothing, since a reliable writer
-# resends what its history still holds: 10 s at 200 Hz in real time, about 2.5 s at a lockstep
-# run's pace here (650-800 states a second). docs/recording.md, "How much a stall may last".
-RECORDED_DEPTH = 2000
+# resends what its history still holds: 50 s at 200 Hz in real time, about 5 s at the fastest
+# lockstep pace seen here (up to ~1900 states a second while the recorder is stopped and frees
+# the CPU; 2000 was too few for a 1.5 s stall then). docs/recording.md, "How much a stall may
+# last".
+RECORDED_DEPTH = 10000
 # The controller reads the newest state only (depth 1); its commands are recorded.
 CONTROL_QOS = QosSpec(depth=1)
 # joint_states at a timed controller: best effort (a lost state is not worth a late resend), a

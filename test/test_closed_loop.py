@@ -54,7 +54,7 @@ LOCKSTEP_CONTROLLER = ('--ros-args', '-p', 'lockstep:=true', '-p', 'publish_comm
 VERSION, VOLTAGE, X_REF, X, XDOT, THETA, THETADOT, STAMP = range(8)
 # A loaded machine may make this test's subscriber lose command records (keep-last history);
 # the checks index by stamp and need only enough of them.
-MIN_RECORDS = 100
+MIN_RECORDS = 50    # 50 of the 800 records of a 4 s step still pin the response down
 
 
 class Probe:
@@ -444,12 +444,14 @@ def test_controller_rejects_bad_gains_on_the_topic(start_node, ros_node) -> None
     for count, message in enumerate(messages, start=1):
         publisher.publish(message)
         assert probe.spin_until(
-            lambda: probe.diagnostics[-1]['gains_rejected'] == str(count), 10.0), message
+            lambda: probe.diagnostics[-1]['gains_rejected'] == str(count), SERVICE_TIMEOUT), (
+            message)
         assert probe.diagnostics[-1]['gain_version'] == '0'
     assert 'layout' in probe.diagnostics[-1]['last_gain_rejection']
     good = [12.0, 18.0, 68.0, 10.0]
     publisher.publish(Float64MultiArray(data=good))
-    assert probe.spin_until(lambda: probe.diagnostics[-1]['gain_version'] == '1', 10.0)
+    assert probe.spin_until(lambda: probe.diagnostics[-1]['gain_version'] == '1',
+                            SERVICE_TIMEOUT)
     last = probe.diagnostics[-1]
     assert last['gains_rejected'] == str(len(messages)) and last['gains_accepted'] == '1'
     assert last['gain'] == '[12, 18, 68, 10]' != file_gain

@@ -1,10 +1,11 @@
 """
 A recorder stopped (SIGSTOP, then SIGCONT) loses nothing: 1.5 s in lockstep, 2 s in real time.
 
-The recorded streams are published and recorded with a history of ``RECORDED_DEPTH`` (2000)
-samples (docs/recording.md, "How much a stall may last"): 10 s at 200 Hz in real time, about
-2.5 s at a lockstep run's pace here. The test stops the recorder process mid-run, checks that the
-plant went on meanwhile (so the stall was real), and that the analysis finds no gap in the
+The recorded streams are published and recorded with a history of ``RECORDED_DEPTH`` (10000)
+samples (docs/recording.md, "How much a stall may last"): 50 s at 200 Hz in real time, about
+5 s at the fastest lockstep pace seen here (a stalled recorder frees the CPU, and the loop then
+runs at up to about 1900 states a second). The test stops the recorder process mid-run, checks
+that the plant went on meanwhile (so the stall was real), and that the analysis finds no gap in the
 bag after the first recorded state. (What happens before the first recorded state is DDS
 matching, not the stall.)
 """
@@ -16,9 +17,12 @@ import signal
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.analysis import segments
 from ipc_control.bag.reader import read_bag
-from ipc_lmi.ros_common import RECORD_STREAM_QOS
+from ipc_lmi.contract import (
+    DIAG_COMMAND_READERS, DIAG_INFO_READERS, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, RECORD_NODE)
+from ipc_lmi.ros_common import DIAGNOSTICS_QOS, RECORD_STREAM_QOS
 from node_process import wait_until
 import pytest
 import rclpy
@@ -27,7 +31,7 @@ from sensor_msgs.msg import JointState
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 # Wall s the recorder is stopped (the issue asks for at least 1 s). Lockstep runs at about
-# 800 states a second here: 2000 / 800 = 2.5 s is what its history covers.
+# 800-1900 states a second here: 10000 / 1900 = 5 s is what its history covers.
 STALL_S = {True: 1.5, False: 2.0}
 START_TIMEOUT_S = 60.0
 # Plant time that must pass during the stall, so that it stopped the recorder for at least 1 s
@@ -36,15 +40,40 @@ START_TIMEOUT_S = 60.0
 MIN_PLANT_ADVANCE_S = {True: 1.0, False: 1.0}
 
 
+# Wall s for the last samples a stopped plant's final state caused to reach the recorder before
+# the controller goes (a writer destroyed with samples in flight loses them: not a stall).
+DRAIN_S = 1.0
+# The stall must fall inside the recording: the test waits until the recorder's node reads
+# joint_states in the graph and the plant counts every reader the graph has.
+
+
 class Latest:
-    """The newest plant stamp this test has seen on joint_states."""
+    """The newest plant stamp on joint_states, and the controller's matched readers."""
 
     def __init__(self, node: Any) -> None:
         self.stamp: float | None = None
+        self.controller_readers: dict[str, int] = {}
+        self.state_readers = 0
         node.create_subscription(JointState, 'joint_states', self._on_state, RECORD_STREAM_QOS)
+        node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics,
+                                 DIAGNOSTICS_QOS)
 
     def _on_state(self, msg: JointState) -> None:
         self.stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if DIAG_STATE_READERS in values:
+                self.state_readers = int(values[DIAG_STATE_READERS])
+            if DIAG_COMMAND_READERS in values:
+                self.controller_readers = {key: int(values[key]) for key in (
+                    DIAG_COMMAND_READERS, DIAG_INFO_READERS) if key in values}
+
+    def recorder_matched(self) -> bool:
+        """Return True once the controller reports a reader on motor_voltage and command_info."""
+        return (self.controller_readers.get(DIAG_COMMAND_READERS, 0) >= 1
+                and self.controller_readers.get(DIAG_INFO_READERS, 0) >= 1)
 
 
 def spin_for(node: Any, seconds: float) -> None:
@@ -61,11 +90,22 @@ def test_a_stopped_recorder_loses_nothing(
     record = start_node('record', '--output', str(tmp_path / 'bag'))
     assert record.wait_for_output('record: recording', START_TIMEOUT_S), record.output()
     controller = start_node('controller', '--ros-args', '-p', mode,
-                            '-p', 'publish_command_info:=true')
+                            '-p', 'publish_command_info:=true', '-p', 'diagnostics_period:=0.2')
+    # The first command answers the first state: the recorder must already read both of the
+    # controller's streams, or one of them starts a sample later (DDS matching, not a stall).
+    assert wait_until(lambda: (spin_for(ros_node, 0.05), latest.recorder_matched())[1],
+                      START_TIMEOUT_S), controller.output()
     plant = start_node('plant', '--ros-args', '-p', mode,
                        '-p', 'initial_state:=[0.0, 0.0, 0.05, 0.0]')
-    assert wait_until(lambda: (spin_for(ros_node, 0.05), latest.stamp is not None
-                               and latest.stamp > 2.0)[1], START_TIMEOUT_S), plant.output()
+
+    def recording_states() -> bool:
+        spin_for(ros_node, 0.05)
+        readers = ros_node.get_subscriptions_info_by_topic('/joint_states')
+        return (latest.stamp is not None and latest.stamp > 2.0
+                and any(info.node_name == RECORD_NODE for info in readers)
+                and latest.state_readers >= len(readers))
+
+    assert wait_until(recording_states, START_TIMEOUT_S), plant.output()
     before = latest.stamp
     os.kill(record.pid, signal.SIGSTOP)
     try:
@@ -76,6 +116,7 @@ def test_a_stopped_recorder_loses_nothing(
     spin_for(ros_node, 2.0)
     assert during >= MIN_PLANT_ADVANCE_S[lockstep], during
     assert plant.stop() == 0
+    spin_for(ros_node, DRAIN_S)
     controller.stop()
     assert record.stop() == 0, record.output()
     bag = read_bag(tmp_path / 'bag', progress=False)
