@@ -22,7 +22,7 @@ from ipc_control.design.gain_file import read_gain_file
 from ipc_control.design.model import linearise
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import LATCHED_QOS, RECORD_STREAM_QOS
-from node_process import NodeProcess, run_executable
+from node_process import NodeProcess, run_executable, spin_until
 import numpy as np
 import pytest
 import rclpy
@@ -81,12 +81,7 @@ class Probe:
                 self.diagnostics.append({kv.key: kv.value for kv in status.values})
 
     def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            rclpy.spin_once(self.node, timeout_sec=0.01)
-            if predicate():
-                return True
-        return predicate()
+        return spin_until(self.node, predicate, timeout)
 
     def sim_time(self) -> float:
         return self.info[-1][STAMP] if self.info else -math.inf

@@ -19,7 +19,7 @@ from geometry_msgs.msg import Vector3, Wrench
 from ipc_lmi.contract import (
     basename, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC,
     MOTOR_VOLTAGE_TOPIC, REARM_SERVICE, RESET_SERVICE)
-from node_process import NodeProcess
+from node_process import NodeProcess, spin_until
 import pytest
 import rclpy
 from rclpy.node import Node
@@ -78,12 +78,7 @@ class Probe:
                 self.diagnostics.append({kv.key: kv.value for kv in status.values})
 
     def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if predicate():
-                return True
-            rclpy.spin_once(self.node, timeout_sec=0.02)
-        return predicate()
+        return spin_until(self.node, predicate, timeout)
 
     def spin_for(self, seconds: float) -> None:
         self.spin_until(lambda: False, seconds)
