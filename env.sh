@@ -17,6 +17,9 @@ source "$_ipc_root/install/setup.bash"
 unset _ipc_nounset
 # No DDS discovery traffic leaves the machine unless the user asks for it.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# Loopback UDP for user data, not shared memory (config/fastdds.xml says why); a profile
+# of your own stays in force. The nodes set the same default themselves.
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$_ipc_root/install/ipc_lmi/share/ipc_lmi/config/fastdds.xml}"
 # The ROS wheels install their ament index (share/ament_index: sensor_msgs, rclpy, ...) into
 # the venv's prefix: with it on AMENT_PREFIX_PATH, after the overlay, a real ros2 CLI finds
 # every package (`ros2 interface show sensor_msgs/msg/JointState`, `ros2 pkg list`).

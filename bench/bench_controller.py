@@ -50,6 +50,7 @@ from ipc_control.loop.stats import LoopStats
 from ipc_lmi.arguments import positive_float
 from ipc_lmi.contract import DIAGNOSTICS_TOPIC, MOTOR_VOLTAGE_TOPIC
 from ipc_lmi.errors import ProcessError
+from ipc_lmi.ros_common import init_ros
 import numpy as np
 import rclpy
 from rclpy.node import Node
@@ -149,7 +150,7 @@ def measure(seconds: float, controller_args: list[str], busy_loops: int,
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     window = int(seconds * RATE_HZ)
     logs = Path(tempfile.mkdtemp(prefix='bench_controller_'))
-    rclpy.init()
+    init_ros()
     observer = Observer()
     plant = NodeProcess('plant', ['--ros-args', '-p', 'real_time_factor:=1.0',
                                   '-p', 'initial_state:=[0.0, 0.0, 0.1, 0.0]'], logs)

@@ -37,7 +37,7 @@ from ipc_lmi.arguments import positive_int
 from ipc_lmi.contract import (
     COMMAND_INFO_INDEX, COMMAND_INFO_RESOLVED, GAIN_SERVICE_NODE, GAIN_TOPIC)
 from ipc_lmi.errors import ProcessError
-from ipc_lmi.ros_common import INFO_QOS, LATCHED_QOS
+from ipc_lmi.ros_common import INFO_QOS, init_ros, LATCHED_QOS
 import numpy as np
 import rclpy
 from rclpy.node import Node
@@ -129,7 +129,7 @@ def run(changes: int) -> dict[str, object]:
     os.environ['ROS_DOMAIN_ID'] = str(claim.domain)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     logs = Path(tempfile.mkdtemp(prefix='bench_gain_latency_'))
-    rclpy.init()
+    init_ros()
     observer = Observer()
     nodes = [NodeProcess('plant', ['--ros-args', '-p', 'real_time_factor:=1.0',
                                    '-p', 'initial_state:=[0.0, 0.0, 0.1, 0.0]'], logs),

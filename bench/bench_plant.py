@@ -41,6 +41,7 @@ from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_lmi.arguments import positive_float
 from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC
 from ipc_lmi.errors import ProcessError
+from ipc_lmi.ros_common import init_ros
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -166,7 +167,7 @@ def main() -> int:
     os.environ['ROS_DOMAIN_ID'] = str(claim.domain)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     load_before = os.getloadavg()
-    rclpy.init()
+    init_ros()
     results = {}
     try:
         with tempfile.TemporaryDirectory(prefix='bench_plant_') as logs:

@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import math
 import signal
+import time
 from typing import Callable, Mapping, Sequence, TypeVar
 
 from diagnostic_msgs.msg import KeyValue
 from ipc_lmi import contract
+from ipc_lmi.dds import use_project_profile
 from ipc_lmi.errors import IpcLmiError
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ListParametersResult, Parameter as ParameterMsg,
@@ -19,7 +21,8 @@ from rcl_interfaces.srv import (
     DescribeParameters, GetParameters, GetParameterTypes, ListParameters, SetParameters,
     SetParametersAtomically)
 import rclpy
-from rclpy.exceptions import ParameterException
+from rclpy.duration import Duration
+from rclpy.exceptions import InvalidHandle, ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.logging import get_logger
 from rclpy.node import Node
@@ -132,6 +135,12 @@ def spin_node(node: Node, start: Callable[[], None] | None = None) -> None:
     spin_until_signal(executor)
 
 
+def init_ros(args: Sequence[str] | None = None, **kwargs: object) -> None:
+    """``rclpy.init`` with the project's DDS profile in force (``ipc_lmi/dds.py``)."""
+    use_project_profile()
+    rclpy.init(args=args, **kwargs)
+
+
 def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], NodeT], *,
              run: Callable[[NodeT], None] | None = None,
              close: Callable[[NodeT], None] | None = None,
@@ -151,9 +160,9 @@ def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], Node
     ``context.ok()`` while an executor spins in another thread (the plant).
     """
     if rclpy_signals:
-        rclpy.init(args=args)
+        init_ros(args)
     else:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        init_ros(args, signal_handler_options=SignalHandlerOptions.NO)
         install_shutdown_signals()
     logger = get_logger(name)
     suffix = f'; {consequence}' if consequence else ''
@@ -176,9 +185,36 @@ def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], Node
             code = EXIT_FAILURE
         finally:
             if node is not None:
+                wait_for_acks(node)
                 node.destroy_node()
             rclpy.try_shutdown()
     return code
+
+
+# Wall s a closing node waits, in all, until its readers acknowledge what it published.
+ACK_WAIT_S = 2.0
+
+
+def wait_for_acks(node: Node, budget_s: float = ACK_WAIT_S) -> bool:
+    """
+    Wait until the readers of every reliable publisher of ``node`` acknowledged all its samples.
+
+    A writer destroyed with samples still unacknowledged loses them for a reader that is being
+    repaired (a recorder that just stalled): the last commands of a run would be missing from
+    the bag. Bounded by ``budget_s`` in all (a reader that died unannounced never answers).
+    Returns False when the budget ran out, or when the context is already shut down (nothing
+    can be waited for then).
+    """
+    end = time.monotonic() + budget_s
+    try:
+        for publisher in node.publishers:
+            remaining = end - time.monotonic()
+            if remaining <= 0.0 or not publisher.wait_for_all_acked(
+                    Duration(nanoseconds=int(remaining * 1e9))):
+                return False
+    except (RuntimeError, InvalidHandle):
+        return False
+    return True
 
 
 # Parameter types a ParameterValue may carry (rcl_interfaces/msg/ParameterType).

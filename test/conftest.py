@@ -7,6 +7,7 @@ import time
 from typing import Callable, Iterator
 
 from ipc_control.demo.processes import claim_domain, DomainClaim, NodeProcess
+from ipc_lmi.dds import use_project_profile
 import pytest
 
 # Domains 1..100 for tests (the acceptance checks use 120..219, the demo 220..232).
@@ -20,6 +21,8 @@ def pytest_configure(config: pytest.Config) -> None:
     _claims.append(claim)
     os.environ['ROS_DOMAIN_ID'] = str(claim.domain)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    # This process reads the nodes' topics too: the same transport as theirs (ipc_lmi/dds.py).
+    use_project_profile()
 
 
 StartNode = Callable[..., NodeProcess]

@@ -127,10 +127,13 @@ def test_a_stopped_plant_gets_zero_volts_within_20_ms(
         start_node: Callable[..., NodeProcess], ros_node: Node, mode_args: list[str]) -> None:
     """Issue 14 item 6: kill -STOP the plant; the first 0 V within 20 ms of its last state."""
     probe = Probe(ros_node)
-    start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2', *mode_args)
+    controller = start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2',
+                            *mode_args)
     plant = start_node('plant', '--ros-args', '-p', 'initial_state:=[0.0, 0.0, 0.05, 0.0]')
     assert probe.spin_until(lambda: len(probe.volts) > 200 and len(probe.states) > 200,
-                            START_TIMEOUT), plant.output()
+                            START_TIMEOUT), (
+        f'{len(probe.volts)} commands, {len(probe.states)} states, diagnostics '
+        f'{probe.diagnostics[-1:]}\n{controller.output()}\n{plant.output()}')
     latencies = []
     for _ in range(3):
         probe.spin_for(0.5)

@@ -132,3 +132,41 @@ def test_a_stopped_recorder_loses_nothing(
         # of its own making, several states long); the plant's stream is on a fixed grid and
         # must be complete.
         assert not [g for g in after_start if g['stream'] == '/joint_states'], after_start
+
+
+# Short recorder stops in a row: each one must leave the lockstep loop running. Over shared
+# memory a writer waits for a stopped reader's port lock; the loop froze in 7 of 200 stops of
+# 0.25 s that way (config/fastdds.xml): 40 stops catch that with a chance of 3 in 4.
+SHORT_STOPS = 40
+SHORT_STOP_S = 0.25
+# Plant time a short stop must see pass: two states (frozen, it saw none in 0.25 s of wall).
+MIN_SHORT_ADVANCE_S = 0.01
+
+
+def test_short_recorder_stops_never_freeze_the_loop(
+        tmp_path: Path, start_node: Any, ros_node: Any) -> None:
+    latest = Latest(ros_node)
+    record = start_node('record', '--output', str(tmp_path / 'bag'))
+    assert record.wait_for_output('record: recording', START_TIMEOUT_S), record.output()
+    controller = start_node('controller', '--ros-args', '-p', 'lockstep:=true',
+                            '-p', 'publish_command_info:=true')
+    plant = start_node('plant', '--ros-args', '-p', 'lockstep:=true',
+                       '-p', 'initial_state:=[0.0, 0.0, 0.05, 0.0]')
+    assert wait_until(lambda: (spin_for(ros_node, 0.05), latest.stamp is not None
+                               and latest.stamp > 1.0)[1], START_TIMEOUT_S), plant.output()
+    advances = []
+    for _ in range(SHORT_STOPS):
+        before = latest.stamp
+        os.kill(record.pid, signal.SIGSTOP)
+        try:
+            spin_for(ros_node, SHORT_STOP_S)
+            advances.append(latest.stamp - before)
+        finally:
+            os.kill(record.pid, signal.SIGCONT)
+        spin_for(ros_node, 0.3)
+    print(f'plant time per {SHORT_STOP_S} s stop: min {min(advances):.3f} s, '
+          f'max {max(advances):.3f} s')
+    assert min(advances) >= MIN_SHORT_ADVANCE_S, advances
+    assert plant.stop() == 0
+    controller.stop()
+    assert record.stop() == 0, record.output()

@@ -25,6 +25,7 @@ from typing import Any, Sequence
 
 from ipc_lmi.arguments import positive_float
 from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.ros_common import init_ros
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterDescriptor, ParameterType
 import rclpy
 from rclpy.node import Node
@@ -215,7 +216,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one ``param`` verb; exit 1 with one line on stderr if it fails."""
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    rclpy.init()
+    init_ros()
     node = rclpy.create_node('ipc_lmi_param_cli')
     try:
         return run(args, node)

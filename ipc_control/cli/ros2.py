@@ -112,8 +112,9 @@ def to_plain(msg: Any) -> Any:
 
 
 def _init_node(name: str) -> Any:
+    from ipc_lmi.ros_common import init_ros
     import rclpy
-    rclpy.init()
+    init_ros()
     return rclpy.create_node(f'{name}_{os.getpid()}')
 
 

@@ -17,6 +17,7 @@ import time
 from typing import Callable, IO, Sequence
 
 from ament_index_python.packages import get_package_prefix
+from ipc_lmi.dds import use_project_profile
 from ipc_lmi.errors import ProcessError
 
 PACKAGE = 'ipc_lmi'
@@ -33,6 +34,7 @@ def ros_env(extra: dict[str, str] | None = None) -> dict[str, str]:
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
+    use_project_profile(env)
     env.update(extra or {})
     return env
 

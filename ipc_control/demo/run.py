@@ -41,7 +41,7 @@ from ipc_lmi.contract import (
     GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PENDULUM_JOINT, PLANT_NODE)
 from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import default_config_dir
-from ipc_lmi.ros_common import DIAGNOSTICS_QOS, install_shutdown_signals, LATCHED_QOS
+from ipc_lmi.ros_common import DIAGNOSTICS_QOS, init_ros, install_shutdown_signals, LATCHED_QOS
 import ipc_sim
 import numpy as np
 import rclpy
@@ -415,7 +415,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     config = default_config_dir()
     # Ctrl-C and SIGTERM raise KeyboardInterrupt here; the nodes run in sessions of their own
     # (no terminal signal reaches them), so the finally block below ends each one by PID.
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    init_ros(signal_handler_options=SignalHandlerOptions.NO)
     install_shutdown_signals()
     processes: list[NodeProcess] = []
     driver: DemoDriver | None = None
