@@ -27,6 +27,7 @@ from ipc_control.analysis import segments
 from ipc_control.bag.reader import read_bag
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_lmi.arguments import positive_float, positive_int
+from ipc_lmi.contract import JOINT_STATES_TOPIC
 from ipc_lmi.dds import PROFILE_VARIABLE
 from ipc_lmi.ros_common import init_ros, RECORD_STREAM_QOS
 import numpy as np
@@ -102,7 +103,7 @@ def run_stops(logs: Path, stops: int, stop_s: float) -> tuple[list[float], dict]
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.02)
 
-    node.create_subscription(JointState, 'joint_states', on_state, RECORD_STREAM_QOS)
+    node.create_subscription(JointState, JOINT_STATES_TOPIC, on_state, RECORD_STREAM_QOS)
     started = []
     advances = []
     try:

@@ -57,23 +57,10 @@ def ros_node() -> Iterator[object]:
         rclpy.shutdown()
 
 
-# One retry for a test that starts processes (pytest-rerunfailures; the summary counts each
-# retry as R). A known weakness, not a fix: on this 2-core machine, with two process tests in
-# parallel, a few of them still fail about once in a run under load (DDS discovery and wake-up
-# times beyond their waits); the closing note of issue 9 names them. Pure tests get no retry.
-PROCESS_TEST_RERUNS = 1
-
-
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """
-    Skip the soak tests unless the run asks for them (``-m soak``): not in ``make test``.
-
-    Give every process test (marked ``ros``) ``PROCESS_TEST_RERUNS`` retries.
-    """
+    """Skip the soak tests unless the run asks for them (``-m soak``): not in ``make test``."""
     soak_asked = 'soak' in (config.option.markexpr or '')
     skip = pytest.mark.skip(reason='soak test: run with -m soak')
     for item in items:
         if 'soak' in item.keywords and not soak_asked:
             item.add_marker(skip)
-        if 'ros' in item.keywords and 'flaky' not in item.keywords:
-            item.add_marker(pytest.mark.flaky(reruns=PROCESS_TEST_RERUNS))

@@ -257,3 +257,28 @@ def test_a_flood_of_invalid_states_does_not_starve_the_plants(
     assert tilt < MAX_TILT
     assert int(diag['states_dropped_non_finite']) > 0
     assert diag['foreign_state_publishers'] != 'none'
+
+
+# Starts of a sim-time controller beside a plant that already runs (holding, time going on).
+LATE_STARTS = 4
+
+
+@pytest.mark.slow
+def test_a_sim_time_controller_started_late_commands_without_a_fault(
+        start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
+    """A state that arrives before the first /clock must not look as old as the plant's time."""
+    probe = Probe(ros_node)
+    plant = start_node('plant', '--ros-args', '-p', 'initial_state:=[0.0, 0.0, 0.05, 0.0]')
+    assert probe.spin_until(lambda: len(probe.states) > 100, START_TIMEOUT), plant.output()
+    for start in range(LATE_STARTS):
+        probe.volts.clear()
+        probe.diagnostics.clear()
+        controller = start_node('controller', '--ros-args', '-p', 'use_sim_time:=true',
+                                '-p', 'diagnostics_period:=0.2')
+        assert probe.spin_until(lambda: len(probe.volts) > 100 and probe.diagnostics,
+                                START_TIMEOUT), (start, controller.output())
+        assert probe.fault() == 'none', (start, controller.output())
+        assert controller.stop() == 0
+        # Upright again and holding, its time going on, for the next controller to find.
+        assert probe.trigger(basename(RESET_SERVICE)).success
+        probe.spin_for(0.5)

@@ -350,6 +350,10 @@ class ControllerNode(Node):
         self._failsafe_sent = False
         self._states_received += 1
         now = self._loop_now()
+        if now <= 0.0 and self._mode == 'ros_timer':
+            # No /clock yet (this state's writer matched first): the state's own plant time
+            # stands for its arrival, or the first cycle would find it as old as the plant.
+            now = stamp
         previous = self._latest
         if previous is not None and self._monitor.note_stamp_gap(stamp - previous[2]):
             self.get_logger().warning(
