@@ -340,16 +340,17 @@ def specification_table(metrics: dict[str, Any],
         rise_def = 'x from 10% to 90% of the step x0 -> x_ref'
         over_def = 'largest pendulum tilt max|theta| during the cart move'
     return [
-        {'metric': 'settling time', 'definition': settle_def, 'unit': 's',
-         'spec': f'< {spec.settling_time_s:g}', 'value': metrics['settling_time_s'],
-         'result': _verdict(metrics['settling_time_s'], spec.settling_time_s, excited)},
-        {'metric': 'overshoot', 'definition': over_def, 'unit': 'deg',
-         'spec': f'< {spec.overshoot_deg:g}', 'value': metrics['overshoot_deg'],
-         'result': _verdict(metrics['overshoot_deg'], spec.overshoot_deg, excited)},
-        {'metric': 'rise time', 'definition': rise_def, 'unit': 's',
-         'spec': f'< {spec.rise_time_s:g}', 'value': metrics['rise_time_s'],
-         'result': _verdict(metrics['rise_time_s'], spec.rise_time_s, excited)},
+        _row('settling time', settle_def, 's', spec.settling_time_s,
+             metrics['settling_time_s'], excited),
+        _row('overshoot', over_def, 'deg', spec.overshoot_deg, metrics['overshoot_deg'], excited),
+        _row('rise time', rise_def, 's', spec.rise_time_s, metrics['rise_time_s'], excited),
     ]
+
+
+def _row(metric: str, definition: str, unit: str, limit: float, value: float | None,
+         excited: bool) -> dict[str, Any]:
+    return {'metric': metric, 'definition': definition, 'unit': unit, 'spec': f'< {limit:g}',
+            'value': value, 'result': _verdict(value, limit, excited)}
 
 
 def _disturbance_table(metrics: dict[str, Any], spec: Specification,
@@ -360,12 +361,8 @@ def _disturbance_table(metrics: dict[str, Any], spec: Specification,
                 'applied to the tilt the push causes (a push has no step to overshoot)')
     rise_def = 'not defined for a push: the reference does not step, there is nothing to rise to'
     return [
-        {'metric': 'settling time', 'definition': settle_def, 'unit': 's',
-         'spec': f'< {spec.settling_time_s:g}', 'value': metrics['settling_time_s'],
-         'result': _verdict(metrics['settling_time_s'], spec.settling_time_s, excited)},
-        {'metric': 'peak tilt', 'definition': peak_def, 'unit': 'deg',
-         'spec': f'< {spec.overshoot_deg:g}', 'value': metrics['overshoot_deg'],
-         'result': _verdict(metrics['overshoot_deg'], spec.overshoot_deg, excited)},
-        {'metric': 'rise time', 'definition': rise_def, 'unit': 's',
-         'spec': f'< {spec.rise_time_s:g}', 'value': None, 'result': 'n/a'},
+        _row('settling time', settle_def, 's', spec.settling_time_s,
+             metrics['settling_time_s'], excited),
+        _row('peak tilt', peak_def, 'deg', spec.overshoot_deg, metrics['overshoot_deg'], excited),
+        {**_row('rise time', rise_def, 's', spec.rise_time_s, None, excited), 'result': 'n/a'},
     ]

@@ -19,15 +19,14 @@ sampled model; the robot's own nonlinearity is measured beside it (``study.repro
 from __future__ import annotations
 
 import math
-import warnings
 
 import cvxpy as cp
 from ipc_control.design.gain_check import discretise_zoh
+from ipc_control.design.lmi_problem import solve_checked
 from ipc_lmi.errors import SolverFailureError
 import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
 
-SOLVER = 'CLARABEL'
 # Contraction per step asked of both vertex loops: between the loop's own spectral radius
 # and 1, so that the unsaturated vertex is feasible and E is strictly contractive.
 CONTRACTION_SHARE = 0.5
@@ -70,13 +69,8 @@ def certified_tilt(a: np.ndarray, b: np.ndarray, gain: np.ndarray, u_max: float,
         _sym(cp.bmat([[np.eye(1), beta * d.T], [beta * d, s]])) >> 0,
     ]
     problem = cp.Problem(cp.Maximize(beta), constraints)
-    try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings('ignore', message='Solution may be inaccurate')
-            problem.solve(solver=SOLVER)
-    except cp.SolverError as err:
-        raise SolverFailureError(f'region of attraction: the solver stopped ({err})') from err
-    if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or s.value is None:
+    solve_checked(problem, 'region of attraction')
+    if s.value is None:
         raise SolverFailureError(f'region of attraction: solver status {problem.status!r}')
     return _checked(f, g, kbar, s.value, y.value, float(beta.value), rho, u_max, d)
 

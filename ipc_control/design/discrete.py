@@ -28,19 +28,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 from typing import Callable
-import warnings
 
 import cvxpy as cp
 from ipc_control.design.certificate import RESIDUAL_TOLERANCE
 from ipc_control.design.gain_check import check_gain, sampled_loop_with_delay
 from ipc_control.design.lmi_inputs import cost_matrices, initial_state, plant_matrices
+from ipc_control.design.lmi_problem import solve_checked
 from ipc_lmi.errors import DesignInfeasibleError, IpcLmiError, SolverFailureError
 import numpy as np
 
-SOLVER = 'CLARABEL'
 SAMPLED_LOOP = 'linear loop sampled at {rate:g} Hz, zero-order hold, one sample of delay'
 RADIUS_SLACK = 1.0e-6
-CHECKED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 # Bisection of the continuous design's bound: stop when the bracket is this fraction of v_max.
 BISECTION_TOLERANCE = 1.0e-3
 # The certified peak may exceed v_max by round-off only.
@@ -69,17 +67,6 @@ class SampledCertificate:
 
 def _min_eig(matrix: np.ndarray) -> float:
     return float(np.min(np.linalg.eigvalsh((matrix + matrix.T) / 2.0)))
-
-
-def _solve(problem: cp.Problem, what: str) -> None:
-    try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings('ignore', message='Solution may be inaccurate')
-            problem.solve(solver=SOLVER)
-    except cp.SolverError as err:
-        raise SolverFailureError(f'{what}: the solver stopped ({err})') from err
-    if problem.status not in CHECKED:
-        raise SolverFailureError(f'{what}: solver status {problem.status!r}')
 
 
 def certify_sampled(a: np.ndarray, b: np.ndarray, gain: np.ndarray, q: np.ndarray, r: float,
@@ -121,7 +108,7 @@ def certify_sampled(a: np.ndarray, b: np.ndarray, gain: np.ndarray, q: np.ndarra
         _sym(cp.bmat([[cp.reshape(peak, (1, 1), order='C'), kbar_row @ s],
                       [s @ kbar_row.T, s]])) >> 0,
     ])
-    _solve(problem, 'sampled-loop input-bound certificate')
+    solve_checked(problem, 'sampled-loop input-bound certificate')
     ellipsoid = to_z @ ((s.value + s.value.T) / 2.0) @ to_z.T
     ellipsoid = (ellipsoid + ellipsoid.T) / 2.0
     residuals = _residuals(closed, cost, p, gamma, xi0, radius, ellipsoid, kbar)

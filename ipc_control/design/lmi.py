@@ -26,7 +26,7 @@ from ipc_control.design.gain_check import check_gain, GainCheck
 from ipc_control.design.lmi_inputs import (
     check_plausible_params, check_stabilisable, check_weighted_on_axis, cost_matrices,
     initial_state, plant_matrices)
-from ipc_control.design.lmi_problem import build_lmi_problem, LmiProblem
+from ipc_control.design.lmi_problem import build_lmi_problem, LmiProblem, SOLVER
 from ipc_control.design.model import linearise
 from ipc_lmi.errors import (
     DesignInfeasibleError, DesignInputError, GainRejectedError, SolverFailureError)
@@ -34,7 +34,6 @@ from ipc_lmi.physical import PhysicalParams
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-SOLVER = 'CLARABEL'
 # K is recovered to about the square root of the solver's tolerance (at the optimum the gain
 # enters the LMI quadratically), so the first try is tight; a problem that cannot reach it
 # (about 1 in 10 nominal ones, polytopes typically) is solved again at the next, down to

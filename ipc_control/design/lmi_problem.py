@@ -18,9 +18,32 @@ The objective is to minimise gamma (19, corrected). ``He(M) = M + M^T``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import warnings
 
 import cvxpy as cp
+from ipc_lmi.errors import SolverFailureError
 import numpy as np
+
+SOLVER = 'CLARABEL'
+# Statuses whose solution a caller may check further (its own residual checks decide).
+CHECKED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+
+
+def solve_checked(problem: cp.Problem, what: str) -> None:
+    """
+    Solve with ``SOLVER``; raise ``SolverFailureError`` naming ``what`` unless in ``CHECKED``.
+
+    An inaccurate solution is let through silently (no cvxpy warning): the caller checks the
+    result itself (residuals, eigenvalues) before it trusts it.
+    """
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings('ignore', message='Solution may be inaccurate')
+            problem.solve(solver=SOLVER)
+    except cp.SolverError as err:
+        raise SolverFailureError(f'{what}: the solver stopped ({err})') from err
+    if problem.status not in CHECKED:
+        raise SolverFailureError(f'{what}: solver status {problem.status!r}')
 
 
 @dataclass(frozen=True)

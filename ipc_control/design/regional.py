@@ -29,17 +29,16 @@ import warnings
 import cvxpy as cp
 from ipc_control.design.certificate import continuous_residuals, RESIDUAL_TOLERANCE
 from ipc_control.design.lmi_inputs import cost_matrices, plant_matrices
+from ipc_control.design.lmi_problem import CHECKED, SOLVER
 from ipc_lmi.errors import DesignInfeasibleError, SolverFailureError
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-SOLVER = 'CLARABEL'
 # Strict regions from non-strict LMIs: design a slightly tighter region than asked for.
 REGION_MARGIN = 1.0e-3
 INPUT_BOUND_MARGIN = 1.0e-4
 INFEASIBLE = (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
 # Statuses whose answer is still worth checking: the certificate, not the status, decides.
-CHECKED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 
 
 @dataclass(frozen=True)
