@@ -407,7 +407,13 @@ def test_sim_time_loop_follows_clock_and_latches_on_plant_time(start_node, ros_n
                             probe.diagnostics[-1]['mode'] == 'ros_timer', START_TIMEOUT)
     advance(100, with_states=True)
     assert probe.spin_until(lambda: len(probe.info) > 20, 5.0)
-    assert all(row[VOLTAGE] > 0.0 for row in probe.info)
+    voltages = [row[VOLTAGE] for row in probe.info]
+    assert min(voltages) >= 0.0 and sum(v > 0.0 for v in voltages) > 20
+    # A 0 V only where the state went stale on the wall clock between two of this test's states
+    # (a loaded machine): the fail-safe counts each one in stale_holds.
+    zeros = sum(v == 0.0 for v in voltages)
+    assert probe.spin_until(lambda: int(probe.diagnostics[-1]['stale_holds']) >= zeros, 2.0), (
+        zeros, probe.diagnostics[-1])
     # The clock stands still: no cycles, no commands.
     probe.spin_until(lambda: False, 0.3)
     count = len(probe.info)

@@ -318,10 +318,19 @@ class ControllerNode(Node):
                 if self._fault_commands_sent >= FAULT_ZERO_COMMANDS:
                     return
                 self._fault_commands_sent += 1
+        self._send(voltage, snapshot.version, state, stamp)
+
+    def _send(self, voltage: float, version: int, state: State, stamp: float) -> None:
+        """Publish one command and, with command_info on, its record: one per command."""
         self._command_pub.publish(Float64(data=voltage))
         if self._info_pub is not None:
             self._info_pub.publish(Float64MultiArray(
-                data=[float(snapshot.version), voltage, self._x_ref, *state, stamp]))
+                data=[float(version), voltage, self._x_ref, *state, stamp]))
+
+    def _send_zero_between_cycles(self) -> None:
+        """Send 0 V outside a cycle; its record names the newest state, the one gone stale."""
+        state, _, stamp = self._latest
+        self._send(0.0, self._holder.snapshot().version, state, stamp)
 
     def _report_fault(self) -> None:
         fault = self._monitor.take_new_fault()
@@ -446,7 +455,7 @@ class ControllerNode(Node):
         if time.monotonic() - last > self._monitor.limits.stale_timeout:
             self._failsafe_sent = True
             self._monitor.stale_holds += 1
-            self._command_pub.publish(Float64(data=0.0))
+            self._send_zero_between_cycles()
 
     def _on_watchdog(self) -> None:
         self._check_graph()
@@ -463,7 +472,7 @@ class ControllerNode(Node):
             # Without states the sim-time timer no longer runs. In lockstep nothing is sent: an
             # unsolicited command would be taken as the answer to the plant's next state; that
             # state is answered with 0 V because the fault is latched.
-            self._command_pub.publish(Float64(data=0.0))
+            self._send_zero_between_cycles()
 
     def _on_rearm(self, request: Trigger.Request, response: Trigger.Response) -> (
             Trigger.Response):
