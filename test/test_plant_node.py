@@ -417,9 +417,10 @@ def test_hold_lasts_until_enough_subscribers_listen(start_node, ros_node) -> Non
         second.create_subscription(JointState, 'joint_states', lambda msg: None, QUEUE)
         # A zero-volt open loop: once the hold ends the tilted rod falls further.
         assert probe.spin_until(lambda: probe.samples[-1].state[2] > 0.11, STARTUP_TIMEOUT)
-        diagnostics = probe.diagnostics_where(
-            lambda d: 'commands ignored waiting for subscribers' in d)
-        assert int(diagnostics['commands ignored waiting for subscribers']) >= 1
+        # The count only grows: wait for a report that has it (an early report, sent before
+        # the probe's first answer was ignored, says 0).
+        ignored = 'commands ignored waiting for subscribers'
+        probe.diagnostics_where(lambda d: int(d.get(ignored, '0')) >= 1)  # asserts it comes
     finally:
         second.destroy_node()
     _stop_cleanly(plant)
