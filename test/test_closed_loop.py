@@ -308,8 +308,10 @@ def test_killing_the_plant_faults_to_zero_volts_and_rearm(start_node, ros_node) 
     controller = start_node('controller', *LOCKSTEP_CONTROLLER, '-p', 'watchdog_timeout:=0.5')
     assert probe.spin_until(lambda: probe.info, START_TIMEOUT), controller.output()[-2000:]
     probe.run_sim(1.0)
-    plant.kill()
+    # Taken before kill() (which waits for the process to end): the controller's last state
+    # came at most one lockstep round trip before this.
     killed = time.monotonic()
+    plant.kill()
     assert probe.spin_until(lambda: probe.diagnostics and
                             probe.diagnostics[-1]['fault'] == 'watchdog', 10.0)
     assert time.monotonic() - killed >= 0.5
@@ -520,22 +522,26 @@ def test_gain_service_reuses_the_problem_and_reports_the_design(start_node, ros_
     assert probe.set_params('gain_service', decay_rate=1.5)[0].successful
     # Two parameters in one SetParameters call: each its own design (rclpy's rule), two gains.
     assert all(r.successful for r in probe.set_params('gain_service', v_max_bound=12.0, r=2.0))
-    assert probe.spin_until(lambda: len(probe.gains) == 5, 10.0)
+    # Designs are counted by the service: the latched gain topic keeps one sample, so a reader
+    # that is slow on a loaded machine sees only the newer of two gains published back to back.
+    assert probe.spin_until(lambda: gain_diagnostics[-1]['designs_accepted'] == '4', 10.0)
+    # The newest gain received is the service's last design (diagnostics print 6 digits).
+    assert probe.spin_until(lambda: np.allclose(probe.gains[-1], [
+        float(k) for k in gain_diagnostics[-1]['K'].strip('[]').split(',')], rtol=1e-5), 10.0)
     log = service.output()
     assert 'accepted q=[400, 1, 2000, 1] (re-solved' in log
     assert 'accepted decay_rate=1.5 (new problem for changed options' in log
     assert 'accepted v_max_bound=12 (new problem for changed options' in log
     assert 'accepted r=2 (re-solved' in log
     # Decay rate honoured by the published gain's poles.
-    assert probe.spin_until(lambda: gain_diagnostics[-1]['designs_accepted'] == '4', 5.0)
     poles = [complex(p.replace(' ', '')) for p in gain_diagnostics[-1]['poles'].strip('[]')
              .split(',')]
     assert max(p.real for p in poles) < -1.5
     # An atomic call with two parameters: one candidate from both, one new gain.
     assert probe.set_atomically('gain_service', q=[200.0, 1.0, 2000.0, 1.0], r=1.0).successful
-    assert probe.spin_until(lambda: len(probe.gains) == 6, 10.0)
+    assert probe.spin_until(lambda: gain_diagnostics[-1]['designs_accepted'] == '5', 10.0)
     probe.spin_until(lambda: False, 0.5)
-    assert len(probe.gains) == 6
+    assert gain_diagnostics[-1]['designs_accepted'] == '5'
     assert 'accepted q=[200, 1, 2000, 1], r=1 (re-solved' in service.output()
 
 
