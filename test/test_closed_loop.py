@@ -60,7 +60,7 @@ MIN_RECORDS = 50    # 50 of the 800 records of a 4 s step still pin the response
 class Probe:
     """Subscriptions and parameter calls of the test process, spun by hand."""
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, read_volts: bool = False) -> None:
         self.node = node
         self.info: list[np.ndarray] = []
         self.volts: list[float] = []
@@ -68,8 +68,12 @@ class Probe:
         self.diagnostics: list[dict[str, str]] = []
         node.create_subscription(Float64MultiArray, 'controller/command_info',
                                  lambda m: self.info.append(np.array(m.data)), DEEP)
-        node.create_subscription(Float64, 'motor_voltage',
-                                 lambda m: self.volts.append(m.data), DEEP)
+        if read_volts:
+            # Only where asked: a lockstep loop sends hundreds a second, and each one costs this
+            # process a callback; on a loaded machine a reader that falls behind on every stream
+            # delays the records the tests wait for.
+            node.create_subscription(Float64, 'motor_voltage',
+                                     lambda m: self.volts.append(m.data), DEEP)
         node.create_subscription(Float64MultiArray, 'gain',
                                  lambda m: self.gains.append(list(m.data)), LATCHED)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
@@ -303,7 +307,7 @@ def test_bad_inputs_are_rejected_with_a_reason_and_change_nothing(start_node, ro
 
 
 def test_killing_the_plant_faults_to_zero_volts_and_rearm(start_node, ros_node) -> None:
-    probe = Probe(ros_node)
+    probe = Probe(ros_node, read_volts=True)
     plant = start_node('plant', *LOCKSTEP_PLANT)
     controller = start_node('controller', *LOCKSTEP_CONTROLLER, '-p', 'watchdog_timeout:=0.5')
     assert probe.spin_until(lambda: probe.info, START_TIMEOUT), controller.output()[-2000:]
