@@ -203,6 +203,9 @@ def test_balances_from_tilt_and_moves_to_a_new_set_point(start_node, ros_node) -
     assert probe.diagnostics[-1]['saturated_cycles'] == '0'
 
 
+# Serial: this process reads every record of a lockstep loop as fast as it runs; starved by the
+# parallel tests on a loaded machine it fell 60 s behind the records it waits for.
+@pytest.mark.serial
 def test_q_change_is_applied_and_speeds_up_the_cart_as_predicted(start_node, ros_node) -> None:
     probe = Probe(ros_node)
     start_closed_loop(start_node, probe)

@@ -188,6 +188,7 @@ def test_push_over_recover_and_balance_three_times(
 
 
 @pytest.mark.slow
+@pytest.mark.serial  # a real-time loop judged on its balance: not beside the parallel tests
 def test_five_percent_loss_and_2_ms_delay_stay_balanced_through_1_n_pushes(
         start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
     """Issue 14 item 7: the relay on the state path; no fault, small tilt, states delivered."""

@@ -123,6 +123,7 @@ def start_robot(start_node: Callable[..., NodeProcess], namespace: str,
     ]
 
 
+@pytest.mark.serial  # two real-time robots judged on their balance: not beside the parallel tests
 def test_two_robots_in_two_namespaces_do_not_touch_each_other(start_node, ros_node) -> None:
     robots = {ns: Robot(ros_node, ns) for ns in ('/robot1', '/robot2')}
     processes = start_robot(start_node, '/robot1')
