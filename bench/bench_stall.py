@@ -16,6 +16,7 @@ the project's ``config/fastdds.xml``. Saves ``bench/results/stall[_none].json``.
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict
 import os
 from pathlib import Path
 import signal
@@ -23,7 +24,7 @@ import tempfile
 import time
 
 from bench.common import BENCH_DOMAINS, RESULTS, save_json
-from ipc_control.analysis import segments
+from ipc_control.analysis.report import analyse
 from ipc_control.bag.reader import read_bag
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_lmi.arguments import positive_float, positive_int
@@ -133,10 +134,11 @@ def run_stops(logs: Path, stops: int, stop_s: float) -> tuple[list[float], dict]
         for process in reversed(started):
             process.stop()
         node.destroy_node()
-    report = segments.analyse(read_bag(logs / 'bag', progress=False))['recording']
-    recording = {'samples': {c['stream']: c['samples'] for c in report['streams']},
-                 'missing': sum(g['missing'] for g in report['gaps'] if g['end_s'] > 0.0),
-                 'gaps': [g for g in report['gaps'] if g['end_s'] > 0.0][:10]}
+    check = analyse(read_bag(logs / 'bag', progress=False)).recording
+    after_start = [gap for gap in check.gaps if gap.end_s > 0.0]
+    recording = {'samples': {c.stream: c.samples for c in check.streams},
+                 'missing': sum(gap.missing for gap in after_start),
+                 'gaps': [asdict(gap) for gap in after_start[:10]]}
     return advances, recording
 
 

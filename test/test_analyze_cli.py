@@ -33,8 +33,8 @@ def test_tilt_recovery_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     t, theta = simulated_theta_settling(run)
     expected = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0)
     m = seg['metrics']
-    assert m['settling_time_s'] == pytest.approx(expected['settling_time_s'], abs=1e-9)
-    assert m['overshoot_deg'] == pytest.approx(expected['overshoot_deg'], abs=1e-9)
+    assert m['settling_time_s'] == pytest.approx(expected.settling_time_s, abs=1e-9)
+    assert m['overshoot_deg'] == pytest.approx(expected.overshoot_deg, abs=1e-9)
     # design.md erratum 6: with the paper's K, from 0.1 rad: about 2.4 s, 1.26 deg, 6.5 V.
     assert 2.2 < m['settling_time_s'] < 2.6
     assert 1.1 < m['overshoot_deg'] < 1.4
@@ -164,11 +164,12 @@ PUSH_N = 1.5
 
 
 def simulated_push(run: SimulatedRun, t_push: float) -> dict:
-    """Metrics of the push computed straight from the simulated signal (no bag)."""
+    """Metrics of the push computed straight from the simulated signal (no bag), as JSON."""
     stamps, states, voltage, x_ref = run.simulate()
     k = run.push_index(t_push)
     t = (stamps[k:] - stamps[k]) / 1e9
-    expected = metrics.disturbance_rejection(t, states[k:, 0], states[k:, 2], x_ref[k], PUSH_N)
+    expected = metrics.disturbance_rejection(
+        t, states[k:, 0], states[k:, 2], x_ref[k], PUSH_N).to_dict()
     theta = states[k:, 2]
     # Independent of the metrics module: the peak, and the last exit from the band.
     band = max(0.02 * np.max(np.abs(theta)), 1.0e-3)
@@ -246,7 +247,7 @@ def test_bag_without_the_disturbance_topic_analyses_as_before(tmp_path: Path) ->
     first = report['segments'][0]['metrics']
     expected = metrics.tilt_recovery(t[t < 6.0], np.zeros(int(np.sum(t < 6.0))),
                                      theta[t < 6.0], 0.0)
-    assert first['settling_time_s'] == pytest.approx(expected['settling_time_s'], abs=1e-9)
+    assert first['settling_time_s'] == pytest.approx(expected.settling_time_s, abs=1e-9)
 
 
 def test_sim_time_receive_clock_gets_a_timing_caution(tmp_path: Path,
@@ -300,7 +301,7 @@ def test_a_second_of_joint_states_cut_out_is_reported_as_a_one_second_gap(
     # The cut lies in the first segment (the tilt recovery), not in the cart step's window.
     first, step = report['segments'][:2]
     assert first['gaps'] and 'gaps' in first['gap_note']
-    assert step['gaps'] == [] and 'gap_note' not in step
+    assert step['gaps'] == [] and step['gap_note'] is None
     printed = capsys.readouterr().out
     assert 'recording: 1 GAPS' in printed and '200 missing, 1.000 s' in printed
     assert '**Gaps**' in (out / 'report.md').read_text()
@@ -340,7 +341,7 @@ def test_commands_ignored_during_the_hold_do_not_start_the_response(tmp_path: Pa
     # counts from 0 at the first state; the hold end is exact to the state.
     assert report['control_start_s'] == pytest.approx(run.hold_s, abs=1e-9)
     t, theta = simulated_theta_settling(run)
-    expected = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0)['settling_time_s']
+    expected = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0).settling_time_s
     assert first['metrics']['settling_time_s'] == pytest.approx(expected, abs=1e-9)
 
 

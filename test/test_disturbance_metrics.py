@@ -37,51 +37,51 @@ def test_peak_recovery_and_cart_excursion_match_closed_form() -> None:
     t, x, theta = response(amplitude)
     m = metrics.disturbance_rejection(t, x, theta, X_REF, force=1.5)
     peak = amplitude * TAU / math.e
-    assert m['kind'] == 'disturbance' and m['excited'] and m['push_force_n'] == 1.5
-    assert m['peak_abs_theta_deg'] == pytest.approx(math.degrees(peak), rel=1e-4)
-    assert m['peak_theta_deg'] < 0.0
-    assert m['peak_time_s'] == pytest.approx(TAU, abs=DT)
+    assert m.kind == 'disturbance' and m.excited and m.push_force_n == 1.5
+    assert m.peak_abs_theta_deg == pytest.approx(math.degrees(peak), rel=1e-4)
+    assert m.peak_theta_deg < 0.0
+    assert m.peak_time_s == pytest.approx(TAU, abs=DT)
     band = 0.02 * peak
-    assert m['theta_band_deg'] == pytest.approx(math.degrees(band), rel=1e-4)
-    assert m['settling_time_s'] == pytest.approx(falling_crossing(amplitude, TAU, band),
-                                                 abs=TIME_TOL_S)
+    assert m.theta_band_deg == pytest.approx(math.degrees(band), rel=1e-4)
+    assert m.settling_time_s == pytest.approx(falling_crossing(amplitude, TAU, band),
+                                              abs=TIME_TOL_S)
     x_peak = amplitude / 4.0 * TAU_X / math.e
-    assert m['peak_abs_x_m'] == pytest.approx(x_peak, rel=1e-4)
-    assert m['peak_x_time_s'] == pytest.approx(TAU_X, abs=DT)
-    assert m['cart_settling_time_s'] == pytest.approx(
+    assert m.peak_abs_x_m == pytest.approx(x_peak, rel=1e-4)
+    assert m.peak_x_time_s == pytest.approx(TAU_X, abs=DT)
+    assert m.cart_settling_time_s == pytest.approx(
         falling_crossing(amplitude / 4.0, TAU_X, 0.02 * x_peak), abs=TIME_TOL_S)
-    assert m['rise_time_s'] is None and analysis.not_excited_reason(m) is None
-    rows = {r['metric']: r for r in metrics.specification_table(m)}
-    assert [r['result'] for r in rows.values()] == ['pass', 'pass', 'n/a']
-    assert rows['peak tilt']['value'] == pytest.approx(m['peak_abs_theta_deg'])
-    assert 'not defined for a push' in rows['rise time']['definition']
+    assert m.rise_time_s is None and analysis.not_excited_reason(m) is None
+    rows = {r.metric: r for r in metrics.specification_table(m)}
+    assert [r.result for r in rows.values()] == ['pass', 'pass', 'n/a']
+    assert rows['peak tilt'].value == pytest.approx(m.peak_abs_theta_deg)
+    assert 'not defined for a push' in rows['rise time'].definition
 
 
 def test_small_push_uses_the_absolute_band_floor() -> None:
     amplitude = 0.15  # peak 0.0138 rad: 2 % of it is below 1 mrad
     t, x, theta = response(amplitude)
     m = metrics.disturbance_rejection(t, x, theta, X_REF)
-    assert m['theta_band_deg'] == pytest.approx(math.degrees(metrics.THETA_BAND_FLOOR_RAD))
-    assert m['settling_time_s'] == pytest.approx(
+    assert m.theta_band_deg == pytest.approx(math.degrees(metrics.THETA_BAND_FLOOR_RAD))
+    assert m.settling_time_s == pytest.approx(
         falling_crossing(amplitude, TAU, metrics.THETA_BAND_FLOOR_RAD), abs=TIME_TOL_S)
 
 
 def test_large_push_fails_the_angle_limit_and_a_late_one_never_recovers() -> None:
     t, x, theta = response(3.0)  # peak 0.276 rad = 15.8 deg
-    rows = {r['metric']: r['result']
+    rows = {r.metric: r.result
             for r in metrics.specification_table(metrics.disturbance_rejection(
                 t, x, theta, X_REF))}
     assert rows == {'settling time': 'pass', 'peak tilt': 'fail', 'rise time': 'n/a'}
     short = t < 1.5  # the record ends before theta is back in the band
     m = metrics.disturbance_rejection(t[short], x[short], theta[short], X_REF)
-    assert m['settling_time_s'] is None and 'outside the band' in m['settling_note']
-    assert metrics.specification_table(m)[0]['result'] == 'fail'
+    assert m.settling_time_s is None and 'outside the band' in m.settling_note
+    assert metrics.specification_table(m)[0].result == 'fail'
 
 
 def test_push_that_hardly_moves_the_pendulum_is_not_excited() -> None:
     t, x, theta = response(0.02)  # peak 0.1 deg
     m = metrics.disturbance_rejection(t, x, theta + 0.05, X_REF)  # offset: deviation counts
-    assert not m['excited']
-    assert m['max_theta_change_deg'] == pytest.approx(math.degrees(0.02 * TAU / math.e), rel=1e-4)
+    assert not m.excited
+    assert m.max_theta_change_deg == pytest.approx(math.degrees(0.02 * TAU / math.e), rel=1e-4)
     assert 'from its value at the push' in analysis.not_excited_reason(m)
-    assert {r['result'] for r in metrics.specification_table(m)} == {'n/a'}
+    assert {r.result for r in metrics.specification_table(m)} == {'n/a'}

@@ -70,15 +70,15 @@ def test_tilt_recovery_overshoot_is_opposite_side_peak_in_degrees() -> None:
     theta = theta0 * (1.0 - second_order(t))
     result = metrics.tilt_recovery(t, np.zeros_like(t), theta, x_ref=0.0)
     overshoot = math.exp(-math.pi * ZETA / math.sqrt(1.0 - ZETA ** 2))
-    assert result['overshoot_deg'] == pytest.approx(math.degrees(theta0 * overshoot), rel=2e-3)
-    assert result['settling_time_s'] == pytest.approx(exact_second_order_settling(0.02),
-                                                      abs=TIME_TOL_S)
-    assert result['theta_band_deg'] == pytest.approx(math.degrees(0.02 * theta0))
-    rows = {row['metric']: row for row in metrics.specification_table(result)}
-    assert rows['settling time']['result'] == 'pass'
-    assert rows['overshoot']['result'] == 'pass'
+    assert result.overshoot_deg == pytest.approx(math.degrees(theta0 * overshoot), rel=2e-3)
+    assert result.settling_time_s == pytest.approx(exact_second_order_settling(0.02),
+                                                   abs=TIME_TOL_S)
+    assert result.theta_band_deg == pytest.approx(math.degrees(0.02 * theta0))
+    rows = {row.metric: row for row in metrics.specification_table(result)}
+    assert rows['settling time'].result == 'pass'
+    assert rows['overshoot'].result == 'pass'
     # 10-90 % of this response takes 0.41 s: inside the paper's 0.5 s.
-    assert rows['rise time']['result'] == 'pass'
+    assert rows['rise time'].result == 'pass'
 
 
 def test_tilt_recovery_small_tilt_uses_the_absolute_band_floor() -> None:
@@ -86,9 +86,9 @@ def test_tilt_recovery_small_tilt_uses_the_absolute_band_floor() -> None:
     t = time_axis(8.0)
     result = metrics.tilt_recovery(t, np.zeros_like(t), theta0 * (1.0 - second_order(t)), 0.0)
     band = metrics.THETA_BAND_FLOOR_RAD / theta0
-    assert result['theta_band_deg'] == pytest.approx(math.degrees(metrics.THETA_BAND_FLOOR_RAD))
-    assert result['settling_time_s'] == pytest.approx(exact_second_order_settling(band),
-                                                      abs=TIME_TOL_S)
+    assert result.theta_band_deg == pytest.approx(math.degrees(metrics.THETA_BAND_FLOOR_RAD))
+    assert result.settling_time_s == pytest.approx(exact_second_order_settling(band),
+                                                   abs=TIME_TOL_S)
 
 
 def test_cart_step_with_initial_wrong_way_motion() -> None:
@@ -99,23 +99,23 @@ def test_cart_step_with_initial_wrong_way_motion() -> None:
     x0, step = 0.05, 0.1
     theta = 0.03 * np.sin(t) * np.exp(-t)
     result = metrics.cart_step(t, x0 + step * y, theta, x_ref=x0 + step)
-    assert result['cart_undershoot_m'] == pytest.approx(step * (3.0 * math.exp(-2.0 / 3.0) - 1.0),
-                                                        rel=1e-4)
+    assert result.cart_undershoot_m == pytest.approx(step * (3.0 * math.exp(-2.0 / 3.0) - 1.0),
+                                                     rel=1e-4)
     t10 = brentq(lambda s: 1.0 - math.exp(-s) * (1 + s) - a * s * math.exp(-s) - 0.1, 0.7, 10)
     t90 = brentq(lambda s: 1.0 - math.exp(-s) * (1 + s) - a * s * math.exp(-s) - 0.9, 0.7, 10)
-    assert result['rise_time_s'] == pytest.approx(t90 - t10, abs=TIME_TOL_S)
-    assert result['cart_overshoot_percent'] == 0.0
-    assert result['overshoot_deg'] == pytest.approx(math.degrees(np.max(np.abs(theta))))
-    assert result['x_band_m'] == pytest.approx(0.02 * step)
+    assert result.rise_time_s == pytest.approx(t90 - t10, abs=TIME_TOL_S)
+    assert result.cart_overshoot_percent == 0.0
+    assert result.overshoot_deg == pytest.approx(math.degrees(np.max(np.abs(theta))))
+    assert result.x_band_m == pytest.approx(0.02 * step)
 
 
 def test_record_ending_outside_the_band_has_not_settled_and_fails() -> None:
     t = time_axis(1.5)  # the 2 % settling time of this response is 2.02 s
     theta = 0.1 * (1.0 - second_order(t))
     result = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0)
-    assert result['settling_time_s'] is None
-    rows = {row['metric']: row for row in metrics.specification_table(result)}
-    assert rows['settling time']['result'] == 'fail'
+    assert result.settling_time_s is None
+    rows = {row.metric: row for row in metrics.specification_table(result)}
+    assert rows['settling time'].result == 'fail'
 
 
 def test_settling_needs_confirmation_before_the_end_of_the_record() -> None:
@@ -131,15 +131,15 @@ def test_unexcited_response_is_not_judged() -> None:
     t = time_axis(3.0)
     theta = np.full_like(t, 1.0e-4)
     result = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0)
-    assert not result['excited'] and result['rise_time_s'] is None
-    assert {row['result'] for row in metrics.specification_table(result)} == {'n/a'}
+    assert not result.excited and result.rise_time_s is None
+    assert {row.result for row in metrics.specification_table(result)} == {'n/a'}
 
 
 def test_diverging_response_fails_every_row() -> None:
     t = time_axis(2.0)
     theta = 0.1 * np.exp(5.1 * t)
     result = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0)
-    rows = {row['metric']: row['result'] for row in metrics.specification_table(result)}
+    rows = {row.metric: row.result for row in metrics.specification_table(result)}
     assert rows == {'settling time': 'fail', 'overshoot': 'pass', 'rise time': 'fail'}
 
 
@@ -147,9 +147,9 @@ def test_control_effort_of_zero_order_held_commands() -> None:
     t = np.arange(0.0, 1.0, DT)
     voltage = np.where(t < 0.5, 2.0, -3.0)
     effort = metrics.control_effort(t, voltage, t_end=1.0)
-    assert effort['peak_abs_voltage_v'] == 3.0
-    assert effort['control_energy_v2s'] == pytest.approx(0.5 * 4.0 + 0.5 * 9.0)
-    assert metrics.control_effort(np.array([]), np.array([]), 1.0)['commands'] == 0
+    assert effort.peak_abs_voltage_v == 3.0
+    assert effort.control_energy_v2s == pytest.approx(0.5 * 4.0 + 0.5 * 9.0)
+    assert metrics.control_effort(np.array([]), np.array([]), 1.0).commands == 0
 
 
 def test_final_errors_average_the_last_window() -> None:
@@ -157,8 +157,8 @@ def test_final_errors_average_the_last_window() -> None:
     x = np.where(t > 3.0, 0.012, 0.5)
     theta = np.where(t > 3.0, math.radians(0.2), 0.3)
     errors = metrics.final_errors(t, x, theta, x_ref=0.01)
-    assert errors['final_error_x_m'] == pytest.approx(0.002)
-    assert errors['final_error_theta_deg'] == pytest.approx(0.2)
+    assert errors.final_error_x_m == pytest.approx(0.002)
+    assert errors.final_error_theta_deg == pytest.approx(0.2)
 
 
 @pytest.mark.parametrize('t, y', [

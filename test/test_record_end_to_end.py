@@ -96,10 +96,10 @@ def test_settling_time_from_the_bag_matches_the_plant(tmp_path: Path, start_node
     t = states[:, 0] - states[0, 0]
     keep = np.concatenate([[True], np.diff(t) > 0])
     own = metrics.tilt_recovery(t[keep], states[keep, 1], states[keep, 2], 0.0)
-    assert own['settling_time_s'] is not None
+    assert own.settling_time_s is not None
     print(f'settling time: bag {m["settling_time_s"]:.4f} s, own subscriber '
-          f'{own["settling_time_s"]:.4f} s')
-    assert m['settling_time_s'] == pytest.approx(own['settling_time_s'], abs=SAMPLE_S)
-    assert m['initial_theta_deg'] == pytest.approx(own['initial_theta_deg'], abs=0.05)
-    assert m['overshoot_deg'] == pytest.approx(own['overshoot_deg'], abs=0.05)
+          f'{own.settling_time_s:.4f} s')
+    assert m['settling_time_s'] == pytest.approx(own.settling_time_s, abs=SAMPLE_S)
+    assert m['initial_theta_deg'] == pytest.approx(own.initial_theta_deg, abs=0.05)
+    assert m['overshoot_deg'] == pytest.approx(own.overshoot_deg, abs=0.05)
     assert [row['result'] for row in seg['spec_table']] == ['pass', 'pass', 'pass']

@@ -18,7 +18,7 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ipc_control.analysis import segments
+from ipc_control.analysis.report import analyse
 from ipc_control.bag.reader import read_bag
 from ipc_lmi.contract import (
     DIAG_COMMAND_READERS, DIAG_INFO_READERS, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, RECORD_NODE)
@@ -120,9 +120,9 @@ def test_a_stopped_recorder_loses_nothing(
     controller.stop()
     assert record.stop() == 0, record.output()
     bag = read_bag(tmp_path / 'bag', progress=False)
-    report = segments.analyse(bag)
-    after_start = [g for g in report['recording']['gaps'] if g['end_s'] > 0.0]
-    counts = {c['stream']: c['samples'] for c in report['recording']['streams']}
+    recording = analyse(bag).recording
+    after_start = [g for g in recording.gaps if g.end_s > 0.0]
+    counts = {c.stream: c.samples for c in recording.streams}
     print(f'plant time during the {STALL_S[lockstep]} s stall: {during:.2f} s; samples {counts}; '
           f'gaps: {after_start}')
     if lockstep:
@@ -131,7 +131,7 @@ def test_a_stopped_recorder_loses_nothing(
         # A timed controller skips states on a loaded machine (its command_info then has gaps
         # of its own making, several states long); the plant's stream is on a fixed grid and
         # must be complete.
-        assert not [g for g in after_start if g['stream'] == '/joint_states'], after_start
+        assert not [g for g in after_start if g.stream == '/joint_states'], after_start
 
 
 # Short recorder stops in a row: each one must leave the lockstep loop running. Over shared

@@ -13,6 +13,7 @@ Pure numpy. Definitions (``docs/metrics.md``):
 """
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -21,45 +22,106 @@ GAP_FACTOR = 2.0
 LARGEST_GAPS = 5
 PERCENTILES = (50.0, 90.0, 99.0)
 MS_PER_S = 1000.0
+DEFINITIONS = {
+    'command_rate': '(commands - 1) / (last - first command receive time)',
+    'gap': f'command interval longer than {GAP_FACTOR:g} x the median interval',
+    'latency': 'command receive time - receive time of the newest joint_states '
+               'received before it (recorder clock)',
+}
 
 
-def _distribution_ms(values_s: np.ndarray) -> dict[str, float | None]:
+@dataclass(frozen=True)
+class Distribution:
+    """Mean, extremes and percentiles (PERCENTILES) of a set of times, in ms; None if empty."""
+
+    mean_ms: float | None = None
+    min_ms: float | None = None
+    max_ms: float | None = None
+    p50_ms: float | None = None
+    p90_ms: float | None = None
+    p99_ms: float | None = None
+
+
+@dataclass(frozen=True)
+class LargeGap:
+    """One of a stream's longest intervals: where it starts (s from the origin) and its length."""
+
+    at_s: float
+    length_ms: float
+
+
+@dataclass(frozen=True)
+class StreamGaps:
+    """The intervals longer than ``GAP_FACTOR`` x the median (None: too few samples to say)."""
+
+    count: int = 0
+    threshold_ms: float | None = None
+    total_s: float = 0.0
+    largest: tuple[LargeGap, ...] = ()
+
+
+@dataclass(frozen=True)
+class StreamTiming:
+    """Rate, interval distribution and gaps of one stream of receive times."""
+
+    count: int
+    rate_hz: float | None
+    interval: Distribution
+    gaps: StreamGaps
+
+
+@dataclass(frozen=True)
+class StateToCommand:
+    """Latency from the newest state to each command, and unanswered or repeated states."""
+
+    latency: Distribution
+    commands_before_first_state: int
+    commands_repeating_a_state: int
+    states_without_command: int
+
+
+@dataclass(frozen=True)
+class LoopTiming:
+    """A run's timing as the recorder saw it: commands, states, state-to-command latency."""
+
+    commands: StreamTiming
+    states: StreamTiming
+    state_to_command: StateToCommand
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the report's JSON form, with the definitions."""
+        return {**asdict(self), 'definitions': DEFINITIONS}
+
+
+def _distribution_ms(values_s: np.ndarray) -> Distribution:
     if values_s.size == 0:
-        return {'mean_ms': None, 'min_ms': None, 'max_ms': None,
-                **{f'p{p:g}_ms': None for p in PERCENTILES}}
+        return Distribution()
     ms = values_s * MS_PER_S
-    stats = {'mean_ms': float(np.mean(ms)), 'min_ms': float(np.min(ms)),
-             'max_ms': float(np.max(ms))}
-    values = np.percentile(ms, PERCENTILES)
-    stats.update({f'p{p:g}_ms': float(v) for p, v in zip(PERCENTILES, values)})
-    return stats
+    p50, p90, p99 = (float(v) for v in np.percentile(ms, PERCENTILES))
+    return Distribution(mean_ms=float(np.mean(ms)), min_ms=float(np.min(ms)),
+                        max_ms=float(np.max(ms)), p50_ms=p50, p90_ms=p90, p99_ms=p99)
 
 
-def stream_timing(t: np.ndarray, t_origin: float) -> dict[str, Any]:
+def stream_timing(t: np.ndarray, t_origin: float) -> StreamTiming:
     """Rate, interval distribution and gaps of one stream of receive times (s)."""
     t = np.asarray(t, dtype=float)
-    out: dict[str, Any] = {'count': int(t.size), 'rate_hz': None}
     if t.size < 2:
-        out.update({'interval': _distribution_ms(np.array([])), 'gaps': {'count': 0}})
-        return out
+        return StreamTiming(int(t.size), None, Distribution(), StreamGaps())
     intervals = np.diff(t)
     span = t[-1] - t[0]
-    out['rate_hz'] = float((t.size - 1) / span) if span > 0 else None
-    out['interval'] = _distribution_ms(intervals)
     threshold = GAP_FACTOR * float(np.median(intervals))
     gap_idx = np.flatnonzero(intervals > threshold)
     largest = gap_idx[np.argsort(intervals[gap_idx])[::-1][:LARGEST_GAPS]]
-    out['gaps'] = {
-        'threshold_ms': threshold * MS_PER_S,
-        'count': int(gap_idx.size),
-        'total_s': float(np.sum(intervals[gap_idx])),
-        'largest': [{'at_s': float(t[i] - t_origin), 'length_ms': float(intervals[i] * MS_PER_S)}
-                    for i in largest],
-    }
-    return out
+    gaps = StreamGaps(
+        count=int(gap_idx.size), threshold_ms=threshold * MS_PER_S,
+        total_s=float(np.sum(intervals[gap_idx])),
+        largest=tuple(LargeGap(float(t[i] - t_origin), float(intervals[i] * MS_PER_S))
+                      for i in largest))
+    return StreamTiming(int(t.size), float((t.size - 1) / span) if span > 0 else None,
+                        _distribution_ms(intervals), gaps)
 
 
-def state_to_command(t_state: np.ndarray, t_command: np.ndarray) -> dict[str, Any]:
+def state_to_command(t_state: np.ndarray, t_command: np.ndarray) -> StateToCommand:
     """Latency from the newest state to each command, and unanswered or repeated states."""
     t_state = np.asarray(t_state, dtype=float)
     t_command = np.asarray(t_command, dtype=float)
@@ -70,25 +132,16 @@ def state_to_command(t_state: np.ndarray, t_command: np.ndarray) -> dict[str, An
     first = int(idx[0]) if idx.size else t_state.size
     states_after_start = t_state.size - first
     distinct = np.unique(idx).size
-    return {
-        'latency': _distribution_ms(latency),
-        'commands_before_first_state': int(np.count_nonzero(~valid)),
-        'commands_repeating_a_state': int(idx.size - distinct),
-        'states_without_command': int(max(states_after_start - distinct, 0)),
-    }
+    return StateToCommand(
+        latency=_distribution_ms(latency),
+        commands_before_first_state=int(np.count_nonzero(~valid)),
+        commands_repeating_a_state=int(idx.size - distinct),
+        states_without_command=int(max(states_after_start - distinct, 0)))
 
 
-def loop_timing(t_state_recv: np.ndarray, t_command_recv: np.ndarray) -> dict[str, Any]:
+def loop_timing(t_state_recv: np.ndarray, t_command_recv: np.ndarray) -> LoopTiming:
     """Report a run's timing: command stream, state stream, state-to-command latency."""
     origin = float(min(t_state_recv[0], t_command_recv[0]))
-    return {
-        'commands': stream_timing(t_command_recv, origin),
-        'states': stream_timing(t_state_recv, origin),
-        'state_to_command': state_to_command(t_state_recv, t_command_recv),
-        'definitions': {
-            'command_rate': '(commands - 1) / (last - first command receive time)',
-            'gap': f'command interval longer than {GAP_FACTOR:g} x the median interval',
-            'latency': 'command receive time - receive time of the newest joint_states '
-                       'received before it (recorder clock)',
-        },
-    }
+    return LoopTiming(commands=stream_timing(t_command_recv, origin),
+                      states=stream_timing(t_state_recv, origin),
+                      state_to_command=state_to_command(t_state_recv, t_command_recv))

@@ -25,9 +25,9 @@ Definitions (``docs/metrics.md`` has the full text):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, replace
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 from ipc_lmi.errors import SignalError
 import numpy as np
@@ -166,7 +166,25 @@ def step_response(t: np.ndarray, y: np.ndarray, start_value: float, final_value:
         peak_time=float(t[i_peak]) if overshoot > 0.0 else None, undershoot=undershoot)
 
 
-def control_effort(t: np.ndarray, voltage: np.ndarray, t_end: float) -> dict[str, float | None]:
+@dataclass(frozen=True)
+class ControlEffort:
+    """Peak |V| and the energy of the zero-order-held commands of a segment."""
+
+    peak_abs_voltage_v: float | None
+    control_energy_v2s: float | None
+    commands: int
+
+
+@dataclass(frozen=True)
+class FinalErrors:
+    """Mean cart and tilt errors over the last ``final_window_s`` of a record."""
+
+    final_error_x_m: float
+    final_error_theta_deg: float
+    final_window_s: float
+
+
+def control_effort(t: np.ndarray, voltage: np.ndarray, t_end: float) -> ControlEffort:
     """
     Return peak |V| and the control energy of zero-order-held commands.
 
@@ -176,29 +194,96 @@ def control_effort(t: np.ndarray, voltage: np.ndarray, t_end: float) -> dict[str
     t = np.asarray(t, dtype=float)
     voltage = np.asarray(voltage, dtype=float)
     if t.size == 0:
-        return {'peak_abs_voltage_v': None, 'control_energy_v2s': None, 'commands': 0}
+        return ControlEffort(None, None, 0)
     held = np.diff(np.append(t, max(t_end, t[-1])))
-    return {
-        'peak_abs_voltage_v': float(np.max(np.abs(voltage))),
-        'control_energy_v2s': float(np.sum(voltage ** 2 * held)),
-        'commands': int(t.size),
-    }
+    return ControlEffort(peak_abs_voltage_v=float(np.max(np.abs(voltage))),
+                         control_energy_v2s=float(np.sum(voltage ** 2 * held)),
+                         commands=int(t.size))
 
 
 def final_errors(t: np.ndarray, x: np.ndarray, theta: np.ndarray, x_ref: float,
-                 window_s: float = FINAL_WINDOW_S) -> dict[str, float]:
+                 window_s: float = FINAL_WINDOW_S) -> FinalErrors:
     """Return the mean cart and tilt errors over the last ``window_s`` of a record."""
     t = np.asarray(t, dtype=float)
     last = t >= t[-1] - window_s
-    return {
-        'final_error_x_m': float(np.mean(np.asarray(x)[last] - x_ref)),
-        'final_error_theta_deg': float(np.degrees(np.mean(np.asarray(theta)[last]))),
-        'final_window_s': float(window_s),
-    }
+    return FinalErrors(
+        final_error_x_m=float(np.mean(np.asarray(x)[last] - x_ref)),
+        final_error_theta_deg=float(np.degrees(np.mean(np.asarray(theta)[last]))),
+        final_window_s=float(window_s))
+
+
+@dataclass(frozen=True)
+class _Response:
+    """What every kind of response has: whether it was excited and the specification's metrics."""
+
+    KIND: ClassVar[str] = ''
+    excited: bool
+    rise_time_s: float | None
+    t10_s: float | None
+    t90_s: float | None
+    settling_time_s: float | None
+    settling_note: str
+    # What the overshoot row judges: per kind, see its docstring.
+    overshoot_deg: float
+    peak_abs_theta_deg: float
+
+    @property
+    def kind(self) -> str:
+        return self.KIND
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the response as the report's JSON holds it (``kind`` first)."""
+        return {'kind': self.KIND, **asdict(self)}
+
+
+@dataclass(frozen=True)
+class TiltRecovery(_Response):
+    """Recovery from an initial tilt theta0 back to upright (angles in deg, times in s)."""
+
+    KIND: ClassVar[str] = 'tilt_recovery'
+    initial_theta_deg: float
+    theta_band_deg: float
+    overshoot_time_s: float | None
+    cart_settling_time_s: float | None
+    cart_band_m: float
+    peak_abs_x_m: float
+
+
+@dataclass(frozen=True)
+class CartStep(_Response):
+    """A cart set-point step x0 -> x_ref; ``overshoot_deg`` is the largest tilt during it."""
+
+    KIND: ClassVar[str] = 'cart_step'
+    initial_x_m: float
+    x_ref_m: float
+    step_m: float
+    x_band_m: float
+    cart_overshoot_percent: float | None
+    cart_undershoot_m: float
+
+
+@dataclass(frozen=True)
+class DisturbanceRejection(_Response):
+    """The response to a push; times from the push, ``overshoot_deg`` is the peak tilt."""
+
+    KIND: ClassVar[str] = 'disturbance'
+    push_force_n: float | None
+    theta_at_push_deg: float
+    peak_theta_deg: float
+    peak_time_s: float
+    theta_band_deg: float
+    peak_abs_x_m: float
+    peak_x_time_s: float
+    cart_band_m: float
+    cart_settling_time_s: float | None
+    max_theta_change_deg: float
+
+
+Response = TiltRecovery | CartStep | DisturbanceRejection
 
 
 def tilt_recovery(t: np.ndarray, x: np.ndarray, theta: np.ndarray,
-                  x_ref: float) -> dict[str, Any]:
+                  x_ref: float) -> TiltRecovery:
     """
     Metrics of a recovery from an initial tilt ``theta0 = theta[0]`` back to upright.
 
@@ -210,26 +295,24 @@ def tilt_recovery(t: np.ndarray, x: np.ndarray, theta: np.ndarray,
                          min_step=MIN_TILT_STEP_RAD, confirm_s=SETTLE_CONFIRM_S)
     cart = step_response(t, x, x[0], x_ref, band_floor=X_BAND_FLOOR_M,
                          min_step=MIN_CART_STEP_M, confirm_s=SETTLE_CONFIRM_S)
-    return {
-        'kind': 'tilt_recovery',
-        'initial_theta_deg': math.degrees(float(theta[0])),
-        'theta_band_deg': math.degrees(tilt.band),
-        'excited': tilt.excited,
-        'rise_time_s': tilt.rise_time,
-        't10_s': tilt.t10,
-        't90_s': tilt.t90,
-        'settling_time_s': tilt.settling_time,
-        'settling_note': tilt.settling_note,
-        'overshoot_deg': math.degrees(tilt.overshoot),
-        'overshoot_time_s': tilt.peak_time,
-        'peak_abs_theta_deg': math.degrees(float(np.max(np.abs(theta)))),
-        'cart_settling_time_s': cart.settling_time,
-        'cart_band_m': cart.band,
-        'peak_abs_x_m': float(np.max(np.abs(np.asarray(x) - x_ref))),
-    }
+    return TiltRecovery(
+        initial_theta_deg=math.degrees(float(theta[0])),
+        theta_band_deg=math.degrees(tilt.band),
+        excited=tilt.excited,
+        rise_time_s=tilt.rise_time,
+        t10_s=tilt.t10,
+        t90_s=tilt.t90,
+        settling_time_s=tilt.settling_time,
+        settling_note=tilt.settling_note,
+        overshoot_deg=math.degrees(tilt.overshoot),
+        overshoot_time_s=tilt.peak_time,
+        peak_abs_theta_deg=math.degrees(float(np.max(np.abs(theta)))),
+        cart_settling_time_s=cart.settling_time,
+        cart_band_m=cart.band,
+        peak_abs_x_m=float(np.max(np.abs(np.asarray(x) - x_ref))))
 
 
-def cart_step(t: np.ndarray, x: np.ndarray, theta: np.ndarray, x_ref: float) -> dict[str, Any]:
+def cart_step(t: np.ndarray, x: np.ndarray, theta: np.ndarray, x_ref: float) -> CartStep:
     """
     Metrics of a cart set-point step from ``x0 = x[0]`` to ``x_ref``.
 
@@ -241,27 +324,26 @@ def cart_step(t: np.ndarray, x: np.ndarray, theta: np.ndarray, x_ref: float) -> 
                          min_step=MIN_CART_STEP_M, confirm_s=SETTLE_CONFIRM_S)
     overshoot_pct = (None if cart.overshoot_fraction is None
                      else 100.0 * cart.overshoot_fraction)
-    return {
-        'kind': 'cart_step',
-        'initial_x_m': float(x[0]),
-        'x_ref_m': float(x_ref),
-        'step_m': cart.step,
-        'x_band_m': cart.band,
-        'excited': cart.excited,
-        'rise_time_s': cart.rise_time,
-        't10_s': cart.t10,
-        't90_s': cart.t90,
-        'settling_time_s': cart.settling_time,
-        'settling_note': cart.settling_note,
-        'cart_overshoot_percent': overshoot_pct,
-        'cart_undershoot_m': cart.undershoot,
-        'overshoot_deg': math.degrees(float(np.max(np.abs(theta)))),
-        'peak_abs_theta_deg': math.degrees(float(np.max(np.abs(theta)))),
-    }
+    peak_tilt = math.degrees(float(np.max(np.abs(theta))))
+    return CartStep(
+        initial_x_m=float(x[0]),
+        x_ref_m=float(x_ref),
+        step_m=cart.step,
+        x_band_m=cart.band,
+        excited=cart.excited,
+        rise_time_s=cart.rise_time,
+        t10_s=cart.t10,
+        t90_s=cart.t90,
+        settling_time_s=cart.settling_time,
+        settling_note=cart.settling_note,
+        cart_overshoot_percent=overshoot_pct,
+        cart_undershoot_m=cart.undershoot,
+        overshoot_deg=peak_tilt,
+        peak_abs_theta_deg=peak_tilt)
 
 
 def disturbance_rejection(t: np.ndarray, x: np.ndarray, theta: np.ndarray, x_ref: float,
-                          force: float | None = None) -> dict[str, Any]:
+                          force: float | None = None) -> DisturbanceRejection:
     """
     Metrics of the response to a push at ``t[0]`` (the state the push acts after).
 
@@ -278,34 +360,31 @@ def disturbance_rejection(t: np.ndarray, x: np.ndarray, theta: np.ndarray, x_ref
     i_peak = int(np.argmax(abs_theta))
     peak = float(abs_theta[i_peak])
     moved = float(np.max(np.abs(theta - theta[0])))
-    excited = moved >= MIN_PUSH_TILT_RAD
     band = max(BAND_FRACTION * peak, THETA_BAND_FLOOR_RAD)
     t_settle, note = settling_time(t, theta, 0.0, band, SETTLE_CONFIRM_S)
     cart_error = np.abs(x - x_ref)
     j_peak = int(np.argmax(cart_error))
     cart_band = max(BAND_FRACTION * float(cart_error[j_peak]), X_BAND_FLOOR_M)
     cart_settle, _ = settling_time(t, x, x_ref, cart_band, SETTLE_CONFIRM_S)
-    return {
-        'kind': 'disturbance',
-        'push_force_n': None if force is None else float(force),
-        'theta_at_push_deg': math.degrees(float(theta[0])),
-        'excited': excited,
-        'peak_abs_theta_deg': math.degrees(peak),
-        'peak_theta_deg': math.degrees(float(theta[i_peak])),
-        'peak_time_s': float(t[i_peak] - t[0]),
-        'theta_band_deg': math.degrees(band),
-        'settling_time_s': None if t_settle is None else t_settle - float(t[0]),
-        'settling_note': note,
-        'overshoot_deg': math.degrees(peak),
-        'rise_time_s': None,
-        't10_s': None,
-        't90_s': None,
-        'peak_abs_x_m': float(cart_error[j_peak]),
-        'peak_x_time_s': float(t[j_peak] - t[0]),
-        'cart_band_m': cart_band,
-        'cart_settling_time_s': None if cart_settle is None else cart_settle - float(t[0]),
-        'max_theta_change_deg': math.degrees(moved),
-    }
+    return DisturbanceRejection(
+        push_force_n=None if force is None else float(force),
+        theta_at_push_deg=math.degrees(float(theta[0])),
+        excited=moved >= MIN_PUSH_TILT_RAD,
+        peak_abs_theta_deg=math.degrees(peak),
+        peak_theta_deg=math.degrees(float(theta[i_peak])),
+        peak_time_s=float(t[i_peak] - t[0]),
+        theta_band_deg=math.degrees(band),
+        settling_time_s=None if t_settle is None else t_settle - float(t[0]),
+        settling_note=note,
+        overshoot_deg=math.degrees(peak),
+        rise_time_s=None,
+        t10_s=None,
+        t90_s=None,
+        peak_abs_x_m=float(cart_error[j_peak]),
+        peak_x_time_s=float(t[j_peak] - t[0]),
+        cart_band_m=cart_band,
+        cart_settling_time_s=None if cart_settle is None else cart_settle - float(t[0]),
+        max_theta_change_deg=math.degrees(moved))
 
 
 def _verdict(value: float | None, limit: float, measurable: bool) -> str:
@@ -316,8 +395,20 @@ def _verdict(value: float | None, limit: float, measurable: bool) -> str:
     return 'pass' if value < limit else 'fail'
 
 
-def specification_table(metrics: dict[str, Any],
-                        spec: Specification = Specification()) -> list[dict[str, Any]]:
+@dataclass(frozen=True)
+class SpecRow:
+    """One row of the paper's specification table: the limit, the measured value, the result."""
+
+    metric: str
+    definition: str
+    unit: str
+    spec: str
+    value: float | None
+    result: str
+
+
+def specification_table(response: Response,
+                        spec: Specification = Specification()) -> list[SpecRow]:
     """
     Return the paper's specification rows for one response, each with its definition.
 
@@ -326,43 +417,43 @@ def specification_table(metrics: dict[str, Any],
     A disturbance (push) has no reference step: its rows are the recovery time, the peak tilt
     (against the overshoot limit) and a rise-time row that is always 'n/a'.
     """
-    excited = bool(metrics['excited'])
-    if metrics['kind'] == 'disturbance':
-        return _disturbance_table(metrics, spec, excited)
-    if metrics['kind'] == 'tilt_recovery':
+    excited = bool(response.excited)
+    if isinstance(response, DisturbanceRejection):
+        return _disturbance_table(response, spec, excited)
+    if isinstance(response, TiltRecovery):
         settle_def = ('theta within max(2% |theta0|, 1 mrad) of 0 until the end '
-                      f'(band {metrics["theta_band_deg"]:.3f} deg)')
+                      f'(band {response.theta_band_deg:.3f} deg)')
         rise_def = 'theta from 0.9 theta0 to 0.1 theta0 (10-90% of the step to 0)'
         over_def = 'peak of theta on the other side of zero'
     else:
         settle_def = ('x within max(2% |x_ref - x0|, 1 mm) of x_ref until the end '
-                      f'(band {1000.0 * metrics["x_band_m"]:.2f} mm)')
+                      f'(band {1000.0 * response.x_band_m:.2f} mm)')
         rise_def = 'x from 10% to 90% of the step x0 -> x_ref'
         over_def = 'largest pendulum tilt max|theta| during the cart move'
     return [
         _row('settling time', settle_def, 's', spec.settling_time_s,
-             metrics['settling_time_s'], excited),
-        _row('overshoot', over_def, 'deg', spec.overshoot_deg, metrics['overshoot_deg'], excited),
-        _row('rise time', rise_def, 's', spec.rise_time_s, metrics['rise_time_s'], excited),
+             response.settling_time_s, excited),
+        _row('overshoot', over_def, 'deg', spec.overshoot_deg, response.overshoot_deg, excited),
+        _row('rise time', rise_def, 's', spec.rise_time_s, response.rise_time_s, excited),
     ]
 
 
 def _row(metric: str, definition: str, unit: str, limit: float, value: float | None,
-         excited: bool) -> dict[str, Any]:
-    return {'metric': metric, 'definition': definition, 'unit': unit, 'spec': f'< {limit:g}',
-            'value': value, 'result': _verdict(value, limit, excited)}
+         excited: bool) -> SpecRow:
+    return SpecRow(metric, definition, unit, f'< {limit:g}', value,
+                   _verdict(value, limit, excited))
 
 
-def _disturbance_table(metrics: dict[str, Any], spec: Specification,
-                       excited: bool) -> list[dict[str, Any]]:
+def _disturbance_table(response: DisturbanceRejection, spec: Specification,
+                       excited: bool) -> list[SpecRow]:
     settle_def = ('recovery: theta within max(2% peak |theta|, 1 mrad) of 0 until the end, '
-                  f'timed from the push (band {metrics["theta_band_deg"]:.3f} deg)')
+                  f'timed from the push (band {response.theta_band_deg:.3f} deg)')
     peak_def = ('largest tilt max |theta| after the push; the overshoot limit of the paper '
                 'applied to the tilt the push causes (a push has no step to overshoot)')
     rise_def = 'not defined for a push: the reference does not step, there is nothing to rise to'
     return [
         _row('settling time', settle_def, 's', spec.settling_time_s,
-             metrics['settling_time_s'], excited),
-        _row('peak tilt', peak_def, 'deg', spec.overshoot_deg, metrics['overshoot_deg'], excited),
-        {**_row('rise time', rise_def, 's', spec.rise_time_s, None, excited), 'result': 'n/a'},
+             response.settling_time_s, excited),
+        _row('peak tilt', peak_def, 'deg', spec.overshoot_deg, response.overshoot_deg, excited),
+        replace(_row('rise time', rise_def, 's', spec.rise_time_s, None, excited), result='n/a'),
     ]

@@ -12,8 +12,12 @@ import math
 from pathlib import Path
 from typing import Any
 
+from ipc_control.analysis.metrics import (
+    CartStep, DisturbanceRejection, Specification, TiltRecovery)
+from ipc_control.analysis.report import RunReport
 from ipc_control.analysis.segments import (
-    CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_X_REF, command_states, find_segments, Segment)
+    CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_X_REF, command_states, find_segments, Segment,
+    SegmentReport)
 from ipc_control.bag.reader import BagData
 from matplotlib.figure import Figure
 import numpy as np
@@ -84,21 +88,20 @@ def _label(ax: Any, text: str, xy: tuple[float, float], offset: tuple[float, flo
                 bbox=LABEL_BOX, **kwargs)
 
 
-def _spec_overlays(ax_x: Any, ax_th: Any, t0: float, bag: BagData, seg_report: dict[str, Any],
-                   seg: Segment, spec: dict[str, float], legend: set[str]) -> None:
+def _spec_overlays(ax_x: Any, ax_th: Any, t0: float, bag: BagData, seg_report: SegmentReport,
+                   seg: Segment, spec: Specification, legend: set[str]) -> None:
     """Band, settling deadline and marks of t_s, rise interval and overshoot of a segment."""
     js = bag.joint_states
-    m = seg_report.get('metrics')
-    if not m or not m['excited']:
+    m = seg_report.response
+    if m is None or not m.excited:
         return
     t_a = js.t_stamp[seg.i_start] - t0
     t_b = js.t_stamp[max(seg.i_end - 1, seg.i_start)] - t0
-    if m['kind'] == 'cart_step':
-        ax, band, centre = ax_x, m['x_band_m'], seg.x_ref
-        start = m['initial_x_m']
+    if isinstance(m, CartStep):
+        ax, band, centre, start = ax_x, m.x_band_m, seg.x_ref, m.initial_x_m
     else:
-        ax, band, centre = ax_th, m['theta_band_deg'], 0.0
-        start = m.get('initial_theta_deg', 0.0)
+        ax, band, centre = ax_th, m.theta_band_deg, 0.0
+        start = m.initial_theta_deg if isinstance(m, TiltRecovery) else 0.0
 
     def once(label: str) -> str | None:
         if label in legend:
@@ -108,57 +111,56 @@ def _spec_overlays(ax_x: Any, ax_th: Any, t0: float, bag: BagData, seg_report: d
 
     ax.fill_between([t_a, t_b], centre - band, centre + band, color=COLORS['band'],
                     alpha=0.3, linewidth=0, label=once('settling band'))
-    deadline = t_a + spec['settling_time_s']
+    deadline = t_a + spec.settling_time_s
     if deadline <= t_b:
         ax.axvline(deadline, color=COLORS['limit'], linestyle=':', linewidth=1.2,
-                   label=once(f'settling deadline ({spec["settling_time_s"]:g} s)'))
-    if m['settling_time_s'] is not None:
-        ts = t_a + m['settling_time_s']
+                   label=once(f'settling deadline ({spec.settling_time_s:g} s)'))
+    if m.settling_time_s is not None:
+        ts = t_a + m.settling_time_s
         ax.plot([ts], [centre], marker='v', color=COLORS['band'], markersize=8)
-        name = 'recovery' if m['kind'] == 'disturbance' else 't_s'
-        _label(ax, f'{name} {m["settling_time_s"]:.2f} s', (ts, centre), (4, 6),
-               COLORS['band'])
-    if m['t10_s'] is not None and m['t90_s'] is not None:
+        name = 'recovery' if isinstance(m, DisturbanceRejection) else 't_s'
+        _label(ax, f'{name} {m.settling_time_s:.2f} s', (ts, centre), (4, 6), COLORS['band'])
+    if m.t10_s is not None and m.t90_s is not None and m.rise_time_s is not None:
         level = start + 0.5 * (centre - start)
-        ax.plot([t_a + m['t10_s'], t_a + m['t90_s']], [level, level], color=COLORS['limit'],
+        ax.plot([t_a + m.t10_s, t_a + m.t90_s], [level, level], color=COLORS['limit'],
                 linewidth=3, solid_capstyle='butt')
-        _label(ax, f'rise {m["rise_time_s"]:.3f} s (< {spec["rise_time_s"]:g})',
-               (t_a + m['t90_s'], level), (6, 0), COLORS['limit'], va='center')
-    if m['kind'] == 'tilt_recovery' and m['overshoot_time_s'] is not None:
-        peak = -math.copysign(m['overshoot_deg'], start)
-        ax.plot([t_a + m['overshoot_time_s']], [peak], marker='o', color=COLORS['limit'])
-        _label(ax, f'overshoot {m["overshoot_deg"]:.2f} deg (< {spec["overshoot_deg"]:g})',
-               (t_a + m['overshoot_time_s'], peak), (8, -14), COLORS['limit'])
-    if m['kind'] == 'disturbance':
-        limit = math.copysign(spec['overshoot_deg'], m['peak_theta_deg'])
+        _label(ax, f'rise {m.rise_time_s:.3f} s (< {spec.rise_time_s:g})',
+               (t_a + m.t90_s, level), (6, 0), COLORS['limit'], va='center')
+    if isinstance(m, TiltRecovery) and m.overshoot_time_s is not None:
+        peak = -math.copysign(m.overshoot_deg, start)
+        ax.plot([t_a + m.overshoot_time_s], [peak], marker='o', color=COLORS['limit'])
+        _label(ax, f'overshoot {m.overshoot_deg:.2f} deg (< {spec.overshoot_deg:g})',
+               (t_a + m.overshoot_time_s, peak), (8, -14), COLORS['limit'])
+    if isinstance(m, DisturbanceRejection):
+        limit = math.copysign(spec.overshoot_deg, m.peak_theta_deg)
         ax_th.plot([t_a, t_b], [limit, limit], color=COLORS['limit'], linestyle='--',
-                   linewidth=1.2, label=once(f'angle limit ({spec["overshoot_deg"]:g} deg)'))
+                   linewidth=1.2, label=once(f'angle limit ({spec.overshoot_deg:g} deg)'))
         sl = slice(seg.i_start, max(seg.i_end, seg.i_start + 1))
-        x_at = float(np.interp(t_a + m['peak_x_time_s'], js.t_stamp[sl] - t0, js.x[sl]))
+        x_at = float(np.interp(t_a + m.peak_x_time_s, js.t_stamp[sl] - t0, js.x[sl]))
         _push_marks(ax_x, ax_th, t_a, x_at, m, spec)
 
 
-def _push_marks(ax_x: Any, ax_th: Any, t_a: float, x_peak: float, m: dict[str, Any],
-                spec: dict[str, float]) -> None:
+def _push_marks(ax_x: Any, ax_th: Any, t_a: float, x_peak: float, m: DisturbanceRejection,
+                spec: Specification) -> None:
     """Peak tilt (against the angle limit) and the cart's peak excursion after a push."""
-    t_peak = t_a + m['peak_time_s']
-    ax_th.plot([t_peak], [m['peak_theta_deg']], marker='o', color=COLORS['limit'])
-    below = m['peak_theta_deg'] < 0.0
-    _label(ax_th, f'peak tilt {m["peak_abs_theta_deg"]:.2f} deg (< {spec["overshoot_deg"]:g})',
-           (t_peak, m['peak_theta_deg']), (8, -4 if below else 4), COLORS['limit'],
+    t_peak = t_a + m.peak_time_s
+    ax_th.plot([t_peak], [m.peak_theta_deg], marker='o', color=COLORS['limit'])
+    below = m.peak_theta_deg < 0.0
+    _label(ax_th, f'peak tilt {m.peak_abs_theta_deg:.2f} deg (< {spec.overshoot_deg:g})',
+           (t_peak, m.peak_theta_deg), (8, -4 if below else 4), COLORS['limit'],
            va='top' if below else 'bottom')
-    t_x = t_a + m['peak_x_time_s']
+    t_x = t_a + m.peak_x_time_s
     ax_x.plot([t_x], [x_peak], marker='o', color=COLORS['push'])
-    _label(ax_x, f'peak |x - x_ref| {1000.0 * m["peak_abs_x_m"]:.0f} mm', (t_x, x_peak),
+    _label(ax_x, f'peak |x - x_ref| {1000.0 * m.peak_abs_x_m:.0f} mm', (t_x, x_peak),
            (8, 0), COLORS['push'], va='center')
 
 
-def response_plot(bag: BagData, report: dict[str, Any], path: Path) -> Path:
+def response_plot(bag: BagData, report: RunReport, path: Path) -> Path:
     """Draw x, theta (deg) and V against time with bands, spec lines and segment markers."""
     js = bag.joint_states
     t0 = float(js.t_stamp[0])
     t = js.t_stamp - t0
-    segments = find_segments(bag, _x_ref_default(report))
+    segments = find_segments(bag, report.x_ref_default_m)
     fig = Figure(figsize=RESPONSE_SIZE_IN, dpi=DPI, layout='constrained')
     ax_x, ax_th, ax_v = fig.subplots(3, 1, sharex=True)
     ax_x.plot(*envelope(t, js.x), color=COLORS['signal'], linewidth=1.0, label='x')
@@ -173,8 +175,8 @@ def response_plot(bag: BagData, report: dict[str, Any], path: Path) -> Path:
     ax_v.step(*envelope(js.t_stamp[cmd] - t0, bag.voltage.values), where='post',
               color=COLORS['signal'], linewidth=0.8, label='V')
     legend: set[str] = set()
-    for seg, seg_report in zip(segments, report['segments']):
-        _spec_overlays(ax_x, ax_th, t0, bag, seg_report, seg, report['specification'], legend)
+    for seg, seg_report in zip(segments, report.segments):
+        _spec_overlays(ax_x, ax_th, t0, bag, seg_report, seg, report.specification, legend)
     ax_th.margins(y=THETA_MARGIN)
     low, high = ax_x.get_ylim()
     ax_x.set_ylim(low, high + LABEL_HEADROOM * (high - low))
@@ -187,12 +189,12 @@ def response_plot(bag: BagData, report: dict[str, Any], path: Path) -> Path:
         ax.grid(True, alpha=0.3)
         # Outside the axes, on the right: never over a curve or a label.
         ax.legend(loc='upper left', bbox_to_anchor=(1.0, 1.0), fontsize=8)
-    verdicts = '; '.join(f'[{s["index"]}] {s["verdict"]}' for s in report['segments'][:4])
-    more = '' if len(report['segments']) <= 4 else f' (+{len(report["segments"]) - 4} more)'
-    uncertainty = report.get('event_placement', {})
-    warning = ('' if not uncertainty.get('note') else
+    verdicts = '; '.join(f'[{s.index}] {s.verdict}' for s in report.segments[:4])
+    more = '' if len(report.segments) <= 4 else f' (+{len(report.segments) - 4} more)'
+    placement = report.event_placement
+    warning = ('' if not placement.note or placement.uncertainty_s is None else
                f'\nWARNING: segment starts uncertain by up to '
-               f'{uncertainty["uncertainty_s"]:.2f} s '
+               f'{placement.uncertainty_s:.2f} s '
                '(the sim-time recorder fell behind; see report.md)')
     fig.suptitle(f'{bag.path.name}: {verdicts}{more}{warning}', fontsize=10,
                  color=COLORS['limit'] if warning else 'black')
@@ -200,7 +202,7 @@ def response_plot(bag: BagData, report: dict[str, Any], path: Path) -> Path:
     return path
 
 
-def timing_plot(bag: BagData, report: dict[str, Any], path: Path) -> Path:
+def timing_plot(bag: BagData, report: RunReport, path: Path) -> Path:
     """Histograms of command intervals and state-to-command latency (log counts)."""
     js = bag.joint_states
     fig = Figure(figsize=TIMING_SIZE_IN, dpi=DPI, layout='constrained')
@@ -209,30 +211,25 @@ def timing_plot(bag: BagData, report: dict[str, Any], path: Path) -> Path:
     cmd = np.searchsorted(js.t_recv, bag.voltage.t_recv, side='right') - 1
     valid = cmd >= 0
     latency = (bag.voltage.t_recv[valid] - js.t_recv[cmd[valid]]) * 1000.0
-    timing = report['loop_timing']
+    timing = report.loop_timing
     for ax, data, title, stats in (
-            (ax_i, intervals, 'command interval (ms)', timing['commands']['interval']),
-            (ax_l, latency, 'state-to-command latency (ms)',
-             timing['state_to_command']['latency'])):
+            (ax_i, intervals, 'command interval (ms)', timing.commands.interval),
+            (ax_l, latency, 'state-to-command latency (ms)', timing.state_to_command.latency)):
         if data.size:
             ax.hist(data, bins=HIST_BINS, color=COLORS['signal'], log=True)
-        if stats.get('p99_ms') is not None:
-            ax.axvline(stats['p50_ms'], color=COLORS['ref'], linestyle='--', label='p50')
-            ax.axvline(stats['p99_ms'], color=COLORS['limit'], linestyle=':', label='p99')
+        if stats.p99_ms is not None:
+            ax.axvline(stats.p50_ms, color=COLORS['ref'], linestyle='--', label='p50')
+            ax.axvline(stats.p99_ms, color=COLORS['limit'], linestyle=':', label='p99')
             ax.legend(fontsize=8)
         ax.set_xlabel(title)
         ax.set_ylabel('count')
         ax.grid(True, alpha=0.3)
-    rate = timing['commands']['rate_hz']
+    rate = timing.commands.rate_hz
     caution = ('\nreceive clock = sim time: these figures are artefacts of /clock, not loop '
-               'timing' if report.get('timing_note') else '')
+               'timing' if report.timing_note else '')
     fig.suptitle(f'{bag.path.name}: command rate '
                  f'{"n/a" if rate is None or not math.isfinite(rate) else f"{rate:.1f} Hz"}, '
-                 f'{timing["commands"]["gaps"]["count"]} gaps{caution}', fontsize=10,
+                 f'{timing.commands.gaps.count} gaps{caution}', fontsize=10,
                  color=COLORS['limit'] if caution else 'black')
     fig.savefig(path)
     return path
-
-
-def _x_ref_default(report: dict[str, Any]) -> float:
-    return float(report.get('x_ref_default_m', 0.0))

@@ -1,7 +1,10 @@
 """
-Offline analysis of a recorded run: segments per gain or set-point change, metrics, report.
+A recorded run split into responses, each measured (``SegmentReport``).
 
-Pure (no ROS); works on ``bag_reader.BagData``.
+Segments start at a gain or set-point change, a push or a reset;
+``ipc_control.analysis.report`` assembles the run's report from them.
+
+Pure (no ROS); works on ``bag.reader.BagData``.
 
 Time base: responses are measured in the plant's time, the joint_states header stamps (sim
 time). Every response starts when the robot starts to move under control, from what the bag
@@ -31,14 +34,13 @@ the recording gaps in its window (``gaps``).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 import math
 from typing import Any, Sequence
 
-from ipc_control.analysis import gaps as gap_check, loop_timing, metrics
+from ipc_control.analysis import gaps as gap_check, metrics
 from ipc_control.bag.reader import (
-    BagData, COMMAND_INFO, DIAGNOSTICS, DISTURBANCE, GAIN, JOINT_STATES, MOTOR_VOLTAGE, Series,
-    X_REF_EVERY_COMMAND)
+    BagData, COMMAND_INFO, JOINT_STATES, MOTOR_VOLTAGE, Series, X_REF_EVERY_COMMAND)
 from ipc_lmi.contract import COMMAND_INFO_STAMP, COMMAND_INFO_X_REF
 import numpy as np
 
@@ -57,16 +59,6 @@ M_PER_MM = 1.0e-3
 STAMP_MATCH_S = 1.0e-7
 # A segment needs this many states to be measured at all.
 MIN_SEGMENT_SAMPLES = 2
-# The recorder's custom_data key naming its receive clock, and how a sim-time clock reads.
-RECEIVE_CLOCK_KEY = 'receive_clock'
-SIM_TIME_PREFIX = 'sim time'
-SIM_TIME_TIMING_NOTE = (
-    'the receive timestamps are sim time (recorder with use_sim_time): they advance in '
-    "steps of the plant's /clock, so the command intervals, gaps and latencies are artefacts "
-    'of that clock, not the loop timing (record with wall time, the default, to measure it)')
-# A sim-time recorder stamps joint_states k with /clock k-1 or k: a spread of its receive
-# time minus the stamp beyond this many state periods means it fell behind (a backlog).
-SKEW_PERIODS = 2.0
 
 
 @dataclass(frozen=True)
@@ -298,8 +290,52 @@ def _increasing(t: np.ndarray) -> np.ndarray:
     return keep
 
 
+@dataclass(frozen=True)
+class SegmentReport:
+    """The analysis of one segment: where it lies, its metrics, specification rows, verdict."""
+
+    index: int
+    cause: str
+    kind: str
+    t_start_s: float
+    duration_s: float
+    samples: int
+    gain: tuple[float, ...] | None
+    x_ref_m: float
+    x_ref_before_m: float
+    unrecorded_commands: int
+    push_force_n: float | None
+    gaps: tuple[gap_check.Gap, ...] = ()
+    gap_note: str | None = None
+    note: str | None = None
+    response: metrics.Response | None = None
+    effort: metrics.ControlEffort | None = None
+    final: metrics.FinalErrors | None = None
+    spec_table: tuple[metrics.SpecRow, ...] = ()
+    verdict: str = 'not measurable'
+    not_excited_reason: str | None = None
+
+    def metrics_dict(self) -> dict[str, Any] | None:
+        """Return the response, effort and final errors as the report's one ``metrics`` table."""
+        if self.response is None or self.effort is None or self.final is None:
+            return None
+        return {**self.response.to_dict(), **asdict(self.effort), **asdict(self.final)}
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the segment as the report's JSON holds it."""
+        out = {name: getattr(self, name) for name in (
+            'index', 'cause', 'kind', 't_start_s', 'duration_s', 'samples', 'gain', 'x_ref_m',
+            'x_ref_before_m', 'unrecorded_commands', 'push_force_n')}
+        out['gain'] = list(self.gain) if self.gain is not None else None
+        out.update({'gaps': [asdict(gap) for gap in self.gaps], 'gap_note': self.gap_note,
+                    'note': self.note, 'metrics': self.metrics_dict(),
+                    'spec_table': [asdict(row) for row in self.spec_table],
+                    'verdict': self.verdict, 'not_excited_reason': self.not_excited_reason})
+        return out
+
+
 def analyse_segment(bag: BagData, segment: Segment, spec: metrics.Specification,
-                    recording: gap_check.RecordingCheck | None = None) -> dict[str, Any]:
+                    recording: gap_check.RecordingCheck | None = None) -> SegmentReport:
     """Metrics, specification table and verdict of one segment, with the gaps in its window."""
     js = bag.joint_states
     sl = slice(segment.i_start, segment.i_end)
@@ -307,28 +343,23 @@ def analyse_segment(bag: BagData, segment: Segment, spec: metrics.Specification,
     keep = _increasing(t_abs)
     t = t_abs[keep] - t_abs[0]
     x, theta = js.x[sl][keep], js.theta[sl][keep]
-    out: dict[str, Any] = {
-        'index': segment.index, 'cause': segment.cause, 'kind': segment.kind,
-        't_start_s': float(js.t_stamp[segment.i_start] - js.t_stamp[0]),
-        'duration_s': float(t[-1]) if t.size else 0.0, 'samples': int(t.size),
-        'gain': list(segment.gain) if segment.gain is not None else None,
-        'x_ref_m': segment.x_ref, 'x_ref_before_m': segment.x_ref_before,
-        'unrecorded_commands': segment.unrecorded_commands,
-        'push_force_n': segment.push_force,
-    }
-    window = recording.in_window(out['t_start_s'], out['t_start_s'] + out['duration_s']) if (
-        recording is not None) else ()
-    out['gaps'] = [asdict(gap) for gap in window]
-    if window:
-        out['gap_note'] = gap_note(window)
+    t_start = float(js.t_stamp[segment.i_start] - js.t_stamp[0])
+    duration = float(t[-1]) if t.size else 0.0
+    window = recording.in_window(t_start, t_start + duration) if recording is not None else ()
+    note = None
     if segment.unrecorded_commands:
-        out['note'] = (f'the first {segment.unrecorded_commands} commands are not in the bag '
-                       '(the recorder matched the controller late): the segment starts at the '
-                       "end of the plant's hold; peak |V| and energy omit those commands")
+        note = (f'the first {segment.unrecorded_commands} commands are not in the bag '
+                '(the recorder matched the controller late): the segment starts at the '
+                "end of the plant's hold; peak |V| and energy omit those commands")
+    where = SegmentReport(
+        index=segment.index, cause=segment.cause, kind=segment.kind, t_start_s=t_start,
+        duration_s=duration, samples=int(t.size), gain=segment.gain, x_ref_m=segment.x_ref,
+        x_ref_before_m=segment.x_ref_before, unrecorded_commands=segment.unrecorded_commands,
+        push_force_n=segment.push_force, gaps=tuple(window),
+        gap_note=gap_note(window) if window else None, note=note)
     if t.size < MIN_SEGMENT_SAMPLES or not np.all(np.isfinite(np.concatenate([x, theta]))):
-        out.update({'metrics': None, 'spec_table': [], 'verdict': 'not measurable',
-                    'note': 'fewer than two states or non-finite values'})
-        return out
+        return replace(where, note='fewer than two states or non-finite values')
+    response: metrics.Response
     if segment.kind == 'cart_step':
         response = metrics.cart_step(t, x, theta, segment.x_ref)
     elif segment.kind == 'disturbance':
@@ -338,12 +369,12 @@ def analyse_segment(bag: BagData, segment: Segment, spec: metrics.Specification,
     cmd_state = command_states(bag)
     in_seg = (cmd_state >= segment.i_start) & (cmd_state < segment.i_end)
     t_cmd = js.t_stamp[cmd_state[in_seg]] - t_abs[0]
-    response.update(metrics.control_effort(t_cmd, bag.voltage.values[in_seg], float(t[-1])))
-    response.update(metrics.final_errors(t, x, theta, segment.x_ref))
-    table = metrics.specification_table(response, spec)
-    out.update({'metrics': response, 'spec_table': table, 'verdict': verdict(table),
-                'not_excited_reason': not_excited_reason(response)})
-    return out
+    table = tuple(metrics.specification_table(response, spec))
+    return replace(
+        where, response=response,
+        effort=metrics.control_effort(t_cmd, bag.voltage.values[in_seg], float(t[-1])),
+        final=metrics.final_errors(t, x, theta, segment.x_ref), spec_table=table,
+        verdict=verdict(table), not_excited_reason=not_excited_reason(response))
 
 
 def gap_note(window: Sequence[gap_check.Gap]) -> str:
@@ -352,24 +383,6 @@ def gap_note(window: Sequence[gap_check.Gap]) -> str:
              for g in window]
     return ('the recording has gaps in this window, so its metrics may be wrong: '
             + '; '.join(parts))
-
-
-MISSING_TOPIC_FALLBACKS = {
-    GAIN: 'the gain of each segment is unknown (shown as "not in the bag") and gain changes '
-          'do not start segments',
-    DIAGNOSTICS: 'no x_ref from /diagnostics and no loop mode: command_info is checked for '
-                 'gaps as from a timer loop (one unanswered state in a row allowed)',
-    COMMAND_INFO: 'x_ref changes come from /diagnostics (only as timely as its period, 1 s) '
-                  'or --x-ref, and commands are checked for gaps by receive order only',
-    DISTURBANCE: 'pushes are not seen: a push does not start a segment and its response is '
-                 'measured as part of the segment before it',
-}
-
-
-def missing_topics(bag: BagData) -> list[dict[str, str]]:
-    """List the optional topics the analysis uses that the bag lacks, and what it does instead."""
-    return [{'topic': key, 'fallback': text} for key, text in MISSING_TOPIC_FALLBACKS.items()
-            if key not in bag.topic_names]
 
 
 def check_recording(bag: BagData, segments: Sequence[Segment]) -> gap_check.RecordingCheck:
@@ -383,186 +396,26 @@ def check_recording(bag: BagData, segments: Sequence[Segment]) -> gap_check.Reco
             JOINT_STATES, MOTOR_VOLTAGE, COMMAND_INFO)))
 
 
-def recording_summary(recording: gap_check.RecordingCheck) -> dict[str, Any]:
-    """Return the report's ``recording`` section: every stream's check and every gap."""
-    return {
-        'lossless': recording.lossless,
-        'period_s': recording.period_s,
-        'lockstep': recording.lockstep,
-        'gap_count': len(recording.gaps),
-        'missing_s': float(sum(g.duration_s for g in recording.gaps)),
-        'streams': [{'stream': c.stream, 'checked': c.checked, 'samples': c.samples,
-                     'missing': c.missing, 'missing_s': c.missing_s, 'rule': c.rule,
-                     'gaps': len(c.gaps)} for c in recording.streams],
-        'gaps': [asdict(g) for g in recording.gaps],
-    }
-
-
-def not_excited_reason(response: dict[str, Any]) -> str | None:
+def not_excited_reason(response: metrics.Response) -> str | None:
     """Say why a response has nothing to judge (None when it was excited)."""
-    if response['excited']:
+    if response.excited:
         return None
-    if response['kind'] == 'cart_step':
-        return (f'|x_ref - x0| = {abs(response["step_m"]) / M_PER_MM:.2f} mm < '
+    if isinstance(response, metrics.CartStep):
+        return (f'|x_ref - x0| = {abs(response.step_m) / M_PER_MM:.2f} mm < '
                 f'{metrics.MIN_CART_STEP_M / M_PER_MM:g} mm: no set-point step')
-    if response['kind'] == 'disturbance':
-        return (f'theta moved at most {response["max_theta_change_deg"]:.3f} deg from its value '
+    if isinstance(response, metrics.DisturbanceRejection):
+        return (f'theta moved at most {response.max_theta_change_deg:.3f} deg from its value '
                 f'at the push (< {math.degrees(metrics.MIN_PUSH_TILT_RAD):g} deg)')
-    return (f'|theta0| = {abs(response["initial_theta_deg"]):.3f} deg < '
+    return (f'|theta0| = {abs(response.initial_theta_deg):.3f} deg < '
             f'{math.degrees(metrics.MIN_TILT_STEP_RAD):g} deg: no tilt to recover from')
 
 
-def _sim_time_clock(bag: BagData) -> bool:
-    return (bag.custom_data.get(RECEIVE_CLOCK_KEY) or '').startswith(SIM_TIME_PREFIX)
-
-
-def timing_note(bag: BagData) -> str | None:
-    """Warn when the receive timestamps cannot measure loop timing (a sim-time recorder)."""
-    return SIM_TIME_TIMING_NOTE if _sim_time_clock(bag) else None
-
-
-def event_placement(bag: BagData) -> dict[str, Any]:
-    """
-    How exactly events (gain and set-point changes, pushes) are placed on the states.
-
-    Events only have receive times. With wall-clock arrival stamps (the recorder's default)
-    their order against the states is the order of arrival: exact to within one state. A
-    sim-time recorder stamps in its callback with the last /clock it processed; when its
-    queues back up, joint_states k is stamped with a much later /clock than k's own, and an
-    event can be placed seconds away from the state it acted on. The spread of (receive time
-    - header stamp) over the joint_states measures that (0 to one period when it kept up).
-    """
-    js = bag.joint_states
-    if not _sim_time_clock(bag) or js.t_stamp.size < MIN_SEGMENT_SAMPLES:
-        return {'uncertainty_s': None, 'note': None}
-    skew = js.t_recv + bag.recv_origin_ns / 1.0e9 - js.t_stamp
-    spread = float(np.max(skew) - np.min(skew))
-    period = float(np.median(np.diff(js.t_stamp)))
-    if spread <= SKEW_PERIODS * period:
-        return {'uncertainty_s': spread, 'note': None}
-    return {'uncertainty_s': spread, 'note': (
-        f'the sim-time recorder fell behind: its receive times ran from {np.min(skew):+.3f} s '
-        f'to {np.max(skew):+.3f} s off the state stamps, so gain changes, set-point changes '
-        f'and pushes may be placed up to {spread:.2f} s away from the state they acted on and '
-        'the segment boundaries are unreliable; record with wall time (the default)')}
-
-
-def run_extremes(bag: BagData, segments: Sequence[Segment]) -> dict[str, float]:
-    """Peak |theta|, |x| and |V| over the whole controlled run (what a demo prints)."""
-    js = bag.joint_states
-    sl = slice(segments[0].i_start, segments[-1].i_end)
-    voltage = bag.voltage.values
-    return {'max_abs_theta_deg': float(np.degrees(np.nanmax(np.abs(js.theta[sl])))),
-            'max_abs_x_m': float(np.nanmax(np.abs(js.x[sl]))),
-            'max_abs_voltage_v': float(np.nanmax(np.abs(voltage))) if voltage.size else 0.0}
-
-
-def verdict(table: Sequence[dict[str, Any]]) -> str:
+def verdict(table: Sequence[metrics.SpecRow]) -> str:
     """Summarise a specification table; rows that do not apply are named."""
-    results = {row['result'] for row in table}
+    results = {row.result for row in table}
     if results == {'n/a'}:
         return 'not excited'
     if 'fail' in results:
-        return 'fails: ' + ', '.join(r['metric'] for r in table if r['result'] == 'fail')
-    skipped = [r['metric'] for r in table if r['result'] == 'n/a']
+        return 'fails: ' + ', '.join(r.metric for r in table if r.result == 'fail')
+    skipped = [r.metric for r in table if r.result == 'n/a']
     return 'meets the specification' + (f' ({", ".join(skipped)}: n/a)' if skipped else '')
-
-
-def analyse(bag: BagData, spec: metrics.Specification = metrics.Specification(),
-            x_ref_default: float = 0.0) -> dict[str, Any]:
-    """Build the machine-readable report of a run."""
-    js = bag.joint_states
-    segments = find_segments(bag, x_ref_default)
-    recording = check_recording(bag, segments)
-    return {
-        'bag': {
-            'path': str(bag.path), 'storage': bag.storage, 'ros_distro': bag.ros_distro,
-            'custom_data': bag.custom_data, 'topics': bag.topics,
-            'topic_names': bag.topic_names,
-            'duration_s': float(js.t_stamp[-1] - js.t_stamp[0]),
-            'dropped_messages': bag.dropped,
-        },
-        'specification': {'settling_time_s': spec.settling_time_s,
-                          'overshoot_deg': spec.overshoot_deg, 'rise_time_s': spec.rise_time_s},
-        'definitions': DEFINITIONS,
-        'x_ref_source': (bag.x_ref_source if bag.x_ref is not None
-                         else f'not in the bag; assumed {x_ref_default:g} m'),
-        'x_ref_default_m': x_ref_default,
-        'control_start_s': float(js.t_stamp[segments[0].i_start] - js.t_stamp[0]),
-        'segments': [analyse_segment(bag, s, spec, recording) for s in segments],
-        'recording': recording_summary(recording),
-        'missing_topics': missing_topics(bag),
-        'run_extremes': run_extremes(bag, segments),
-        'loop_timing': loop_timing.loop_timing(js.t_recv, bag.voltage.t_recv),
-        'receive_clock': bag.custom_data.get(RECEIVE_CLOCK_KEY),
-        'timing_note': timing_note(bag),
-        'event_placement': event_placement(bag),
-        'diagnostics': {
-            'messages': bag.diagnostics_count,
-            'non_ok': [{'name': e.name, 'level': e.level, 'message': e.message,
-                        'first_at_s': e.first_t_recv - float(js.t_recv[0]), 'count': e.count}
-                       for e in bag.diagnostic_events],
-        },
-    }
-
-
-DEFINITIONS = {
-    'time_base': 'joint_states header stamps (plant sim time), 0 at the first state of the bag',
-    'response_start': "control start = the last state of the plant's hold (identical "
-                      'consecutive states), or the state the first command answered; a gain '
-                      'change (and in lockstep a push) at the state the first command after it '
-                      'answered; a set-point change at the first command carrying it; a push '
-                      'in the other modes at the newest state before it; a reset at the end '
-                      'of its hold',
-    'gaps': 'joint_states: a stamp step longer than 1.5 publish periods; commands: consecutive '
-            'controlled states no recorded command answers (none allowed in lockstep, one on a '
-            'timer); command_info: missing state stamps on the same grid',
-    'tilt_recovery': {
-        'signal': 'theta (pendulum angle, 0 = upright), reference 0, step theta0 -> 0 where '
-                  'theta0 is theta at the segment start',
-        'settling_time': 'first time after which |theta| <= max(2% |theta0|, 1 mrad) until the '
-                         'segment ends (and for at least 0.5 s)',
-        'overshoot': 'peak of theta on the other side of zero (deg)',
-        'rise_time': 'time from |theta| = 0.9 |theta0| to |theta| = 0.1 |theta0| (first '
-                     'crossings, interpolated)',
-        'not_excited': '|theta0| < 0.5 deg: the specification rows are n/a',
-    },
-    'cart_step': {
-        'signal': 'x (cart position), reference x_ref, step x0 -> x_ref where x0 is x at the '
-                  'set-point change',
-        'settling_time': 'first time after which |x - x_ref| <= max(2% |x_ref - x0|, 1 mm) '
-                         'until the segment ends (and for at least 0.5 s)',
-        'overshoot': 'largest pendulum tilt max |theta| during the move (deg); the cart '
-                     'overshoot beyond x_ref is reported in % of the step',
-        'rise_time': 'time from 10% to 90% of the step x0 -> x_ref (first crossings)',
-        'not_excited': '|x_ref - x0| < 5 mm: the specification rows are n/a',
-    },
-    'disturbance': {
-        'signal': 'theta (reference 0) and x (reference x_ref) after a push on the '
-                  'disturbance topic (force.x N at the rod centre of mass, for the plant '
-                  'parameter disturbance_duration, which the bag does not hold); t = 0 at the '
-                  'last state before the push acts',
-        'peak_tilt': 'max |theta| after the push (deg), judged against the overshoot limit '
-                     '(10 deg): a push has no reference step, so the overshoot of the paper is '
-                     'undefined; the angle limit is applied to the tilt the push causes',
-        'settling_time': 'recovery time: first time after which |theta| <= max(2% peak '
-                         '|theta|, 1 mrad) until the segment ends (and for at least 0.5 s), '
-                         'measured from the push',
-        'rise_time': 'not defined (no reference step): always n/a',
-        'cart': 'peak excursion max |x - x_ref| (m) and the return into max(2% of it, '
-                '1 mm) of x_ref, without a specification',
-        'not_excited': 'theta moves less than 0.5 deg from its value at the push: n/a',
-    },
-    'peak_abs_voltage': 'max |V| over the commands in the segment',
-    'control_energy': 'sum of V_k^2 (t_k+1 - t_k), commands held until the next one (V^2 s)',
-    'final_errors': 'mean of x - x_ref and of theta over the last 0.5 s of the segment',
-}
-
-
-def summary_rows(report: dict[str, Any]) -> Sequence[dict[str, Any]]:
-    """Flatten the specification tables of all segments for a terminal or Markdown table."""
-    rows = []
-    for seg in report['segments']:
-        for row in seg['spec_table']:
-            rows.append({'segment': seg['index'], 'kind': seg['kind'], **row})
-    return rows

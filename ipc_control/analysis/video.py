@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 from pathlib import Path
-from typing import Any
 
 from ipc_control.bag.reader import BagData
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -139,8 +138,17 @@ def x_ref_per_state(bag: BagData, x_ref_default: float) -> np.ndarray:
     return np.where(idx >= 0, series.values[np.maximum(idx, 0)], series.values[0])
 
 
+@dataclass(frozen=True)
+class VideoInfo:
+    """What ``write_video`` wrote: the file's name, its frames and their rate."""
+
+    path: str
+    frames: int
+    fps: float
+
+
 def write_video(bag: BagData, path: Path, x_ref_default: float = 0.0,
-                rod_length: float = ROD_LENGTH, fps: float = FPS) -> dict[str, Any]:
+                rod_length: float = ROD_LENGTH, fps: float = FPS) -> VideoInfo:
     """Render the run as a GIF at ``path``; return how many frames and what they span."""
     animation = RunAnimation(bag, x_ref_per_state(bag, x_ref_default), rod_length)
     frames = frame_indices(bag.joint_states.t_stamp, fps)
@@ -148,4 +156,4 @@ def write_video(bag: BagData, path: Path, x_ref_default: float = 0.0,
               for k in frames]
     images[0].save(path, save_all=True, append_images=images[1:], loop=0,
                    duration=round(1000.0 / fps))
-    return {'path': path.name, 'frames': int(frames.size), 'fps': fps}
+    return VideoInfo(path.name, int(frames.size), fps)

@@ -13,15 +13,16 @@ report.
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict
 import json
 import os
 from pathlib import Path
 import sys
-from typing import Any, Sequence
+from typing import Sequence
 
-from ipc_control.analysis import plots, segments as analysis, video
-from ipc_control.analysis.render import (
-    clean_json, markdown, RESPONSE_PNG, terminal_table, TIMING_PNG)
+from ipc_control.analysis import plots, video
+from ipc_control.analysis.render import markdown, RESPONSE_PNG, terminal_table, TIMING_PNG
+from ipc_control.analysis.report import analyse, RunReport
 from ipc_control.bag.reader import read_bag
 from ipc_control.bag.recovery import recover
 from ipc_lmi.arguments import finite_float
@@ -69,27 +70,30 @@ def _rod_length() -> float:
 
 
 def run(bag_path: Path, out: Path, x_ref: float, do_recover: bool,
-        progress: bool | None, with_video: bool = False) -> dict[str, Any]:
-    """Analyse one bag and write the report files; return the report."""
+        progress: bool | None, with_video: bool = False) -> tuple[RunReport, list[str]]:
+    """Analyse one bag and write the report files; return the report and the files written."""
     if do_recover:
         result = recover(bag_path)
         for action in result.actions:
             print(f'recover: {action}', file=sys.stderr)
     bag = read_bag(bag_path, progress=progress)
-    report = clean_json(analysis.analyse(bag, x_ref_default=x_ref))
+    report = analyse(bag, x_ref_default=x_ref)
+    document = report.to_dict()
     try:
         out.mkdir(parents=True, exist_ok=True)
         plots.response_plot(bag, report, out / RESPONSE_PNG)
         plots.timing_plot(bag, report, out / TIMING_PNG)
-        report['outputs'] = [REPORT_JSON, REPORT_MD, RESPONSE_PNG, TIMING_PNG]
+        outputs = [REPORT_JSON, REPORT_MD, RESPONSE_PNG, TIMING_PNG]
         if with_video:
-            report['video'] = video.write_video(bag, out / VIDEO_GIF, x_ref, _rod_length())
-            report['outputs'].append(VIDEO_GIF)
-        (out / REPORT_JSON).write_text(json.dumps(report, indent=2, allow_nan=False) + '\n')
+            document['video'] = asdict(
+                video.write_video(bag, out / VIDEO_GIF, x_ref, _rod_length()))
+            outputs.append(VIDEO_GIF)
+        document['outputs'] = outputs
+        (out / REPORT_JSON).write_text(json.dumps(document, indent=2, allow_nan=False) + '\n')
         (out / REPORT_MD).write_text(markdown(report))
     except OSError as err:
         raise IpcLmiError(f'cannot write the report to {out}: {err.strerror or err}') from err
-    return report
+    return report, outputs
 
 
 def main(args: Sequence[str] | None = None) -> int:
@@ -97,8 +101,8 @@ def main(args: Sequence[str] | None = None) -> int:
     opts = _parser().parse_args(args)
     out = opts.out or default_out(opts.bag)
     try:
-        report = run(opts.bag, out, opts.x_ref, opts.recover,
-                     False if opts.no_progress else None, opts.video)
+        report, outputs = run(opts.bag, out, opts.x_ref, opts.recover,
+                              False if opts.no_progress else None, opts.video)
     except IpcLmiError as err:
         print(f'analyze: error: {err}', file=sys.stderr)
         return EXIT_ERROR
@@ -107,14 +111,14 @@ def main(args: Sequence[str] | None = None) -> int:
         return EXIT_ERROR
     try:
         print(terminal_table(report))
-        print(f'analyze: wrote {", ".join(report["outputs"])} to {out}')
+        print(f'analyze: wrote {", ".join(outputs)} to {out}')
         sys.stdout.flush()
     except BrokenPipeError:
         # Output piped into e.g. head, which stopped reading: the report files are written.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-    if opts.strict and not report['recording']['lossless']:
-        print(f'analyze: --strict: the recording has {report["recording"]["gap_count"]} '
-              'gap(s)', file=sys.stderr)
+    if opts.strict and not report.recording.lossless:
+        print(f'analyze: --strict: the recording has {len(report.recording.gaps)} gap(s)',
+              file=sys.stderr)
         return EXIT_GAPS
     return 0
 

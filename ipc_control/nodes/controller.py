@@ -31,6 +31,7 @@ from ipc_control.loop.periodic import PeriodicLoop
 from ipc_control.loop.safety import (
     derive_state_bounds, FAULT_WATCHDOG, JointStateParser, SafetyLimits, SafetyMonitor, State,
     x_ref_violation)
+from ipc_control.loop.sources import SourceCheck, SourceVerdict
 from ipc_control.loop.stats import DeadlineGrid, LoopStats
 from ipc_lmi.contract import (
     COMMAND_INFO_FIELDS, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_COMMAND_READERS,
@@ -147,7 +148,12 @@ class ControllerNode(Node):
         self._failsafe_sent = False
         # Publishers on joint_states and gain other than the bound nodes (graph check).
         self._foreign: dict[str, tuple[str, ...]] = {JOINT_STATES_TOPIC: (), GAIN_TOPIC: ()}
+        self._sources = {JOINT_STATES_TOPIC: SourceCheck(self._state_source, self.get_namespace()),
+                         GAIN_TOPIC: SourceCheck(self._gain_source, self.get_namespace())}
         self._gain_refused_foreign = False
+        # A gain that came while a publisher on gain had no node name yet: judged at the next
+        # graph check (loop/sources.py).
+        self._deferred_gain: Float64MultiArray | None = None
         self._grid: DeadlineGrid | None = None
         self._loop: PeriodicLoop | None = None
 
@@ -386,7 +392,9 @@ class ControllerNode(Node):
     def _on_gain(self, msg: Float64MultiArray) -> None:
         keep = self._holder.snapshot()
         try:
-            self._check_gain_message(msg)
+            if not self._check_gain_message(msg):
+                self._deferred_gain = msg
+                return
             check = self._check_gain(list(msg.data))
         except GainRejectedError as err:
             self._gains_rejected += 1
@@ -401,31 +409,35 @@ class ControllerNode(Node):
             f'applied gain version {new.version}: K={_fmt(new.gain)} (was {_fmt(keep.gain)}); '
             f'sampled spectral radius {check.sampled_spectral_radius:.4f}')
 
-    def _check_gain_message(self, msg: Float64MultiArray) -> None:
-        """Refuse a gain with a garbage layout, or while a foreign node publishes on gain."""
+    def _check_gain_message(self, msg: Float64MultiArray) -> bool:
+        """
+        Refuse a gain with a garbage layout, or while a foreign node publishes on gain.
+
+        Return False when it cannot be judged yet: a publisher on gain has no node name.
+        """
         dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
         if dims not in ([], [('K', GAIN_SIZE, GAIN_SIZE)]) or msg.layout.data_offset != 0:
             raise GainRejectedError(
                 f'layout must be empty or one dimension K of size {GAIN_SIZE}, got {dims} '
                 f'(data_offset {msg.layout.data_offset})')
-        foreign = self._foreign_publishers(GAIN_TOPIC, self._gain_source)
-        self._note_foreign(GAIN_TOPIC, foreign)
+        verdict = self._source_verdict(GAIN_TOPIC)
+        foreign = verdict.foreign
+        if verdict.undecided and not foreign:
+            return False
         if foreign:
             self._gain_refused_foreign = True
             raise GainRejectedError(
                 f'gain has publishers other than {self._gain_source}: {", ".join(foreign)}; '
                 'a gain is applied only while the bound gain service is its sole publisher')
+        return True
 
-    def _foreign_publishers(self, topic: str, bound: str) -> tuple[str, ...]:
-        """Return the nodes other than ``bound`` (this namespace) publishing on ``topic``."""
-        resolved = self.resolve_topic_name(topic)
-        namespace = self.get_namespace()
-        names = []
-        for info in self.get_publishers_info_by_topic(resolved):
-            if info.node_name == bound and info.node_namespace == namespace:
-                continue
-            names.append(info.node_namespace.rstrip('/') + '/' + info.node_name)
-        return tuple(sorted(names))
+    def _source_verdict(self, topic: str) -> SourceVerdict:
+        """Judge the publishers on ``topic`` against its bound node; note the foreign ones."""
+        infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+        verdict = self._sources[topic].check(
+            ((info.node_name, info.node_namespace) for info in infos), time.monotonic())
+        self._note_foreign(topic, verdict.foreign)
+        return verdict
 
     def _note_foreign(self, topic: str, foreign: tuple[str, ...]) -> None:
         if foreign != self._foreign[topic] and foreign:
@@ -435,11 +447,12 @@ class ControllerNode(Node):
 
     def _check_graph(self) -> None:
         """Name foreign publishers; re-read the latched gain once the foreign ones are gone."""
-        self._note_foreign(JOINT_STATES_TOPIC,
-                           self._foreign_publishers(JOINT_STATES_TOPIC, self._state_source))
-        foreign = self._foreign_publishers(GAIN_TOPIC, self._gain_source)
-        self._note_foreign(GAIN_TOPIC, foreign)
-        if self._gain_refused_foreign and not foreign:
+        self._source_verdict(JOINT_STATES_TOPIC)
+        gain = self._source_verdict(GAIN_TOPIC)
+        if self._deferred_gain is not None:
+            deferred, self._deferred_gain = self._deferred_gain, None
+            self._on_gain(deferred)
+        if self._gain_refused_foreign and not gain.foreign and not gain.undecided:
             # A new subscription gets the bound service's latched gain again.
             self._gain_refused_foreign = False
             self.destroy_subscription(self._gain_sub)

@@ -10,7 +10,7 @@ that ``ipc_control.study.report`` writes. Everything is deterministic (fixed see
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 import functools
 import math
 from typing import Any, Callable, Iterable, Mapping
@@ -115,8 +115,8 @@ class Evaluation:
     tilt: Trajectory
     bound_tilt: Trajectory
     cart: Trajectory
-    tilt_metrics: dict[str, Any]
-    cart_metrics: dict[str, Any]
+    tilt_metrics: metrics.TiltRecovery
+    cart_metrics: metrics.CartStep
     max_tilt_rad: float
     at_max_tilt: Trajectory
     beyond_max_tilt: Trajectory | None
@@ -239,14 +239,14 @@ def _corner_params(params: PhysicalParams,
 
 
 # -- the nonlinear runs -------------------------------------------------------------------------
-def _tilt_metrics(run: Trajectory) -> dict[str, Any]:
+def _tilt_metrics(run: Trajectory) -> metrics.TiltRecovery:
     return metrics.tilt_recovery(run.t, run.states[:, 0], run.states[:, 2], 0.0)
 
 
 def quadratic_cost(run: Trajectory, q: np.ndarray, r: float) -> float:
     """Return J = integral(x^T Q x + r V^2) dt: trapezoid on x, held V (metrics' energy)."""
     state_cost = np.trapezoid(np.einsum('ij,jk,ik->i', run.states, q, run.states), run.t)
-    energy = metrics.control_effort(run.t, run.voltage, float(run.t[-1]))['control_energy_v2s']
+    energy = metrics.control_effort(run.t, run.voltage, float(run.t[-1])).control_energy_v2s
     return float(state_cost + r * energy)
 
 
@@ -342,11 +342,11 @@ def two_second_claim(run: Trajectory, theta0: float) -> dict[str, Any]:
     loose_band = max(LOOSE_BAND_FRACTION * abs(theta0), metrics.THETA_BAND_FLOOR_RAD)
     loose, _ = metrics.settling_time(run.t, run.states[:, 2], 0.0, loose_band,
                                      metrics.SETTLE_CONFIRM_S)
-    whole = (None if base['settling_time_s'] is None or base['cart_settling_time_s'] is None
-             else max(base['settling_time_s'], base['cart_settling_time_s']))
+    whole = (None if base.settling_time_s is None or base.cart_settling_time_s is None
+             else max(base.settling_time_s, base.cart_settling_time_s))
     definitions = [
         ('theta_2pct', 'theta within max(2% |theta0|, 1 mrad) of 0 until the end '
-         '(the settling-time metric)', base['settling_time_s']),
+         '(the settling-time metric)', base.settling_time_s),
         ('theta_5pct', 'theta within max(5% |theta0|, 1 mrad) of 0 until the end', loose),
         ('whole_state', 'theta as in theta_2pct and the cart back within 1 mm of x_ref',
          whole),
@@ -453,18 +453,20 @@ def _design_summary(design: Design) -> dict[str, Any]:
 
 def _effort(run: Trajectory, x_ref: float = 0.0) -> dict[str, Any]:
     effort = metrics.control_effort(run.t, run.voltage, float(run.t[-1]))
-    return {**effort, 'fell': run.fell, 'recovered': run.recovered(x_ref)}
+    return {**asdict(effort), 'fell': run.fell, 'recovered': run.recovered(x_ref)}
 
 
 def _evaluation_summary(evaluation: Evaluation, settings: ReproductionSettings
                         ) -> dict[str, Any]:
     return {
-        'tilt_recovery': evaluation.tilt_metrics,
+        'tilt_recovery': evaluation.tilt_metrics.to_dict(),
         'tilt_recovery_effort': _effort(evaluation.tilt),
-        'tilt_recovery_spec': metrics.specification_table(evaluation.tilt_metrics),
-        'cart_step': evaluation.cart_metrics,
+        'tilt_recovery_spec': [asdict(row) for row in
+                               metrics.specification_table(evaluation.tilt_metrics)],
+        'cart_step': evaluation.cart_metrics.to_dict(),
         'cart_step_effort': _effort(evaluation.cart, settings.cart_step_m),
-        'cart_step_spec': metrics.specification_table(evaluation.cart_metrics),
+        'cart_step_spec': [asdict(row) for row in
+                           metrics.specification_table(evaluation.cart_metrics)],
         'bound_tilt_effort': _effort(evaluation.bound_tilt),
         'max_recoverable_tilt_rad': evaluation.max_tilt_rad,
         'max_recoverable_tilt_deg': math.degrees(evaluation.max_tilt_rad),
