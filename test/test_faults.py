@@ -229,6 +229,45 @@ def test_five_percent_loss_and_2_ms_delay_stay_balanced_through_1_n_pushes(
 
 
 @pytest.mark.slow
+def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
+        start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
+    """Issue 14 item 4: a second joint_states publisher whose states the checks would pass."""
+    probe = Probe(ros_node)
+    latest: list[JointState] = []
+    ros_node.create_subscription(JointState, JOINT_STATES_TOPIC, latest.append, 10)
+    start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2')
+    start_node('plant', '--ros-args', '-p', 'initial_state:=[0.0, 0.0, 0.02, 0.0]')
+    assert probe.spin_until(lambda: len(probe.states) > 100 and probe.diagnostics, START_TIMEOUT)
+    probe.spin_for(1.0)
+    before = probe.diagnostics[-1]
+    rogue = ros_node.create_publisher(JointState, JOINT_STATES_TOPIC, 10)
+    sent, end = 0, time.monotonic() + 3.0
+    while time.monotonic() < end:
+        # The plant's newest state, 1 mrad off and stamped 1 ms later: plausible, and newer
+        # than the state it copies, so only the publisher tells it apart.
+        msg = latest[-1]
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec + 1e-3
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(stamp), int(stamp % 1.0 * 1e9)
+        msg.position = [msg.position[0], msg.position[1] + 1e-3]
+        rogue.publish(msg)
+        sent += 1
+        probe.spin_for(0.01)
+    probe.spin_for(1.0)
+    diag = probe.diagnostics[-1]
+    dropped = int(diag['states_dropped_other_publisher'])
+    checks = sum(int(diag[key]) - int(before[key]) for key in (
+        'states_dropped_implausible', 'states_dropped_out_of_order'))
+    record('plausible states from a second publisher', tried=sent, dropped_as_foreign=dropped,
+           dropped_by_checks=checks, fault=diag['fault'])
+    assert diag['fault'] == 'none', diag['fault_reason']
+    # Every rogue state that arrived was dropped for its publisher (best effort: a few may be
+    # lost on the way), none by the value checks, which it would pass.
+    assert dropped >= 0.8 * sent, (dropped, sent)
+    assert int(before['states_dropped_other_publisher']) == 0
+    assert diag['foreign_state_publishers'] != 'none'
+
+
+@pytest.mark.slow
 def test_a_flood_of_invalid_states_does_not_starve_the_plants(
         start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
     """Issue 14 item 4: NaN states as fast as this process can send them, beside the plant."""
@@ -251,12 +290,15 @@ def test_a_flood_of_invalid_states_does_not_starve_the_plants(
     probe.spin_for(1.0)
     diag = probe.diagnostics[-1]
     tilt = probe.tilt_since(start)
+    # Dropped message by message as another publisher's (its numbers are not the plant's),
+    # or, while its count runs through the plant's window, as non-finite states.
+    other = int(diag['states_dropped_other_publisher'])
     record('NaN flood beside the plant', tried=sent, rate_hz=round(rate), tilt=round(tilt, 3),
-           fault=diag['fault'], dropped=int(diag['states_dropped_non_finite']),
+           fault=diag['fault'], dropped=other + int(diag['states_dropped_non_finite']),
            balanced=diag['fault'] == 'none' and tilt < MAX_TILT)
     assert diag['fault'] == 'none', diag['fault_reason']
     assert tilt < MAX_TILT
-    assert int(diag['states_dropped_non_finite']) > 0
+    assert other > 0, diag
     assert diag['foreign_state_publishers'] != 'none'
 
 

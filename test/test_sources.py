@@ -1,6 +1,7 @@
-"""The controller's publisher check: bound, foreign, and not yet named (loop/sources.py)."""
+"""The controller's publisher checks (loop/sources.py): graph names and message numbers."""
 from ipc_control.loop.sources import (
-    SourceCheck, UNKNOWN_NAME_GRACE_S, UNKNOWN_NODE_NAME, UNKNOWN_NODE_NAMESPACE)
+    PublisherSeries, SEQUENCE_UNSUPPORTED, SEQUENCE_WINDOW, SourceCheck, UNKNOWN_NAME_GRACE_S,
+    UNKNOWN_NODE_NAME, UNKNOWN_NODE_NAMESPACE)
 
 UNNAMED = (UNKNOWN_NODE_NAME, UNKNOWN_NODE_NAMESPACE)
 
@@ -37,3 +38,52 @@ def test_a_name_that_arrives_ends_the_wait_and_a_new_unnamed_one_waits_afresh() 
 def test_a_known_foreign_node_is_reported_even_while_another_is_unnamed() -> None:
     verdict = SourceCheck('plant', '/').check([UNNAMED, ('rogue', '/')], 0.0)
     assert verdict.foreign == ('/rogue',) and verdict.undecided
+
+
+def feed(series: PublisherSeries, number: int, now: float, valid: bool = True) -> bool:
+    """Hand a message to the series as the controller does; True if its state was taken."""
+    if series.admits(number, now) and valid:
+        series.took(number, now)
+        return True
+    return False
+
+
+def test_the_series_takes_one_publishers_numbers_and_drops_anothers() -> None:
+    series = PublisherSeries(rebind_after_s=1.0)
+    assert all(feed(series, n, 0.001 * k) for k, n in enumerate(range(5000, 5100)))
+    assert series.binds == 1
+    # A second publisher beside it counts from 1: each of its messages is dropped.
+    assert not any(feed(series, n, 0.2) for n in range(1, 50))
+    assert series.dropped == 49
+    # The plant goes on, with losses in between (best effort): still its series.
+    assert feed(series, 5110, 0.21) and feed(series, 5110 + SEQUENCE_WINDOW, 0.22)
+
+
+def test_an_old_or_repeated_number_is_no_next_message() -> None:
+    series = PublisherSeries(rebind_after_s=1.0)
+    assert feed(series, 100, 0.0)
+    assert not feed(series, 100, 0.01) and not feed(series, 99, 0.02)
+    assert not feed(series, 100 + SEQUENCE_WINDOW + 1, 0.03)
+    assert series.dropped == 3
+
+
+def test_a_fast_invalid_flood_running_through_the_window_does_not_carry_the_series() -> None:
+    series = PublisherSeries(rebind_after_s=1.0)
+    assert feed(series, 2000, 0.0)
+    # The flood's count passes the plant's: admitted to the checks, invalid, never taken.
+    assert not any(feed(series, n, 0.1, valid=False) for n in range(1, 4000))
+    assert feed(series, 2001, 0.105)  # the plant's next state is still the series' next
+
+
+def test_after_a_silence_the_next_publisher_binds_a_restarted_plant_counts_from_1() -> None:
+    series = PublisherSeries(rebind_after_s=1.0)
+    assert feed(series, 7000, 0.0)
+    assert not feed(series, 1, 0.5)           # within the silence: dropped
+    assert feed(series, 1, 1.6) and series.binds == 2
+    assert feed(series, 2, 1.61) and not feed(series, 7001, 1.62)
+
+
+def test_a_middleware_without_numbers_is_not_judged() -> None:
+    series = PublisherSeries(rebind_after_s=1.0)
+    assert feed(series, SEQUENCE_UNSUPPORTED, 0.0) and feed(series, SEQUENCE_UNSUPPORTED, 0.0)
+    assert series.dropped == 0

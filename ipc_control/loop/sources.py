@@ -57,3 +57,59 @@ class SourceCheck:
         if unnamed and not undecided:
             foreign.append(f'an unnamed node (no node name for {self.grace_s:g} s)')
         return SourceVerdict(tuple(sorted(foreign)), undecided)
+
+
+# rmw's value for "this middleware does not number its messages" (rmw/types.h).
+SEQUENCE_UNSUPPORTED = 0
+# How far ahead of the bound series' last number a message may be and still be its next: the
+# states lost in between (best effort, a lossy link). 1000 is 5 s at 200 Hz.
+SEQUENCE_WINDOW = 1000
+
+
+class PublisherSeries:
+    """
+    Take states from one publisher only, told apart by its message numbers.
+
+    Jazzy's rclpy gives a subscription callback no publisher id, but every message comes with
+    its ``publication_sequence_number``: each publisher numbers its own messages 1, 2, 3, ...
+    The series is the numbers of the states used. A message is admitted (then checked like
+    any state) only if its number is ahead of the series' last by at most ``window`` (later
+    messages of the same publisher, some lost in between); only a message that gave a valid
+    state moves the series on (``took``). Another publisher's numbers run on their own count
+    and fall outside the window, message by message: a ``ros2 topic pub`` beside a running
+    plant, a replayed bag. A fast flood whose count runs through the window meanwhile is
+    checked as states are (and dropped when invalid) and cannot carry the series away with
+    invalid states. With no state taken for ``rebind_after_s``, the next valid one binds
+    afresh (a restarted plant counts from 1 again; by then the watchdog has latched). A
+    publisher that sends plausible states numbered into the window on purpose is not caught
+    (docs/security.md).
+    """
+
+    def __init__(self, rebind_after_s: float, window: int = SEQUENCE_WINDOW) -> None:
+        self.rebind_after_s = rebind_after_s
+        self.window = window
+        self.dropped = 0
+        self.binds = 0
+        self._last: int | None = None
+        self._last_time = 0.0
+
+    def _unbound(self, now: float) -> bool:
+        return self._last is None or now - self._last_time > self.rebind_after_s
+
+    def admits(self, number: int, now: float) -> bool:
+        """Tell whether message ``number``, received at ``now`` (s), may be the series' next."""
+        if number == SEQUENCE_UNSUPPORTED or self._unbound(now):
+            return True
+        assert self._last is not None
+        if self._last < number <= self._last + self.window:
+            return True
+        self.dropped += 1
+        return False
+
+    def took(self, number: int, now: float) -> None:
+        """Note that message ``number`` gave the state in use: the series goes on from it."""
+        if number == SEQUENCE_UNSUPPORTED:
+            return
+        if self._unbound(now):
+            self.binds += 1
+        self._last, self._last_time = number, now

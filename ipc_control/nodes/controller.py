@@ -20,6 +20,7 @@ import math
 from pathlib import Path
 import sys
 import time
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ipc_control.design.gain_check import (
@@ -31,7 +32,7 @@ from ipc_control.loop.periodic import PeriodicLoop
 from ipc_control.loop.safety import (
     derive_state_bounds, FAULT_WATCHDOG, JointStateParser, SafetyLimits, SafetyMonitor, State,
     x_ref_violation)
-from ipc_control.loop.sources import SourceCheck, SourceVerdict
+from ipc_control.loop.sources import PublisherSeries, SourceCheck, SourceVerdict
 from ipc_control.loop.stats import DeadlineGrid, LoopStats
 from ipc_lmi.contract import (
     COMMAND_INFO_FIELDS, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_COMMAND_READERS,
@@ -150,6 +151,8 @@ class ControllerNode(Node):
         self._foreign: dict[str, tuple[str, ...]] = {JOINT_STATES_TOPIC: (), GAIN_TOPIC: ()}
         self._sources = {JOINT_STATES_TOPIC: SourceCheck(self._state_source, self.get_namespace()),
                          GAIN_TOPIC: SourceCheck(self._gain_source, self.get_namespace())}
+        # States from one publisher only, by its message numbers; rebound after the watchdog.
+        self._series = PublisherSeries(rebind_after_s=self._watchdog_timeout)
         self._gain_refused_foreign = False
         # A gain that came while a publisher on gain had no node name yet: judged at the next
         # graph check (loop/sources.py).
@@ -378,14 +381,22 @@ class ControllerNode(Node):
         self._latest = (state, now, stamp)
         return True
 
-    def _on_state(self, msg: JointState) -> None:
-        self._store_state(msg)
+    def _take_state(self, msg: JointState, info: dict[str, Any]) -> bool:
+        """Store a state if it is the bound publisher's next (loop/sources.py) and valid."""
+        number, now = int(info.get('publication_sequence_number', 0)), time.monotonic()
+        if not (self._series.admits(number, now) and self._store_state(msg)):
+            return False
+        self._series.took(number, now)
+        return True
 
-    def _on_state_lockstep(self, msg: JointState) -> None:
+    def _on_state(self, msg: JointState, info: dict[str, Any]) -> None:
+        self._take_state(msg, info)
+
+    def _on_state_lockstep(self, msg: JointState, info: dict[str, Any]) -> None:
         # A dropped message is not answered: the plant then holds its last command and counts
         # a lockstep miss, which is what it does for any missing answer.
         wall = time.monotonic()
-        if self._store_state(msg):
+        if self._take_state(msg, info):
             self._cycle(wall)
             self._stats.record(None, wall, time.monotonic() - wall)
 
@@ -563,6 +574,7 @@ class ControllerNode(Node):
             'states_dropped_non_finite': drops.non_finite,
             'states_dropped_implausible': drops.implausible,
             'states_dropped_out_of_order': drops.out_of_order,
+            'states_dropped_other_publisher': self._series.dropped,
             'foreign_state_publishers': ', '.join(self._foreign[JOINT_STATES_TOPIC]) or 'none',
             'foreign_gain_publishers': ', '.join(self._foreign[GAIN_TOPIC]) or 'none',
             'last_drop_reason': self._parser.last_drop_reason,
