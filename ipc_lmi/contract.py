@@ -76,6 +76,10 @@ DIAG_GAIN_VERSION = 'gain_version'  # the controller: version of the gain in use
 DIAG_PAUSED = 'paused'              # the plant: 'True' while stopped at pause_at
 DIAG_SIM_TIME = 'sim_time_s'        # the plant: plant time of its current state (s)
 DIAG_DISTURBANCES = 'disturbances'  # the plant: pushes taken since start
+# The plant: the last push taken, exactly: the stamp (ns) of the state it acts after, and its
+# force (N). The analysis places pushes by it (a recorder can receive the push message late).
+DIAG_LAST_PUSH_STAMP = 'last_push_after_stamp_ns'
+DIAG_LAST_PUSH_FORCE = 'last_push_force_n'
 # Matched readers of a node's recorded streams (the publisher's own count): a script waits for
 # them before plant time starts, so nothing of the start is lost.
 DIAG_STATE_READERS = 'joint_states_readers'      # the plant

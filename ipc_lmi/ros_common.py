@@ -5,6 +5,7 @@ Nodes stay thin: this module holds the few lines of rclpy boiler-plate they woul
 """
 from __future__ import annotations
 
+import faulthandler
 import math
 import signal
 import time
@@ -159,6 +160,9 @@ def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], Node
     wakes every executor at once), for a node whose main thread runs its own loop on
     ``context.ok()`` while an executor spins in another thread (the plant).
     """
+    # `kill -USR1 <pid>` prints every thread's Python stack to stderr: what a wedged node is
+    # waiting on (the soak test asks for it when a node stops answering).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     if rclpy_signals:
         init_ros(args)
     else:

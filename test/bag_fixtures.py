@@ -16,6 +16,7 @@ from typing import Sequence
 from ipc_control.bag.writer import qos_from_values
 from ipc_control.design.gain_check import discretise_zoh
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_K
+from ipc_lmi.contract import DIAG_LAST_PUSH_FORCE, DIAG_LAST_PUSH_STAMP
 from ipc_lmi.physical import default_config_dir, load_physical_params
 import numpy as np
 from rosbags.interfaces import Qos
@@ -75,6 +76,22 @@ def diagnostics_cdr(stamp_ns: int, x_ref: float, level: int = 0, message: str = 
     status = _T['diagnostic_msgs/msg/DiagnosticStatus'](
         level=level, name='controller', message=message, hardware_id='sim',
         values=[_T['diagnostic_msgs/msg/KeyValue'](key='x_ref', value=repr(x_ref))])
+    msg = _T['diagnostic_msgs/msg/DiagnosticArray'](
+        header=_T['std_msgs/msg/Header'](
+            stamp=_T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
+                                                    nanosec=stamp_ns % 10**9),
+            frame_id=''),
+        status=[status])
+    return bytes(TYPESTORE.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
+
+
+def plant_push_cdr(stamp_ns: int, push_stamp_ns: int, force: float) -> bytes:
+    """The plant's /diagnostics status with its report of the last push it took."""
+    value = _T['diagnostic_msgs/msg/KeyValue']
+    status = _T['diagnostic_msgs/msg/DiagnosticStatus'](
+        level=0, name='plant: simulation', message='running (lockstep)', hardware_id='sim',
+        values=[value(key=DIAG_LAST_PUSH_STAMP, value=str(push_stamp_ns)),
+                value(key=DIAG_LAST_PUSH_FORCE, value=repr(force))])
     msg = _T['diagnostic_msgs/msg/DiagnosticArray'](
         header=_T['std_msgs/msg/Header'](
             stamp=_T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
@@ -173,7 +190,8 @@ class SimulatedRun:
               state_lag_ns: np.ndarray | None = None,
               cut_states: tuple[float, float] | None = None,
               cut_commands: tuple[float, float] | None = None,
-              ignored_hold_commands: bool = False) -> Path:
+              ignored_hold_commands: bool = False, push_receive_delay_ns: int = PUSH_DELAY_NS,
+              push_report: bool = False) -> Path:
         """
         Write the run as a bag, like the recorder would see it.
 
@@ -182,7 +200,9 @@ class SimulatedRun:
         ``cut_states``: (from, to) s after control start: joint_states not in the bag;
         ``cut_commands``: the same for motor_voltage;
         ``ignored_hold_commands``: the controller already commanded during the hold and the
-        plant ignored it (a plant holding until enough subscribers listen).
+        plant ignored it (a plant holding until enough subscribers listen);
+        ``push_receive_delay_ns``: when the recorder gets a push after the state it acts after;
+        ``push_report``: the plant's /diagnostics report each push it took (its exact state).
         """
         stamps, states, voltage, x_ref = self.simulate()
         n_hold = int(round(self.hold_s * RATE_HZ))
@@ -204,7 +224,11 @@ class SimulatedRun:
                 c_p = add('/disturbance', 'geometry_msgs/msg/Wrench')
                 for t_push, force in self.pushes:
                     stamp = int(stamps[self.push_index(t_push)])
-                    messages.append((EPOCH_NS + stamp + PUSH_DELAY_NS, c_p, wrench_cdr(force)))
+                    messages.append((EPOCH_NS + stamp + push_receive_delay_ns, c_p,
+                                     wrench_cdr(force)))
+                    if push_report:  # the plant's next status reports it
+                        messages.append((EPOCH_NS + stamp + STATE_DELAY_NS + 2 * 10**6, c_d,
+                                         plant_push_cdr(stamp, stamp, force)))
             start_ns = int(stamps[n_hold])
             for t, k in self.gain_changes:
                 messages.append((EPOCH_NS + start_ns + int(t * 1e9) + COMMAND_DELAY_NS // 2,

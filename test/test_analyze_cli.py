@@ -184,6 +184,29 @@ def simulated_push(run: SimulatedRun, t_push: float) -> dict:
     return expected
 
 
+def test_a_push_received_late_is_placed_where_the_plant_says_it_acted(tmp_path: Path) -> None:
+    """The recorder got the push 60 ms (12 states) late; the plant's report places it exactly."""
+    run = SimulatedRun(theta0=0.1, duration_s=12.0, pushes=[(7.0, PUSH_N)])
+    late = 60 * 10**6
+    exact_stamp = run.simulate()[0][run.push_index(7.0)] / 1e9
+    placed = {}
+    for report_it in (False, True):
+        bag = run.write(tmp_path / f'run{report_it}', push_receive_delay_ns=late,
+                        push_report=report_it)
+        report = analyse(bag, tmp_path / f'out{report_it}')
+        (push_seg,) = [s for s in report['segments'] if s['kind'] == 'disturbance']
+        placed[report_it] = push_seg['t_start_s']
+        if report_it:
+            m, expected = push_seg['metrics'], simulated_push(run, 7.0)
+            assert m['peak_abs_theta_deg'] == pytest.approx(expected['peak_abs_theta_deg'],
+                                                            abs=1e-9)
+            assert m['settling_time_s'] == pytest.approx(expected['settling_time_s'], abs=1e-9)
+    first_stamp = run.simulate()[0][0] / 1e9
+    assert placed[True] == pytest.approx(exact_stamp - first_stamp, abs=1e-9)
+    # From the receive order alone the push lands about 12 states late.
+    assert placed[False] - placed[True] == pytest.approx(late / 1e9, abs=2 * SAMPLE_S)
+
+
 def test_push_gets_its_own_disturbance_segment(tmp_path: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:
     # Demo-like: a retune while at rest, then a push that tilts the pendulum past 10 deg.

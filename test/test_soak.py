@@ -23,6 +23,7 @@ import pytest
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
+from std_srvs.srv import Trigger
 from test_faults import MAX_TILT, Probe, START_TIMEOUT
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.soak]
@@ -50,6 +51,22 @@ def answers_parameters(node: Node, name: str) -> bool:
             if future.done() and future.result() is not None:
                 return True
     return False
+
+
+def answered(probe: Probe, service: str) -> Trigger.Response | None:
+    """Call a Trigger service of the robot; None if it did not answer."""
+    try:
+        return probe.trigger(basename(service))
+    except AssertionError:
+        return None
+
+
+def wedged(node: NodeProcess, service: str, faults: list[str]) -> str:
+    """Say which node stopped answering after which faults, with its threads' stacks."""
+    os.kill(node.pid, signal.SIGUSR1)  # faulthandler: every thread's stack to its log
+    time.sleep(1.0)
+    return (f'{service} did not answer after {faults[-5:]} ({len(faults)} faults); its log '
+            f'ends:\n{node.output()[-6000:]}')
 
 
 @pytest.mark.timeout(SOAK_S + 600.0)  # beyond pytest.ini's 300 s: start-up and recoveries
@@ -97,9 +114,12 @@ def test_random_stops_and_kills_of_every_node(
         assert probe.spin_until(lambda: probe.received() > received + 20, ALIVE_TIMEOUT), (
             f'controller gets no states after {faults[-1]}')
         if probe.fault() != 'none' or probe.tilt_since(time.time() - 0.5) > MAX_TILT:
-            assert probe.trigger(basename(RESET_SERVICE)).success
+            reset = answered(probe, RESET_SERVICE)
+            assert reset is not None, wedged(nodes['plant'], RESET_SERVICE, faults)
+            assert reset.success
             probe.spin_for(0.5)
-            rearm = probe.trigger(basename(REARM_SERVICE))
+            rearm = answered(probe, REARM_SERVICE)
+            assert rearm is not None, wedged(nodes['controller'], REARM_SERVICE, faults)
             assert rearm.success, f'rearm after {faults[-1]}: {rearm.message}'
         probe.spin_for(SETTLE_S)
         assert probe.fault() == 'none', (faults[-5:], probe.diagnostics[-1]['fault_reason'])

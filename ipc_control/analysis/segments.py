@@ -20,10 +20,12 @@ holds (docs/metrics.md, "Time base and segments"):
   (``~/command_info``; else /diagnostics key ``x_ref``, only as timely as its period).
 - a gain change: at the state answered by the first command recorded after the gain message
   (the controller swaps the gain between two commands).
-- a push (``disturbance``, non-zero ``force.x``): in lockstep at the state answered by the
-  first command recorded after it (the plant takes its inbox with that answer and pushes from
-  that state on); otherwise at the newest state received before it (the plant takes it at
-  the next period boundary).
+- a push (``disturbance``, non-zero ``force.x``): at the state the plant reports it acted
+  after (its /diagnostics keys ``last_push_after_stamp_ns`` and ``last_push_force_n``: exact,
+  whenever the recorder received the push). Without those reports, from the receive order: in
+  lockstep at the state answered by the first command recorded after it (the plant takes its
+  inbox with that answer and pushes from that state on); otherwise at the newest state
+  received before it (the plant takes it at the next period boundary).
 
 A segment that starts with a set-point change is a cart step, one that starts with a push a
 disturbance rejection, any other a tilt recovery. Events on the same state make one segment;
@@ -198,9 +200,15 @@ def _events(bag: BagData, t_start: float, i_start: int,
     else:
         events += [_Event(int(state_index(js.t_recv, t)), CAUSE_X_REF, float(v))
                    for t, v in x_ref_changes]
-    place = answered_index if bag.lockstep else (lambda b, t: state_index(b.joint_states.t_recv,
-                                                                          t))
-    events += [_Event(int(place(bag, t)), cause, f) for t, cause, f in _pushes(bag, t_start)]
+    if bag.pushes_taken:
+        # Exact: the plant reported the stamp of the state each push acts after.
+        events += [_Event(int(np.searchsorted(js.t_stamp, stamp + STAMP_MATCH_S, side='right')
+                              - 1), CAUSE_DISTURBANCE, force)
+                   for stamp, force in bag.pushes_taken if force != 0.0]
+    else:
+        place = answered_index if bag.lockstep else (
+            lambda b, t: state_index(b.joint_states.t_recv, t))
+        events += [_Event(int(place(bag, t)), cause, f) for t, cause, f in _pushes(bag, t_start)]
     holds = [(a, b) for a, b in held_runs(bag) if a > i_start]
     events += [_Event(b, CAUSE_RESET, None) for _, b in holds]
     events.sort(key=lambda e: e.i_state)

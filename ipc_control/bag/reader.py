@@ -24,10 +24,10 @@ from ipc_control.bag.cdr import (
     READ_ERRORS)
 from ipc_lmi.contract import (
     basename, COMMAND_INFO_FIELDS, COMMAND_INFO_RESOLVED, COMMAND_INFO_STAMP,
-    COMMAND_INFO_TOPIC, COMMAND_INFO_X_REF, DIAG_MODE, DIAG_X_REF, DIAGNOSTICS_TOPIC,
-    DIAGNOSTICS_TYPE, DISTURBANCE_TOPIC, FLOAT64_ARRAY_TYPE, FLOAT64_TYPE, GAIN_SIZE,
-    GAIN_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC, LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC,
-    resolved_name, WRENCH_TYPE)
+    COMMAND_INFO_TOPIC, COMMAND_INFO_X_REF, DIAG_LAST_PUSH_FORCE, DIAG_LAST_PUSH_STAMP, DIAG_MODE,
+    DIAG_X_REF, DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, DISTURBANCE_TOPIC, FLOAT64_ARRAY_TYPE,
+    FLOAT64_TYPE, GAIN_SIZE, GAIN_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC, LOCKSTEP_MODE,
+    MOTOR_VOLTAGE_TOPIC, resolved_name, WRENCH_TYPE)
 from ipc_lmi.errors import BagError
 import numpy as np
 from rosbags.highlevel import AnyReader
@@ -115,6 +115,9 @@ class BagData:
     dropped: dict[str, int] = field(default_factory=dict)
     # Pushes sent to the plant: receive times and force.x (N), one value per message.
     disturbance: Series | None = None
+    # Pushes as the plant took them (its /diagnostics): (stamp s of the state each acts
+    # after, force N), in plant time order; empty when the bag has no such report.
+    pushes_taken: list[tuple[float, float]] = field(default_factory=list)
     # The controller's ~/command_info records, one row per command in receive order (fields
     # COMMAND_INFO_FIELDS); None when the topic is not in the bag.
     command_info: np.ndarray | None = None
@@ -242,26 +245,47 @@ def _collect(reader: AnyReader, selected: dict[str, list[Any]], progress: bool |
     return buckets
 
 
-def _diagnostics(
-        t_recv: np.ndarray, raws: Sequence[bytes], deserialize: Callable[[bytes, str], Any],
-) -> tuple[Series | None, list[DiagnosticEvent]]:
-    """Extract the cart set-point (key ``x_ref``) and the non-OK statuses."""
+@dataclass(frozen=True)
+class _DiagnosticsContent:
+    """What the analysis reads from /diagnostics."""
+
+    x_ref: Series | None
+    events: list[DiagnosticEvent]
+    pushes: list[tuple[float, float]]
+
+
+def _push_taken(values: dict[str, str]) -> tuple[float, float] | None:
+    """The plant's last push as (stamp s of the state it acts after, force N), if reported."""
+    try:
+        stamp_ns = int(values[DIAG_LAST_PUSH_STAMP])
+        force = float(values[DIAG_LAST_PUSH_FORCE])
+    except (KeyError, ValueError):
+        return None
+    return (stamp_ns / NS_PER_S, force) if math.isfinite(force) else None
+
+
+def _diagnostics(t_recv: np.ndarray, raws: Sequence[bytes],
+                 deserialize: Callable[[bytes, str], Any]) -> _DiagnosticsContent:
+    """Extract the cart set-point (key ``x_ref``), the pushes taken and the non-OK statuses."""
     x_ref_t, x_ref_v = [], []
+    pushes: dict[float, float] = {}
     events: dict[tuple[str, int, str], DiagnosticEvent] = {}
     for t, raw in zip(t_recv, raws):
         msg = deserialize_checked(deserialize, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
         for status in msg.status:
             level = int.from_bytes(bytes(status.level), 'little') if isinstance(
                 status.level, (bytes, bytearray)) else int(status.level)
-            for item in status.values:
-                if item.key == DIAG_X_REF:
-                    try:
-                        value = float(item.value)
-                    except ValueError:
-                        continue
-                    if math.isfinite(value):
-                        x_ref_t.append(t)
-                        x_ref_v.append(value)
+            values = {item.key: item.value for item in status.values}
+            try:
+                value = float(values.get(DIAG_X_REF, 'nan'))
+            except ValueError:
+                value = math.nan
+            if math.isfinite(value):
+                x_ref_t.append(t)
+                x_ref_v.append(value)
+            push = _push_taken(values)
+            if push is not None:
+                pushes.setdefault(*push)
             if level:
                 key = (status.name, level, status.message)
                 old = events.get(key)
@@ -269,7 +293,7 @@ def _diagnostics(
                                               old.first_t_recv if old else float(t),
                                               old.count + 1 if old else 1)
     x_ref = Series(np.asarray(x_ref_t), np.asarray(x_ref_v)) if x_ref_t else None
-    return x_ref, list(events.values())
+    return _DiagnosticsContent(x_ref, list(events.values()), sorted(pushes.items()))
 
 
 def _command_info_rows(raws: Sequence[bytes],
@@ -385,13 +409,14 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
     voltage = Series(stamps[MOTOR_VOLTAGE] / NS_PER_S,
                      decode_float64(raws[MOTOR_VOLTAGE], deserialize, MOTOR_VOLTAGE))
     gain, x_ref, disturbance, events, dropped = None, None, None, [], {}
+    pushes: list[tuple[float, float]] = []
     info_rows, lockstep = None, None
     x_ref_source = 'none'
     if GAIN in raws:
         gain, dropped[GAIN] = _gains(stamps[GAIN] / NS_PER_S, raws[GAIN], deserialize)
     if DIAGNOSTICS in raws:
-        x_ref, events = _diagnostics(stamps[DIAGNOSTICS] / NS_PER_S, raws[DIAGNOSTICS],
-                                     deserialize)
+        content = _diagnostics(stamps[DIAGNOSTICS] / NS_PER_S, raws[DIAGNOSTICS], deserialize)
+        x_ref, events, pushes = content.x_ref, content.events, content.pushes
         if x_ref is not None:
             x_ref_source = f'{selected[DIAGNOSTICS][0].topic} key {DIAG_X_REF}'
         lockstep = _loop_mode(raws[DIAGNOSTICS], deserialize)
@@ -413,7 +438,7 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
         joint_states=joint_states, voltage=voltage, gain=gain, x_ref=x_ref,
         x_ref_source=x_ref_source, recv_origin_ns=origin,
         diagnostics_count=len(raws.get(DIAGNOSTICS, [])), diagnostic_events=events,
-        dropped=dropped, disturbance=disturbance, command_info=info_rows,
+        dropped=dropped, disturbance=disturbance, pushes_taken=pushes, command_info=info_rows,
         lockstep=lockstep)
 
 

@@ -147,6 +147,8 @@ class PlantCore:
         self._force = 0.0
         self._disturbance = 0.0
         self._disturbance_end = 0
+        # The last push taken: (stamp in ns of the state it acts after, force N).
+        self.last_push: tuple[int, float] | None = None
         self._flags = _Flags(holding=settings.wait_for_command)
         robot.reset(self._initial)
         self._state = robot.state()
@@ -245,6 +247,7 @@ class PlantCore:
             return False
         self.counters.disturbances += 1
         self._disturbance = float(force)
+        self.last_push = (self.sim_time_ns, float(force))
         self._disturbance_end = self._step + round(
             self.settings.disturbance_duration * self._robot.physics_rate_hz)
         return True

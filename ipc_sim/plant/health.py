@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ipc_lmi.contract import DIAG_MODE, DIAG_SIM_TIME, LOCKSTEP_MODE
+from ipc_lmi.contract import (
+    DIAG_LAST_PUSH_FORCE, DIAG_LAST_PUSH_STAMP, DIAG_MODE, DIAG_SIM_TIME, LOCKSTEP_MODE)
 from ipc_sim.plant.core import PlantCore
 from ipc_sim.plant.pacing import Rates
 
@@ -106,4 +107,7 @@ def plant_health(core: PlantCore, rates: Rates, mode: str,
         ('theta_rad', f'{theta:.6g}'), ('thetadot_rad_s', f'{thetadot:.6g}'),
     ]
     values += [(name, str(count)) for name, count in counters.items()]
+    if core.last_push is not None:
+        stamp_ns, force = core.last_push
+        values += [(DIAG_LAST_PUSH_STAMP, str(stamp_ns)), (DIAG_LAST_PUSH_FORCE, repr(force))]
     return Health(level, message, values, slip)
