@@ -86,7 +86,7 @@ def diagnostics_cdr(stamp_ns: int, x_ref: float, level: int = 0, message: str = 
 
 
 def plant_push_cdr(stamp_ns: int, push_stamp_ns: int, force: float) -> bytes:
-    """The plant's /diagnostics status with its report of the last push it took."""
+    """Serialise the plant's /diagnostics status reporting the last push it took."""
     value = _T['diagnostic_msgs/msg/KeyValue']
     status = _T['diagnostic_msgs/msg/DiagnosticStatus'](
         level=0, name='plant: simulation', message='running (lockstep)', hardware_id='sim',

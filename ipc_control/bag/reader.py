@@ -255,7 +255,7 @@ class _DiagnosticsContent:
 
 
 def _push_taken(values: dict[str, str]) -> tuple[float, float] | None:
-    """The plant's last push as (stamp s of the state it acts after, force N), if reported."""
+    """Return the plant's last push: (stamp s of the state it acts after, force N), or None."""
     try:
         stamp_ns = int(values[DIAG_LAST_PUSH_STAMP])
         force = float(values[DIAG_LAST_PUSH_FORCE])
