@@ -72,10 +72,7 @@ def gain_cdr(gain: Sequence[float]) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(msg, 'std_msgs/msg/Float64MultiArray'))
 
 
-def diagnostics_cdr(stamp_ns: int, x_ref: float, level: int = 0, message: str = 'ok') -> bytes:
-    status = _T['diagnostic_msgs/msg/DiagnosticStatus'](
-        level=level, name='controller', message=message, hardware_id='sim',
-        values=[_T['diagnostic_msgs/msg/KeyValue'](key='x_ref', value=repr(x_ref))])
+def _diagnostic_array_cdr(stamp_ns: int, status: object) -> bytes:
     msg = _T['diagnostic_msgs/msg/DiagnosticArray'](
         header=_T['std_msgs/msg/Header'](
             stamp=_T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
@@ -83,22 +80,22 @@ def diagnostics_cdr(stamp_ns: int, x_ref: float, level: int = 0, message: str = 
             frame_id=''),
         status=[status])
     return bytes(TYPESTORE.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
+
+
+def diagnostics_cdr(stamp_ns: int, x_ref: float, level: int = 0, message: str = 'ok') -> bytes:
+    """Serialise the controller's /diagnostics status with its set-point."""
+    return _diagnostic_array_cdr(stamp_ns, _T['diagnostic_msgs/msg/DiagnosticStatus'](
+        level=level, name='controller', message=message, hardware_id='sim',
+        values=[_T['diagnostic_msgs/msg/KeyValue'](key='x_ref', value=repr(x_ref))]))
 
 
 def plant_push_cdr(stamp_ns: int, push_stamp_ns: int, force: float) -> bytes:
     """Serialise the plant's /diagnostics status reporting the last push it took."""
     value = _T['diagnostic_msgs/msg/KeyValue']
-    status = _T['diagnostic_msgs/msg/DiagnosticStatus'](
+    return _diagnostic_array_cdr(stamp_ns, _T['diagnostic_msgs/msg/DiagnosticStatus'](
         level=0, name='plant: simulation', message='running (lockstep)', hardware_id='sim',
         values=[value(key=DIAG_LAST_PUSH_STAMP, value=str(push_stamp_ns)),
-                value(key=DIAG_LAST_PUSH_FORCE, value=repr(force))])
-    msg = _T['diagnostic_msgs/msg/DiagnosticArray'](
-        header=_T['std_msgs/msg/Header'](
-            stamp=_T['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
-                                                    nanosec=stamp_ns % 10**9),
-            frame_id=''),
-        status=[status])
-    return bytes(TYPESTORE.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
+                value(key=DIAG_LAST_PUSH_FORCE, value=repr(force))]))
 
 
 def push_input() -> np.ndarray:
