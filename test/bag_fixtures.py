@@ -188,7 +188,8 @@ class SimulatedRun:
               cut_states: tuple[float, float] | None = None,
               cut_commands: tuple[float, float] | None = None,
               ignored_hold_commands: bool = False, push_receive_delay_ns: int = PUSH_DELAY_NS,
-              push_report: bool = False) -> Path:
+              push_report: bool = False,
+              gain_receive_delay_ns: int = COMMAND_DELAY_NS // 2) -> Path:
         """
         Write the run as a bag, like the recorder would see it.
 
@@ -199,7 +200,9 @@ class SimulatedRun:
         ``ignored_hold_commands``: the controller already commanded during the hold and the
         plant ignored it (a plant holding until enough subscribers listen);
         ``push_receive_delay_ns``: when the recorder gets a push after the state it acts after;
-        ``push_report``: the plant's /diagnostics report each push it took (its exact state).
+        ``push_report``: the plant's /diagnostics report each push it took (its exact state);
+        ``gain_receive_delay_ns``: when the recorder gets a gain message after the state whose
+        command first uses it (command_info's gain version counts the changes applied).
         """
         stamps, states, voltage, x_ref = self.simulate()
         n_hold = int(round(self.hold_s * RATE_HZ))
@@ -228,7 +231,7 @@ class SimulatedRun:
                                          plant_push_cdr(stamp, stamp, force)))
             start_ns = int(stamps[n_hold])
             for t, k in self.gain_changes:
-                messages.append((EPOCH_NS + start_ns + int(t * 1e9) + COMMAND_DELAY_NS // 2,
+                messages.append((EPOCH_NS + start_ns + int(t * 1e9) + gain_receive_delay_ns,
                                  c_k, gain_cdr(k)))
             period = int(self.diagnostics_period_s * RATE_HZ)
             for i, (stamp, state, v) in enumerate(zip(stamps, states, voltage)):
@@ -246,8 +249,10 @@ class SimulatedRun:
                 if not np.isnan(v) and i - n_hold >= drop_first_commands and not cut:
                     messages.append((recv + COMMAND_DELAY_NS, c_v, float64_cdr(v)))
                     if command_info:  # gain_version, voltage, x_ref, state, state stamp
-                        messages.append((recv + COMMAND_DELAY_NS + 1, c_i,
-                                         gain_cdr([0.0, v, x_ref[i], *state, stamp / 1e9])))
+                        version = sum(t_change < t_control + 0.5 / RATE_HZ
+                                      for t_change, _ in self.gain_changes)
+                        messages.append((recv + COMMAND_DELAY_NS + 1, c_i, gain_cdr(
+                            [float(version), v, x_ref[i], *state, stamp / 1e9])))
                 if i % period == 0 or (i and x_ref[i] != x_ref[i - 1]):
                     messages.append((recv + (STATE_DELAY_NS + COMMAND_DELAY_NS) // 2, c_d,
                                      diagnostics_cdr(int(stamp), float(x_ref[i]))))

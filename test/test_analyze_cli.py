@@ -207,6 +207,23 @@ def test_a_push_received_late_is_placed_where_the_plant_says_it_acted(tmp_path: 
     assert placed[False] - placed[True] == pytest.approx(late / 1e9, abs=2 * SAMPLE_S)
 
 
+def test_a_gain_message_received_late_starts_its_segment_at_the_new_version(
+        tmp_path: Path) -> None:
+    """command_info's gain versions place a gain change the recorder heard of 60 ms late."""
+    run = SimulatedRun(theta0=0.1, duration_s=9.0, gain_changes=[(5.0, RETUNED_K)])
+    late = 60 * 10**6
+    starts = {}
+    for info in (False, True):
+        bag = run.write(tmp_path / f'run{info}', command_info=info, gain_receive_delay_ns=late)
+        report = analyse(bag, tmp_path / f'out{info}')
+        (seg,) = [s for s in report['segments'] if s['cause'] == 'gain change']
+        assert seg['gain'] == pytest.approx(RETUNED_K)
+        starts[info] = seg['t_start_s'] - run.hold_s
+    assert starts[True] == pytest.approx(5.0, abs=1e-6)
+    # From the receive order alone the change lands about 12 states late.
+    assert starts[False] - starts[True] == pytest.approx(late / 1e9, abs=2 * SAMPLE_S)
+
+
 def test_push_gets_its_own_disturbance_segment(tmp_path: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:
     # Demo-like: a retune while at rest, then a push that tilts the pendulum past 10 deg.

@@ -269,10 +269,12 @@ DEFINITIONS = {
     'time_base': 'joint_states header stamps (plant sim time), 0 at the first state of the bag',
     'response_start': "control start = the last state of the plant's hold (identical "
                       'consecutive states), or the state the first command answered; a gain '
-                      'change (and in lockstep a push) at the state the first command after it '
-                      'answered; a set-point change at the first command carrying it; a push '
-                      'in the other modes at the newest state before it; a reset at the end '
-                      'of its hold',
+                      'change at the first command carrying the new gain version '
+                      '(command_info; else the first command after the gain message); a '
+                      'set-point change at the first command carrying it; a push at the state '
+                      'the plant reports it acted after (its /diagnostics; else by receive '
+                      'order: in lockstep the state the first command after it answered, '
+                      'otherwise the newest state before it); a reset at the end of its hold',
     'gaps': 'joint_states: a stamp step longer than 1.5 publish periods; commands: consecutive '
             'controlled states no recorded command answers (none allowed in lockstep, one on a '
             'timer); command_info: missing state stamps on the same grid',

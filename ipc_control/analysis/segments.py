@@ -18,8 +18,9 @@ holds (docs/metrics.md, "Time base and segments"):
   (cause ``hold end``) starts where it ends.
 - a set-point change: at the state answered by the first command carrying the new x_ref
   (``~/command_info``; else /diagnostics key ``x_ref``, only as timely as its period).
-- a gain change: at the state answered by the first command recorded after the gain message
-  (the controller swaps the gain between two commands).
+- a gain change: at the state answered by the first command with the new gain version
+  (``~/command_info``: exact); without it, at the state answered by the first command
+  recorded after the gain message (the controller swaps the gain between two commands).
 - a push (``disturbance``, non-zero ``force.x``): at the state the plant reports it acted
   after (its /diagnostics keys ``last_push_after_stamp_ns`` and ``last_push_force_n``: exact,
   whenever the recorder received the push). Without those reports, from the receive order: in
@@ -43,7 +44,7 @@ from typing import Any, Sequence
 from ipc_control.analysis import gaps as gap_check, metrics
 from ipc_control.bag.reader import (
     BagData, COMMAND_INFO, JOINT_STATES, MOTOR_VOLTAGE, Series, X_REF_EVERY_COMMAND)
-from ipc_lmi.contract import COMMAND_INFO_STAMP, COMMAND_INFO_X_REF
+from ipc_lmi.contract import COMMAND_INFO_GAIN_VERSION, COMMAND_INFO_STAMP, COMMAND_INFO_X_REF
 import numpy as np
 
 CAUSE_START = 'control start'
@@ -55,6 +56,9 @@ CAUSE_RESET = 'hold end'
 CAUSE_PRIORITY = (CAUSE_X_REF, CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_RESET, CAUSE_START)
 KIND_OF_CAUSE = {CAUSE_X_REF: 'cart_step', CAUSE_DISTURBANCE: 'disturbance'}
 GAIN_RTOL = 1.0e-9
+# A gain message and the first command with its version are this many states apart at most
+# (2 s at 200 Hz: far beyond any delivery delay, far below the time between two retunes).
+GAIN_MATCH_STATES = 400
 X_REF_TOL_M = 1.0e-9
 M_PER_MM = 1.0e-3
 # A command_info state stamp (float s) matches the joint_states stamp this close.
@@ -194,7 +198,9 @@ def _events(bag: BagData, t_start: float, i_start: int,
     x_ref0, x_ref_changes = _changes(
         bag.x_ref, t_start, lambda a, b: abs(float(a) - float(b)) <= X_REF_TOL_M,
         x_ref_default)
-    events = [_Event(int(answered_index(bag, t)), CAUSE_GAIN, k) for t, k in gain_changes]
+    changes = _version_changes(bag)
+    events = [_Event(_nearest(changes, int(answered_index(bag, t))), CAUSE_GAIN, k)
+              for t, k in gain_changes]
     if _exact_x_ref(bag):
         events += _x_ref_events(bag, i_start)
     else:
@@ -213,6 +219,31 @@ def _events(bag: BagData, t_start: float, i_start: int,
     events += [_Event(b, CAUSE_RESET, None) for _, b in holds]
     events.sort(key=lambda e: e.i_state)
     return gain0, float(x_ref0), events, [a for a, _ in holds]
+
+
+def _version_changes(bag: BagData) -> np.ndarray:
+    """States answered by the first command of each new gain version (command_info)."""
+    rows = bag.command_records
+    if rows is None or rows.shape[0] < 2:
+        return np.zeros(0, dtype=int)
+    versions = rows[:, COMMAND_INFO_GAIN_VERSION]
+    first = np.flatnonzero(versions[1:] != versions[:-1]) + 1
+    stamps = rows[first, COMMAND_INFO_STAMP]
+    return np.searchsorted(bag.joint_states.t_stamp, stamps + STAMP_MATCH_S, side='right') - 1
+
+
+def _nearest(changes: np.ndarray, i_state: int) -> int:
+    """
+    Move a gain change placed by receive order onto the nearest new gain version, if close.
+
+    The gain message can reach the recorder later than the commands that already use it (a
+    lost sample resent by the next heartbeat); the commands' own gain versions say exactly
+    where the controller swapped.
+    """
+    if changes.size == 0:
+        return i_state
+    j = int(changes[np.argmin(np.abs(changes - i_state))])
+    return j if abs(j - i_state) <= GAIN_MATCH_STATES else i_state
 
 
 def _exact_x_ref(bag: BagData) -> bool:
