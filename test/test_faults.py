@@ -40,6 +40,8 @@ SCHEDULING_ALLOWANCE_S = 0.010
 # within a few hundredths of a radian; 0.2 rad is far from that and from the 0.5 rad limit.
 SETTLE_S = 3.0
 MAX_TILT = 0.2
+TRIGGER_ATTEMPTS = 3
+TRIGGER_TIMEOUT = 5.0  # s per call
 PUSH_TO_FALL_N = 30.0   # issue 10: a 30 N push topples the robot
 SMALL_PUSH_N = 1.0      # issue 14: the lossy link must carry the robot through 1 N pushes
 PROBE_LOG_ENV = 'IPC_LMI_PROBE_LOG'
@@ -65,6 +67,9 @@ class Probe:
         node.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_volts, 100)
         node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, 50)
         self.push = node.create_publisher(Wrench, DISTURBANCE_TOPIC, 10)
+        self._clients: dict[str, object] = {}
+        # Calls whose response never came (see trigger) and were made again.
+        self.lost_responses = 0
 
     def _on_state(self, msg: JointState, info: dict) -> None:
         self.states.append((info['source_timestamp'] * 1e-9, msg.position[1]))
@@ -91,17 +96,30 @@ class Probe:
         return self.diagnostics[-1]['fault'] if self.diagnostics else 'none'
 
     def trigger(self, suffix: str) -> Trigger.Response:
-        """Call the Trigger service whose name ends with ``/suffix`` (private or global)."""
+        """
+        Call the Trigger service whose name ends with ``/suffix`` (private or global).
+
+        One client per service for the probe's life, and the call made again (up to
+        TRIGGER_ATTEMPTS times) when no response comes: a server that has not yet discovered
+        a client's response reader drops the response after 100 ms (rmw_fastrtps: "failed to
+        send response (timeout): client will not receive response"), which happens to a
+        just-created client under load. Reset and rearm may be called twice without harm.
+        """
         names = [name for name, types in self.node.get_service_names_and_types()
                  if name.endswith('/' + suffix) and 'std_srvs/srv/Trigger' in types]
         assert len(names) == 1, f'no single {suffix} service: {names}'
-        client = self.node.create_client(Trigger, names[0])
-        assert client.wait_for_service(timeout_sec=10.0)
-        future = client.call_async(Trigger.Request())
-        rclpy.spin_until_future_complete(self.node, future, timeout_sec=10.0)
-        self.node.destroy_client(client)
-        assert future.done(), f'{names[0]} did not answer'
-        return future.result()
+        client = self._clients.get(names[0])
+        if client is None:
+            client = self._clients[names[0]] = self.node.create_client(Trigger, names[0])
+        for attempt in range(TRIGGER_ATTEMPTS):
+            assert client.wait_for_service(timeout_sec=10.0)
+            future = client.call_async(Trigger.Request())
+            rclpy.spin_until_future_complete(self.node, future, timeout_sec=TRIGGER_TIMEOUT)
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+            self.lost_responses += 1
+        raise AssertionError(f'{names[0]} did not answer {TRIGGER_ATTEMPTS} calls')
 
     def tilt_since(self, start: float) -> float:
         recent = [abs(theta) for stamp, theta in self.states if stamp >= start]

@@ -128,4 +128,5 @@ def test_random_stops_and_kills_of_every_node(
                         + nodes['plant'].output()[-2000:])
         assert max(recent) < MAX_TILT, faults[-5:]
     assert all(node.alive() for node in nodes.values()), faults
-    print(f'soak: {len(faults)} faults over {SOAK_S:g} s, all recovered')
+    print(f'soak: {len(faults)} faults over {SOAK_S:g} s, all recovered; service responses '
+          f'lost and asked again: {probe.lost_responses}')
