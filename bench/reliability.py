@@ -172,6 +172,12 @@ def fault_probes() -> tuple[list[ProbeRow], int, str]:
             row.accepted_bad = 0 if item['dropped'] else 'unknown'
             row.balanced = (f'yes, peak tilt {item["tilt"]:.3f} rad' if item['balanced']
                             else f'no ({item["fault"]}, tilt {item["tilt"]:.3f} rad)')
+        if 'dropped_as_foreign' in item:
+            # Best effort: a rogue message not counted was lost on the way, or used.
+            unseen = item['tried'] - item['dropped_as_foreign']
+            row.accepted_bad = 0 if unseen <= 0 else (
+                f'at most {unseen} (the rest dropped as another publisher\'s)')
+            row.balanced = 'yes (no fault)' if item['fault'] == 'none' else item['fault']
         if 'delivered' in item:
             row.delivered = f'{item["delivered"]:.1%}'
             row.data_lost = f'{1.0 - item["delivered"]:.1%} of states'
@@ -256,6 +262,22 @@ latched. So a reset plant holds the robot at `initial_state` (with `wait_for_com
 shipped default) until the first command of the re-armed controller, whatever `initial_state`
 is, as long as it is inside the controller's limits (otherwise `rearm` says which limit).
 The first state after the reset is dropped as a jump; the next is used.
+
+**Other publishers on `joint_states`** (`ipc_control/loop/sources.py`): states are taken from
+one publisher's series of message numbers (`publication_sequence_number`); a second
+publisher's messages, plausible or not, are dropped one by one (`states_dropped_other_publisher`)
+and the node is named in `/diagnostics`; see `docs/security.md`.
+
+**Soak** (`python -m pytest -m soak test/test_soak.py`, 10 min of random SIGSTOP/SIGCONT and
+kills of plant, controller and gain service): a node that stops answering is reported with
+every thread's stack (`kill -USR1`). What looked like a wedged plant (issue 14 item 10: it
+published but did not answer `reset`) was a lost service response: the plant had reset, and
+rmw_fastrtps logged `failed to send response (timeout): client will not receive response`.
+A server sends a response only to a client whose response reader it has discovered, and waits
+100 ms for that; a client created just before the call, on a loaded machine, is not always
+discovered in time. The plant's executor was waiting normally. Callers keep one client per
+service and call again when no response comes (reset and rearm are safe to repeat); the real
+`ros2 service call` creates a new client each time and can wait forever in the same case.
 """
 
 

@@ -41,6 +41,9 @@ SCHEDULING_ALLOWANCE_S = 0.010
 SETTLE_S = 3.0
 MAX_TILT = 0.2
 TRIGGER_ATTEMPTS = 3
+FLOOD_HZ = 3400.0      # issue 14 item 4: the NaN flood's rate
+FLOOD_S = 5.0
+FLOOD_SLICE_S = 0.005
 TRIGGER_TIMEOUT = 5.0  # s per call
 PUSH_TO_FALL_N = 30.0   # issue 10: a 30 N push topples the robot
 SMALL_PUSH_N = 1.0      # issue 14: the lossy link must carry the robot through 1 N pushes
@@ -288,7 +291,13 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
 @pytest.mark.slow
 def test_a_flood_of_invalid_states_does_not_starve_the_plants(
         start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
-    """Issue 14 item 4: NaN states as fast as this process can send them, beside the plant."""
+    """
+    Issue 14 item 4: NaN states at 3.4 kHz (the issue's flood), beside the plant.
+
+    Every message is taken by the executor before it can be judged, at 0.24-0.33 ms of CPU each
+    (README, Benchmarks): a flood faster than about 3,000 messages/s crowds the plant's states
+    out of the queue, the fail-safe commands 0 V and the watchdog latches (docs/security.md).
+    """
     probe = Probe(ros_node)
     start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.5')
     start_node('plant', '--ros-args', '-p', 'initial_state:=[0.0, 0.0, 0.05, 0.0]')
@@ -298,12 +307,14 @@ def test_a_flood_of_invalid_states_does_not_starve_the_plants(
     bad = JointState(name=list(JOINT_NAMES), position=[float('nan'), 0.0],
                      velocity=[0.0, 0.0])
     start, sent = time.time(), 0
-    end = time.monotonic() + 5.0
-    while time.monotonic() < end:
-        for _ in range(20):
+    began = time.monotonic()
+    while time.monotonic() - began < FLOOD_S:
+        # Bursts on a 5 ms grid: FLOOD_HZ on average, whatever the machine's load.
+        due = int((time.monotonic() - began) * FLOOD_HZ) - sent
+        for _ in range(max(due, 0)):
             flood.publish(bad)
-        sent += 20
-        rclpy.spin_once(ros_node, timeout_sec=0.0)
+        sent += max(due, 0)
+        rclpy.spin_once(ros_node, timeout_sec=FLOOD_SLICE_S)
     rate = sent / (time.time() - start)
     probe.spin_for(1.0)
     diag = probe.diagnostics[-1]
