@@ -176,7 +176,7 @@ def fault_probes() -> tuple[list[ProbeRow], int, str]:
             # Best effort: a rogue message not counted was lost on the way, or used.
             unseen = item['tried'] - item['dropped_as_foreign']
             row.accepted_bad = 0 if unseen <= 0 else (
-                f'at most {unseen} (the rest dropped as another publisher\'s)')
+                f'at most {unseen} (the rest dropped as from another publisher)')
             row.balanced = 'yes (no fault)' if item['fault'] == 'none' else item['fault']
         if 'delivered' in item:
             row.delivered = f'{item["delivered"]:.1%}'
