@@ -33,7 +33,9 @@ $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
 # workers (pytest-xdist; a whole module per worker, so module fixtures run once; each worker
 # claims its own ROS domain), then the `serial` tests alone, so their deadlines see no load but
 # the machine's own. `soak` runs are left out (run them with `pytest -m soak`).
-TEST_JOBS ?= 2
+# Three workers on two cores: the process tests mostly wait on their nodes (two workers kept
+# the CPUs about 65 % busy), and the timing-sensitive ones are in the serial part.
+TEST_JOBS ?= 3
 test: $(BUILD_STAMP)
 	$(ENV) python -m pytest test -m 'not soak and not serial' -n $(TEST_JOBS) --dist loadfile
 	$(ENV) python -m pytest test -m 'serial and not soak'

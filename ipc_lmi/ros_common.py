@@ -5,11 +5,13 @@ Nodes stay thin: this module holds the few lines of rclpy boiler-plate they woul
 """
 from __future__ import annotations
 
+import contextlib
 import faulthandler
 import math
 import signal
+import threading
 import time
-from typing import Callable, Mapping, Sequence, TypeVar
+from typing import Callable, Iterator, Mapping, Sequence, TypeVar
 
 from diagnostic_msgs.msg import KeyValue
 from ipc_lmi import contract
@@ -99,8 +101,42 @@ def key_values(values: Mapping[str, object]) -> list[KeyValue]:
     return [KeyValue(key=key, value=format_value(value)) for key, value in values.items()]
 
 
+class _SignalDeferral:
+    """How deep the main thread is in ``signals_deferred``, and a signal that came meanwhile."""
+
+    depth = 0
+    pending: str | None = None
+
+
 def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+    name = signal.Signals(signum).name
+    if _SignalDeferral.depth:
+        _SignalDeferral.pending = name  # raised when the deferred section ends
+        return
+    raise KeyboardInterrupt(name)
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """
+    Hold a SIGINT/SIGTERM's KeyboardInterrupt until the block has run (main thread only).
+
+    A Python signal handler runs between any two bytecodes of the main thread: a signal that
+    came between a command and its ``command_info`` record would end the node with the command
+    sent and its record lost (seen: the demo's last record, under load). Other threads are never
+    interrupted by the handler, so there this does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _SignalDeferral.depth += 1
+    try:
+        yield
+    finally:
+        _SignalDeferral.depth -= 1
+    if _SignalDeferral.depth == 0 and _SignalDeferral.pending is not None:
+        name, _SignalDeferral.pending = _SignalDeferral.pending, None
+        raise KeyboardInterrupt(name)
 
 
 def install_shutdown_signals() -> None:

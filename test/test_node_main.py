@@ -7,7 +7,8 @@ import signal
 from typing import Iterator
 
 from ipc_lmi.errors import BagError, ConfigError
-from ipc_lmi.ros_common import EXIT_FAILURE, EXIT_OK, run_node
+from ipc_lmi.ros_common import (
+    EXIT_FAILURE, EXIT_OK, install_shutdown_signals, run_node, signals_deferred)
 import pytest
 import rclpy
 from rclpy.node import Node
@@ -81,6 +82,27 @@ def test_signals_become_keyboard_interrupt_in_the_main_thread() -> None:
 
     assert run_node('probe', [], probe.make, run=run, close=probe.close) == EXIT_OK
     assert probe.events == ['made', 'ran', 'closed']
+
+
+def test_a_signal_inside_signals_deferred_ends_the_block_first() -> None:
+    """A command and its record are never split by SIGINT (the KeyboardInterrupt waits)."""
+    install_shutdown_signals()
+    done = []
+    with pytest.raises(KeyboardInterrupt, match='SIGINT'):
+        with signals_deferred():
+            signal.raise_signal(signal.SIGINT)
+            done.append('command')
+            with signals_deferred():  # nested: held until the outermost block ends
+                done.append('record')
+            done.append('after the inner block')
+    assert done == ['command', 'record', 'after the inner block']
+    # Outside a deferred block a signal interrupts at once, and nothing is left pending.
+    with pytest.raises(KeyboardInterrupt, match='SIGTERM'):
+        signal.raise_signal(signal.SIGTERM)
+        done.append('never')
+    with signals_deferred():
+        done.append('quiet')
+    assert done[-1] == 'quiet'
 
 
 def test_an_unexpected_error_is_not_hidden() -> None:

@@ -43,7 +43,7 @@ from ipc_lmi.errors import ConfigError, GainRejectedError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
     COMMAND_QOS, CONTROL_QOS, CONTROLLER_STATE_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS,
-    key_values, LATCHED_QOS, ParameterServices, run_node, spin_node)
+    key_values, LATCHED_QOS, ParameterServices, run_node, signals_deferred, spin_node)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -331,10 +331,11 @@ class ControllerNode(Node):
 
     def _send(self, voltage: float, version: int, state: State, stamp: float) -> None:
         """Publish one command and, with command_info on, its record: one per command."""
-        self._command_pub.publish(Float64(data=voltage))
-        if self._info_pub is not None:
-            self._info_pub.publish(Float64MultiArray(
-                data=[float(version), voltage, self._x_ref, *state, stamp]))
+        with signals_deferred():  # a signal never falls between the two
+            self._command_pub.publish(Float64(data=voltage))
+            if self._info_pub is not None:
+                self._info_pub.publish(Float64MultiArray(
+                    data=[float(version), voltage, self._x_ref, *state, stamp]))
 
     def _send_zero_between_cycles(self) -> None:
         """Send 0 V outside a cycle; its record names the newest state, the one gone stale."""
