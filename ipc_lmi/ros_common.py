@@ -102,14 +102,16 @@ def key_values(values: Mapping[str, object]) -> list[KeyValue]:
 
 
 class _SignalDeferral:
-    """How deep the main thread is in ``signals_deferred``, and a signal that came meanwhile."""
+    """How deep the main thread is in ``signals_deferred``, and the signals that came."""
 
     depth = 0
-    pending: str | None = None
+    pending: str | None = None   # came inside a deferred block, raised at its end
+    received: str | None = None  # the first shutdown signal of the process
 
 
 def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
     name = signal.Signals(signum).name
+    _SignalDeferral.received = _SignalDeferral.received or name
     if _SignalDeferral.depth:
         _SignalDeferral.pending = name  # raised when the deferred section ends
         return
@@ -160,7 +162,15 @@ def spin_until_signal(executor: Executor) -> None:
     in waits of at most ``SIGNAL_POLL_S`` and a signal ends the node within that time.
     """
     while executor.context.ok():
-        executor.spin_once(timeout_sec=SIGNAL_POLL_S)
+        try:
+            executor.spin_once(timeout_sec=SIGNAL_POLL_S)
+        except RuntimeError:
+            # A KeyboardInterrupt raised in Python code that rclpy's C++ calls (converting a
+            # message it takes) comes out of pybind11 as "RuntimeError: Unable to convert
+            # call argument" (seen: a controller stopped with SIGINT exited 1, traceback).
+            if _SignalDeferral.received is None:
+                raise
+            raise KeyboardInterrupt(_SignalDeferral.received) from None
 
 
 def spin_node(node: Node, start: Callable[[], None] | None = None) -> None:

@@ -6,9 +6,11 @@ from pathlib import Path
 import signal
 from typing import Iterator
 
+from ipc_lmi import ros_common
 from ipc_lmi.errors import BagError, ConfigError
 from ipc_lmi.ros_common import (
-    EXIT_FAILURE, EXIT_OK, install_shutdown_signals, run_node, signals_deferred)
+    EXIT_FAILURE, EXIT_OK, install_shutdown_signals, run_node, signals_deferred,
+    spin_until_signal)
 import pytest
 import rclpy
 from rclpy.node import Node
@@ -21,6 +23,7 @@ def keep_signal_handlers() -> Iterator[None]:
     yield
     for sig, handler in saved.items():
         signal.signal(sig, handler)
+    ros_common._SignalDeferral.received = None  # this process goes on: no signal pending
 
 
 class Probe:
@@ -103,6 +106,28 @@ def test_a_signal_inside_signals_deferred_ends_the_block_first() -> None:
     with signals_deferred():
         done.append('quiet')
     assert done[-1] == 'quiet'
+
+
+class _ExecutorRaising:
+    """Stands in for an executor whose spin_once fails as pybind11 does."""
+
+    class context:  # noqa: N801 - the attribute rclpy's executors have
+        @staticmethod
+        def ok() -> bool:
+            return True
+
+    def spin_once(self, timeout_sec: float) -> None:
+        raise RuntimeError('Unable to convert call argument 0 to Python object')
+
+
+def test_a_signal_mangled_by_pybind11_still_ends_the_spin_as_keyboard_interrupt() -> None:
+    with pytest.raises(RuntimeError):  # no signal came: a real error, not hidden
+        spin_until_signal(_ExecutorRaising())
+    install_shutdown_signals()
+    with pytest.raises(KeyboardInterrupt):
+        signal.raise_signal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt, match='SIGINT'):
+        spin_until_signal(_ExecutorRaising())
 
 
 def test_an_unexpected_error_is_not_hidden() -> None:
