@@ -17,14 +17,14 @@ from typing import Callable
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3, Wrench
 from ipc_lmi.contract import (
-    basename, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC,
-    MOTOR_VOLTAGE_TOPIC, REARM_SERVICE, RESET_SERVICE)
+    basename, COMMAND_INFO_RESOLVED, COMMAND_INFO_STAMP, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC,
+    JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, REARM_SERVICE, RESET_SERVICE)
 from node_process import NodeProcess, spin_until
 import pytest
 import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 pytestmark = pytest.mark.ros
@@ -41,6 +41,7 @@ SCHEDULING_ALLOWANCE_S = 0.010
 SETTLE_S = 3.0
 MAX_TILT = 0.2
 TRIGGER_ATTEMPTS = 3
+PLANT_PERIOD_S = 0.005  # the plant's publish period (200 Hz): its stamps' grid
 FLOOD_HZ = 3400.0      # issue 14 item 4: the NaN flood's rate
 FLOOD_S = 5.0
 FLOOD_SLICE_S = 0.005
@@ -256,20 +257,29 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
     probe = Probe(ros_node)
     latest: list[JointState] = []
     ros_node.create_subscription(JointState, JOINT_STATES_TOPIC, latest.append, 10)
-    start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2')
+    # The stamp of the state each command used: the plant's are on its 5 ms grid, the rogue's
+    # 1 ms off it, so a record off the grid is a rogue state used.
+    used: list[float] = []
+    ros_node.create_subscription(
+        Float64MultiArray, COMMAND_INFO_RESOLVED,
+        lambda msg: used.append(msg.data[COMMAND_INFO_STAMP]), 1000)
+    start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2',
+               '-p', 'publish_command_info:=true')
     start_node('plant', '--ros-args', '-p', 'initial_state:=[0.0, 0.0, 0.02, 0.0]')
     assert probe.spin_until(lambda: len(probe.states) > 100 and probe.diagnostics, START_TIMEOUT)
     probe.spin_for(1.0)
     before = probe.diagnostics[-1]
+    used.clear()
     rogue = ros_node.create_publisher(JointState, JOINT_STATES_TOPIC, 10)
     sent, end = 0, time.monotonic() + 3.0
     while time.monotonic() < end:
-        # The plant's newest state, 1 mrad off and stamped 1 ms later: plausible, and newer
+        # The plant's newest state, 0.1 mrad off and stamped 1 ms later: plausible (the checks
+        # allow a h^2 / 4 = 0.7 mrad off the trapezoid in 1 ms), and newer
         # than the state it copies, so only the publisher tells it apart.
         msg = latest[-1]
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec + 1e-3
         msg.header.stamp.sec, msg.header.stamp.nanosec = int(stamp), int(stamp % 1.0 * 1e9)
-        msg.position = [msg.position[0], msg.position[1] + 1e-3]
+        msg.position = [msg.position[0], msg.position[1] + 1e-4]
         rogue.publish(msg)
         sent += 1
         probe.spin_for(0.01)
@@ -281,10 +291,12 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
     record('plausible states from a second publisher', tried=sent, dropped_as_foreign=dropped,
            dropped_by_checks=checks, fault=diag['fault'])
     assert diag['fault'] == 'none', diag['fault_reason']
-    # Every rogue state that arrived was dropped for its publisher (best effort: a few may be
-    # lost on the way), none by the value checks, which it would pass.
-    assert dropped >= 0.8 * sent, (dropped, sent)
-    assert int(before['states_dropped_other_publisher']) == 0
+    # No command used a rogue state. How many rogue messages reached the controller's queue
+    # depends on the load (best effort, depth 5): those that did were dropped as another
+    # publisher's, none by the value checks, which they would pass.
+    off_grid = [t for t in used if abs(t / PLANT_PERIOD_S - round(t / PLANT_PERIOD_S)) > 1e-3]
+    assert len(used) > 100 and not off_grid, (len(used), off_grid[:5])
+    assert dropped > 0 and int(before['states_dropped_other_publisher']) == 0, (dropped, sent)
     assert diag['foreign_state_publishers'] != 'none'
 
 
