@@ -121,6 +121,9 @@ def test_every_message_is_in_the_bag_after_a_clean_stop(
     assert info['custom_data']['receive_clock'] == 'wall time (middleware arrival stamp)'
 
 
+# Serial: a wall-clock bound (flush every 0.5 s, loss <= 1 s); beside the parallel tests and two
+# busy loops the recorder's flush timer was once late enough to lose 1.02 s.
+@pytest.mark.serial
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_sigkill_loses_at_most_one_second(tmp_path: Path, start_node: Any, ros_node: Any,
                                           storage: str) -> None:
