@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 from typing import Callable
 
+from ipc_lmi.contract import COMMAND_INFO_STAMP, COMMAND_INFO_X_REF
 from ipc_lmi.physical import default_config_dir
 from node_process import NodeProcess, spin_until
 import pytest
@@ -99,6 +100,7 @@ class Robot:
         self.namespace = namespace
         self.states: list[tuple[float, float, float]] = []  # (stamp, x, theta)
         self.gains: list[list[float]] = []
+        self.commands: list[list[float]] = []  # command_info records, when recorded
         node.create_subscription(JointState, f'{namespace}/joint_states', self._on_state, DEEP)
         node.create_subscription(Float64MultiArray, f'{namespace}/gain',
                                  lambda m: self.gains.append(list(m.data)), LATCHED)
@@ -110,29 +112,45 @@ class Robot:
     def sim_time(self) -> float:
         return self.states[-1][0] if self.states else -math.inf
 
+    def record_commands(self, node: Node) -> None:
+        """Also keep the controller's command_info: which set-point each command used."""
+        node.create_subscription(Float64MultiArray, f'{self.namespace}/controller/command_info',
+                                 lambda m: self.commands.append(list(m.data)), DEEP)
+
+    def first_state_stamp_with_x_ref(self, x_ref: float) -> float | None:
+        """The plant stamp of the state the first command with this set-point answered."""
+        for record in self.commands:
+            if record[COMMAND_INFO_X_REF] == x_ref:
+                return record[COMMAND_INFO_STAMP]
+        return None
+
 
 def start_robot(start_node: Callable[..., NodeProcess], namespace: str,
-                *plant_args: str) -> list[NodeProcess]:
+                *plant_args: str, controller_args: tuple[str, ...] = ()) -> list[NodeProcess]:
     ns = ('-r', f'__ns:={namespace}')
     return [
         start_node('plant', '--ros-args', *ns, '-p', 'lockstep:=true',
                    '-p', 'lockstep_timeout:=5.0',
                    '-p', f'initial_state:=[0.0, 0.0, {THETA0}, 0.0]', *plant_args),
         start_node('gain_service', '--ros-args', *ns),
-        start_node('controller', '--ros-args', *ns, '-p', 'lockstep:=true'),
+        start_node('controller', '--ros-args', *ns, '-p', 'lockstep:=true', *controller_args),
     ]
 
 
 @pytest.mark.serial  # two real-time robots judged on their balance: not beside the parallel tests
 def test_two_robots_in_two_namespaces_do_not_touch_each_other(start_node, ros_node) -> None:
     robots = {ns: Robot(ros_node, ns) for ns in ('/robot1', '/robot2')}
-    processes = start_robot(start_node, '/robot1')
+    robots['/robot1'].record_commands(ros_node)
+    processes = start_robot(start_node, '/robot1',
+                            controller_args=('-p', 'publish_command_info:=true'))
     processes += start_robot(start_node, '/robot2', '-p', 'publish_clock:=false')
     clocks: list[float] = []
     ros_node.create_subscription(Clock, '/clock', lambda m: clocks.append(m.clock.sec), 10)
 
-    def advance(seconds: float) -> None:
-        targets = {ns: robot.sim_time() + seconds for ns, robot in robots.items()}
+    def advance(seconds: float, after: dict[str, float] | None = None) -> None:
+        """Wait until each robot's plant time is SECONDS past AFTER (default: its latest state)."""
+        starts = {ns: robot.sim_time() for ns, robot in robots.items()} | (after or {})
+        targets = {ns: start + seconds for ns, start in starts.items()}
         assert spin_until(ros_node, lambda: all(
             robots[ns].sim_time() >= t for ns, t in targets.items()), SIM_TIMEOUT), (
             {ns: r.sim_time() for ns, r in robots.items()},
@@ -156,7 +174,12 @@ def test_two_robots_in_two_namespaces_do_not_touch_each_other(start_node, ros_no
     assert set_values(ros_node, '/robot2/gain_service', q=[400.0, 1.0, 2000.0, 1.0])[0].successful
     assert set_values(ros_node, '/robot1/controller', x_ref=X_REF)[0].successful
     assert spin_until(ros_node, lambda: len(robots['/robot2'].gains) == 2, CALL_TIMEOUT)
-    advance(6.0)
+    # The set-point took effect at some plant time that the states seen here may lag (a loaded
+    # test process reads behind the plant): time robot1's 6 s from its first command with it.
+    robot1 = robots['/robot1']
+    assert spin_until(ros_node, lambda: robot1.first_state_stamp_with_x_ref(X_REF) is not None,
+                      SIM_TIMEOUT), robot1.commands[-1:]
+    advance(6.0, after={'/robot1': robot1.first_state_stamp_with_x_ref(X_REF)})
     assert len(robots['/robot1'].gains) == 1, 'robot2 retuning reached robot1'
     x1, theta1 = robots['/robot1'].states[-1][1:]
     x2, theta2 = robots['/robot2'].states[-1][1:]
