@@ -118,7 +118,7 @@ class Robot:
                                  lambda m: self.commands.append(list(m.data)), DEEP)
 
     def first_state_stamp_with_x_ref(self, x_ref: float) -> float | None:
-        """The plant stamp of the state the first command with this set-point answered."""
+        """Return the plant stamp of the state the first command with this set-point used."""
         for record in self.commands:
             if record[COMMAND_INFO_X_REF] == x_ref:
                 return record[COMMAND_INFO_STAMP]
