@@ -47,6 +47,8 @@ def test_tilt_recovery_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert timing['state_to_command']['states_without_command'] == 0
     printed = capsys.readouterr().out
     assert 'settling time' in printed and 'pass' in printed
+    # Loop timing is on receive times; "gaps" is left to the recording check (plant stamps).
+    assert 'loop (receive times):' in printed and ' 0 intervals > ' in printed
     text = (tmp_path / 'out' / 'report.md').read_text()
     assert 'max(2% |theta0|, 1 mrad)' in text and '![response](response.png)' in text
 
@@ -343,7 +345,8 @@ def test_a_second_of_joint_states_cut_out_is_reported_as_a_one_second_gap(
     assert first['gaps'] and 'gaps' in first['gap_note']
     assert step['gaps'] == [] and step['gap_note'] is None
     printed = capsys.readouterr().out
-    assert 'recording: 1 GAPS' in printed and '200 missing, 1.000 s' in printed
+    assert 'recording: 1 GAPS, 1.000 s of plant time missing' in printed
+    assert '200 missing, 1.000 s' in printed
     assert '**Gaps**' in (out / 'report.md').read_text()
     assert analyze_cli.main([str(bag), '--out', str(out), '--strict']) == analyze_cli.EXIT_GAPS
 

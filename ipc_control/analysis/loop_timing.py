@@ -24,7 +24,7 @@ PERCENTILES = (50.0, 90.0, 99.0)
 MS_PER_S = 1000.0
 DEFINITIONS = {
     'command_rate': '(commands - 1) / (last - first command receive time)',
-    'gap': f'command interval longer than {GAP_FACTOR:g} x the median interval',
+    'long_interval': f'command interval longer than {GAP_FACTOR:g} x the median interval',
     'latency': 'command receive time - receive time of the newest joint_states '
                'received before it (recorder clock)',
 }

@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ipc_control.analysis import metrics
-from ipc_control.analysis.loop_timing import DEFINITIONS as TIMING_DEFINITIONS
-from ipc_control.analysis.report import DEFINITIONS, RunReport, summary_rows
+from ipc_control.analysis.loop_timing import DEFINITIONS as TIMING_DEFINITIONS, GAP_FACTOR
+from ipc_control.analysis.report import DEFINITIONS, missing_seconds, RunReport, summary_rows
 from ipc_control.analysis.segments import SegmentReport
 
 RESPONSE_PNG = 'response.png'
@@ -97,8 +97,10 @@ def terminal_table(report: RunReport) -> str:
     lines += recording_lines(report) + missing_topic_lines(report)
     cmd = report.loop_timing.commands
     lat = report.loop_timing.state_to_command.latency
-    lines.append(f'loop: {cmd.count} commands at {_fmt(cmd.rate_hz, 1)} Hz, interval p99 '
-                 f'{_fmt(cmd.interval.p99_ms, 2)} ms, {cmd.gaps.count} gaps; '
+    # Receive-time intervals, not plant time: "gaps" is kept for the recording check above.
+    lines.append(f'loop (receive times): {cmd.count} commands at {_fmt(cmd.rate_hz, 1)} Hz, '
+                 f'interval p99 {_fmt(cmd.interval.p99_ms, 2)} ms, {cmd.gaps.count} intervals '
+                 f'> {_fmt(cmd.gaps.threshold_ms, 2)} ms; '
                  f'state-to-command latency p50 {_fmt(lat.p50_ms, 2)} ms, p99 '
                  f'{_fmt(lat.p99_ms, 2)} ms, max {_fmt(lat.max_ms, 2)} ms')
     if report.timing_note:
@@ -178,7 +180,8 @@ def _timing_markdown(report: RunReport) -> list[str]:
             f'| state-to-command latency (ms) | {_fmt(lat.p50_ms, 2)} | '
             f'{_fmt(lat.p90_ms, 2)} | {_fmt(lat.p99_ms, 2)} | {_fmt(lat.max_ms, 2)} |',
             '', f'Command rate {_fmt(cmd.rate_hz, 2)} Hz over {cmd.count} commands; '
-            f'{cmd.gaps.count} gaps (> {_fmt(cmd.gaps.threshold_ms, 2)} ms). '
+            f'{cmd.gaps.count} intervals longer than {_fmt(cmd.gaps.threshold_ms, 2)} ms '
+            f'({GAP_FACTOR:g} x the median). '
             f'States without a command: {timing.state_to_command.states_without_command}; '
             f'commands repeating a state: '
             f'{timing.state_to_command.commands_repeating_a_state}.', '']
@@ -192,8 +195,8 @@ def recording_lines(report: RunReport) -> list[str]:
     if rec.lossless:
         checked = ', '.join(f'{s.stream} {s.samples}' for s in rec.streams)
         return [f'recording: no gaps ({checked} samples checked)']
-    missing = sum(g.duration_s for g in rec.gaps)
-    lines = [f'recording: {len(rec.gaps)} GAPS, {missing:.3f} s of plant time missing in all']
+    lines = [f'recording: {len(rec.gaps)} GAPS, {missing_seconds(rec):.3f} s of plant time '
+             'missing in all']
     lines += [f'    {g.stream}: {g.missing} missing, {g.duration_s:.3f} s, between '
               f'{g.start_s:.3f} s and {g.end_s:.3f} s' for g in rec.gaps]
     return lines
