@@ -125,6 +125,15 @@ class Probe:
             self.lost_responses += 1
         raise AssertionError(f'{names[0]} did not answer {TRIGGER_ATTEMPTS} calls')
 
+    def theta_trace(self, start: float, end: float, step: float = 0.1) -> list[tuple]:
+        """Return (time from START, theta) about every STEP s: what a failure message shows."""
+        trace, next_at = [], start
+        for stamp, theta in self.states:
+            if start <= stamp <= end and stamp >= next_at:
+                trace.append((round(stamp - start, 3), round(theta, 4)))
+                next_at = stamp + step
+        return trace
+
     def tilt_since(self, start: float) -> float:
         recent = [abs(theta) for stamp, theta in self.states if stamp >= start]
         assert recent, 'no states in the window'
@@ -179,6 +188,7 @@ def test_a_stopped_plant_gets_zero_volts_within_20_ms(
 
 
 @pytest.mark.slow
+@pytest.mark.serial  # a real-time loop judged on its balance: not beside the parallel tests
 def test_push_over_recover_and_balance_three_times(
         start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
     """Issue 10 item 2: reset the plant, then re-arm the controller, from a non-zero start."""
@@ -187,9 +197,9 @@ def test_push_over_recover_and_balance_three_times(
     plant = start_node('plant', '--ros-args', '-p', 'initial_state:=[0.1, 0.0, 0.05, 0.0]')
     assert probe.spin_until(lambda: probe.diagnostics and len(probe.states) > 100,
                             START_TIMEOUT)
+    probe.spin_for(SETTLE_S)  # later attempts start from the settle after their re-arm
     recovered = 0
     for attempt in range(3):
-        probe.spin_for(SETTLE_S)
         assert probe.fault() == 'none', (attempt, probe.diagnostics[-1]['fault_reason'])
         probe.push.publish(Wrench(force=Vector3(x=PUSH_TO_FALL_N)))
         assert probe.spin_until(lambda: probe.fault() != 'none', 10.0), 'the push did not topple'
@@ -203,7 +213,9 @@ def test_push_over_recover_and_balance_three_times(
         probe.spin_for(SETTLE_S)
         assert probe.fault() == 'none', (attempt, probe.diagnostics[-1]['fault_reason'],
                                          controller.output()[-3000:], plant.output()[-3000:])
-        assert probe.tilt_since(rearmed + 1.0) < MAX_TILT
+        assert probe.tilt_since(rearmed + 1.0) < MAX_TILT, (
+            attempt, probe.theta_trace(rearmed - 1.5, rearmed + SETTLE_S), probe.diagnostics[-1],
+            controller.output()[-3000:], plant.output()[-3000:])
         recovered += 1
     record('push over, reset, rearm', tried=3, recovered=recovered,
            balanced=recovered == 3)
