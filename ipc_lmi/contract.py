@@ -85,6 +85,7 @@ DIAG_LAST_PUSH_FORCE = 'last_push_force_n'
 DIAG_STATE_READERS = 'joint_states_readers'      # the plant
 DIAG_COMMAND_READERS = 'motor_voltage_readers'   # the controller
 DIAG_INFO_READERS = 'command_info_readers'       # the controller (0 without command_info)
+DIAG_GAIN_READERS = 'gain_readers'               # the gain service
 
 
 def resolved_name(name: str, node: str = '') -> str:

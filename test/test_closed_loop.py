@@ -525,6 +525,8 @@ def test_gain_service_reuses_the_problem_and_reports_the_design(start_node, ros_
     first = gain_diagnostics[-1]
     assert first['status'] == 'optimal' and float(first['gamma']) > 0.0
     assert first['poles'].count('j') == 4 and float(first['solve_time_ms']) > 0.0
+    # The gain publisher's own count of matched readers (the probe's), for scripts to wait on.
+    assert probe.spin_until(lambda: int(gain_diagnostics[-1]['gain_readers']) >= 1, 10.0)
     assert probe.set_params('gain_service', q=[400.0, 1.0, 2000.0, 1.0])[0].successful
     assert probe.set_params('gain_service', decay_rate=1.5)[0].successful
     # Two parameters in one SetParameters call: each its own design (rclpy's rule), two gains.

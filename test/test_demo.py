@@ -42,6 +42,9 @@ def test_two_demo_runs_are_identical_and_act_at_exact_plant_times(tmp_path: Path
     assert starts == [('tilt_recovery', 0.0), ('cart_step', 3.0), ('tilt_recovery', 4.0),
                       ('disturbance', 5.5)], starts
     assert report['recording']['lossless']
+    # Every gain is in the bag: the start-up one and the retune (a recorder matched late to the
+    # latched topic would hold only the newest).
+    assert report['bag']['topics']['/gain']['count'] == 2
     # The demo prints the analysis's own peak tilt.
     peak = report['run_extremes']['max_abs_theta_deg']
     assert f'max |theta| = {peak:.2f} deg' in first.stdout

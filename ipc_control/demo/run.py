@@ -36,8 +36,8 @@ from ipc_control.demo.scenario import (
 import ipc_lmi
 from ipc_lmi.contract import (
     CART_JOINT, COMMAND_INFO_RESOLVED, CONTROLLER_NODE, DIAG_COMMAND_READERS,
-    DIAG_DISTURBANCES, DIAG_GAIN_VERSION, DIAG_INFO_READERS, DIAG_PAUSED, DIAG_SIM_TIME,
-    DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_SERVICE_NODE,
+    DIAG_DISTURBANCES, DIAG_GAIN_READERS, DIAG_GAIN_VERSION, DIAG_INFO_READERS, DIAG_PAUSED,
+    DIAG_SIM_TIME, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_SERVICE_NODE,
     GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PENDULUM_JOINT, PLANT_NODE)
 from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import default_config_dir
@@ -77,12 +77,16 @@ PROGRESS_INTERVAL = 0.5   # s wall between progress bar updates
 # Subscribers each stream needs before plant time starts, in the graph the driver sees (it
 # counts itself) and as the publishers report them on /diagnostics (which is what delivery
 # depends on): joint_states to the controller, recorder and driver; motor_voltage to the
-# plant and recorder; command_info to the recorder.
+# plant and recorder; command_info to the recorder; gain to the controller, recorder and driver
+# (latched with depth 1: a recorder matched after a retune would hold only the newest gain);
+# disturbance (the driver's own publisher) to the plant and recorder.
 MATCHES = ((JOINT_STATES_TOPIC, 3), (MOTOR_VOLTAGE_TOPIC, 2), (COMMAND_INFO_RESOLVED, 1),
            (DISTURBANCE_TOPIC, 2), (GAIN_TOPIC, 3))
 PUBLISHER_MATCHES = ((PLANT_NODE, DIAG_STATE_READERS, 3),
                      (CONTROLLER_NODE, DIAG_COMMAND_READERS, 2),
-                     (CONTROLLER_NODE, DIAG_INFO_READERS, 1))
+                     (CONTROLLER_NODE, DIAG_INFO_READERS, 1),
+                     (GAIN_SERVICE_NODE, DIAG_GAIN_READERS, 3))
+PUSH_READERS = 2
 
 
 class DemoDriver(Node):
@@ -94,6 +98,7 @@ class DemoDriver(Node):
         self.states: list[list[float]] = []
         self.gains: list[list[float]] = []
         self.plant: dict[str, str] = {}
+        self.gain_service: dict[str, str] = {}
         self.controller: dict[str, str] = {}
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, STATE_QOS)
         self.create_subscription(Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
@@ -123,6 +128,8 @@ class DemoDriver(Node):
                 self.plant = values
             elif DIAG_GAIN_VERSION in values:
                 self.controller = values
+            elif DIAG_GAIN_READERS in values:
+                self.gain_service = values
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
         """Spin until ``predicate`` holds or ``timeout`` wall seconds pass."""
@@ -188,10 +195,16 @@ def start_plant(run_dir: Path, scenario: Scenario, config: Path) -> NodeProcess:
 
 
 def _matched(driver: DemoDriver) -> bool:
-    reports = {PLANT_NODE: driver.plant, CONTROLLER_NODE: driver.controller}
     return (all(driver.count_subscribers(topic) >= n for topic, n in MATCHES)
-            and all(int(reports[node].get(key, '0')) >= n
+            and driver.push_pub.get_subscription_count() >= PUSH_READERS
+            and all(int(_report(driver, node).get(key, '0')) >= n
                     for node, key, n in PUBLISHER_MATCHES))
+
+
+def _report(driver: DemoDriver, node: str) -> dict[str, str]:
+    """Return the newest /diagnostics values of NODE."""
+    return {PLANT_NODE: driver.plant, CONTROLLER_NODE: driver.controller,
+            GAIN_SERVICE_NODE: driver.gain_service}[node]
 
 
 def bring_up(driver: DemoDriver, processes: list[NodeProcess], run_dir: Path,
@@ -217,8 +230,9 @@ def bring_up(driver: DemoDriver, processes: list[NodeProcess], run_dir: Path,
     if not driver.wait_for(lambda: _matched(driver), left()):
         return 'not every stream was matched: ' + ', '.join(
             [f'{t} {driver.count_subscribers(t)}/{n}' for t, n in MATCHES]
-            + [f'{key} {driver.plant.get(key, driver.controller.get(key))}/{n}'
-               for _, key, n in PUBLISHER_MATCHES])
+            + [f'disturbance readers {driver.push_pub.get_subscription_count()}/{PUSH_READERS}']
+            + [f'{key} {_report(driver, node).get(key)}/{n}'
+               for node, key, n in PUBLISHER_MATCHES])
     driver.wait_for(lambda: False, DISCOVERY_SETTLE)
     return None
 

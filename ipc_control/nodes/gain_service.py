@@ -22,7 +22,7 @@ from ipc_control.design.persist import expand, load_design, save_design
 from ipc_control.design.request import DESIGN_PARAMETERS, ROBUST_FIELDS, ROBUST_PREFIX
 from ipc_control.design.session import (
     DesignSession, format_gain, GAIN_FILE_PARAMETER, poles_text, summary)
-from ipc_lmi.contract import DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC
+from ipc_lmi.contract import DIAG_GAIN_READERS, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC
 from ipc_lmi.errors import ConfigError, IpcLmiError
 from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
 from ipc_lmi.ros_common import (
@@ -204,6 +204,9 @@ class GainServiceNode(Node):
             'designs_accepted': self._session.accepted,
             'designs_rejected': self._session.rejected,
             'last_rejection': self._session.last_rejection,
+            # The latched topic keeps only the newest gain: a reader matched late misses
+            # the earlier ones, so a script waits for this count before its run starts.
+            DIAG_GAIN_READERS: self._gain_pub.get_subscription_count(),
         }
         status = DiagnosticStatus(level=DiagnosticStatus.OK, name=f'{self.get_name()}: design',
                                   message=f'{result.status}, gamma {result.gamma:.4g}',
