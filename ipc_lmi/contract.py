@@ -66,6 +66,7 @@ COMMAND_INFO_FIELDS = ('gain_version', 'voltage', 'x_ref', *STATE_NAMES, 'state_
 COMMAND_INFO_INDEX = {name: index for index, name in enumerate(COMMAND_INFO_FIELDS)}
 COMMAND_INFO_X_REF = COMMAND_INFO_INDEX['x_ref']
 COMMAND_INFO_GAIN_VERSION = COMMAND_INFO_INDEX['gain_version']
+COMMAND_INFO_VOLTAGE = COMMAND_INFO_INDEX['voltage']
 COMMAND_INFO_STAMP = COMMAND_INFO_INDEX['state_stamp']   # plant stamp (s) of the state answered
 
 # -- diagnostics keys that other processes read --------------------------------------------------

@@ -17,8 +17,9 @@ from typing import Callable
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3, Wrench
 from ipc_lmi.contract import (
-    basename, COMMAND_INFO_RESOLVED, COMMAND_INFO_STAMP, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC,
-    JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, REARM_SERVICE, RESET_SERVICE)
+    basename, COMMAND_INFO_RESOLVED, COMMAND_INFO_STAMP, COMMAND_INFO_VOLTAGE, DIAGNOSTICS_TOPIC,
+    DISTURBANCE_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, REARM_SERVICE,
+    RESET_SERVICE)
 from node_process import NodeProcess, spin_until
 import pytest
 import rclpy
@@ -310,6 +311,58 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
     assert len(used) > 100 and not off_grid, (len(used), off_grid[:5])
     assert dropped > 0 and int(before['states_dropped_other_publisher']) == 0, (dropped, sent)
     assert diag['foreign_state_publishers'] != 'none'
+
+
+@pytest.mark.slow
+def test_a_second_publisher_is_not_taken_up_while_armed_when_the_plant_falls_silent(
+        start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
+    """
+    The series rebinds after as long a silence as trips the watchdog: the watchdog latches first.
+
+    Seen under load: the plant silent for over watchdog_timeout while a second publisher sent
+    plausible states; the next of those (every 5 ms) came before the watchdog's check (every
+    0.25 s), bound the series and kept the watchdog quiet: commands used its states.
+    """
+    probe = Probe(ros_node)
+    latest: list[JointState] = []
+    ros_node.create_subscription(JointState, JOINT_STATES_TOPIC, latest.append, 10)
+    records: list[list[float]] = []
+    ros_node.create_subscription(Float64MultiArray, COMMAND_INFO_RESOLVED,
+                                 lambda msg: records.append(list(msg.data)), 1000)
+    start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2',
+               '-p', 'publish_command_info:=true')
+    plant = start_node('plant', '--ros-args', '-p', 'initial_state:=[0.0, 0.0, 0.02, 0.0]')
+    assert probe.spin_until(lambda: len(probe.states) > 100 and probe.diagnostics, START_TIMEOUT)
+    probe.spin_for(1.0)
+    rogue = ros_node.create_publisher(JointState, JOINT_STATES_TOPIC, 10)
+    os.kill(plant.pid, signal.SIGSTOP)
+    try:
+        probe.spin_for(0.1)  # the plant's last states delivered
+        last = latest[-1]
+        x, theta = last.position
+        xdot, thetadot = last.velocity
+        stamp0 = last.header.stamp.sec + 1e-9 * last.header.stamp.nanosec
+        stopped = time.monotonic()
+        while time.monotonic() - stopped < 1.5:
+            # What the plant would send if it coasted: positions on the line of the last
+            # velocities (the consistency check's own prediction), stamps 1 ms off its grid.
+            step = time.monotonic() - stopped + 0.1 + 1e-3
+            stamp = stamp0 + round(step / PLANT_PERIOD_S) * PLANT_PERIOD_S + 1e-3
+            step = stamp - stamp0
+            msg = JointState(name=list(JOINT_NAMES), position=[x + xdot * step,
+                                                               theta + thetadot * step],
+                             velocity=[xdot, thetadot])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = int(stamp), int(stamp % 1.0 * 1e9)
+            rogue.publish(msg)
+            probe.spin_for(PLANT_PERIOD_S)
+    finally:
+        os.kill(plant.pid, signal.SIGCONT)
+    probe.spin_for(1.0)
+    assert probe.fault() == 'watchdog', probe.diagnostics[-1]
+    # Commands that drove the robot (not the latched loop's 0 V) used only the plant's states.
+    driven = [r[COMMAND_INFO_STAMP] for r in records if r[COMMAND_INFO_VOLTAGE] != 0.0]
+    off_grid = [t for t in driven if abs(t / PLANT_PERIOD_S - round(t / PLANT_PERIOD_S)) > 1e-3]
+    assert len(driven) > 100 and not off_grid, (len(driven), off_grid[:5])
 
 
 @pytest.mark.slow

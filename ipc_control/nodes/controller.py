@@ -385,6 +385,9 @@ class ControllerNode(Node):
     def _take_state(self, msg: JointState, info: dict[str, Any]) -> bool:
         """Store a state if it is the bound publisher's next (loop/sources.py) and valid."""
         number, now = int(info.get('publication_sequence_number', 0)), time.monotonic()
+        # The series rebinds after the same silence that trips the watchdog: latch it first,
+        # whichever callback runs first, so no state of a new publisher is used while armed.
+        self._trip_on_silence(now)
         if not (self._series.admits(number, now) and self._store_state(msg)):
             return False
         self._series.took(number, now)
@@ -484,20 +487,24 @@ class ControllerNode(Node):
 
     def _on_watchdog(self) -> None:
         self._check_graph()
-        last = self._last_state_wall
-        if last is None:
+        if not self._trip_on_silence(time.monotonic()):
             return
-        age = time.monotonic() - last
-        if age <= self._watchdog_timeout:
-            return
-        self._monitor.trip(FAULT_WATCHDOG, f'no joint_states for {age:.2f} s (wall clock), '
-                           f'watchdog_timeout {self._watchdog_timeout:g} s', self._loop_now())
-        self._report_fault()
         if self._mode == 'ros_timer':
             # Without states the sim-time timer no longer runs. In lockstep nothing is sent: an
             # unsolicited command would be taken as the answer to the plant's next state; that
             # state is answered with 0 V because the fault is latched.
             self._send_zero_between_cycles()
+
+    def _trip_on_silence(self, wall: float) -> bool:
+        """Latch the watchdog if no state was taken for watchdog_timeout; True if silent."""
+        last = self._last_state_wall
+        if last is None or wall - last <= self._watchdog_timeout:
+            return False
+        self._monitor.trip(FAULT_WATCHDOG, f'no joint_states for {wall - last:.2f} s (wall '
+                           f'clock), watchdog_timeout {self._watchdog_timeout:g} s',
+                           self._loop_now())
+        self._report_fault()
+        return True
 
     def _on_rearm(self, request: Trigger.Request, response: Trigger.Response) -> (
             Trigger.Response):
