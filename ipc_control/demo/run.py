@@ -87,6 +87,8 @@ PUBLISHER_MATCHES = ((PLANT_NODE, DIAG_STATE_READERS, 3),
                      (CONTROLLER_NODE, DIAG_INFO_READERS, 1),
                      (GAIN_SERVICE_NODE, DIAG_GAIN_READERS, 3))
 PUSH_READERS = 2
+REPORT_KEYS = ((PLANT_NODE, DIAG_PAUSED), (CONTROLLER_NODE, DIAG_GAIN_VERSION),
+               (GAIN_SERVICE_NODE, DIAG_GAIN_READERS))
 
 
 class DemoDriver(Node):
@@ -97,9 +99,9 @@ class DemoDriver(Node):
         self.stamps: list[float] = []
         self.states: list[list[float]] = []
         self.gains: list[list[float]] = []
-        self.plant: dict[str, str] = {}
-        self.gain_service: dict[str, str] = {}
-        self.controller: dict[str, str] = {}
+        # The newest /diagnostics values of each node, told apart by a key only it reports.
+        self.reports: dict[str, dict[str, str]] = {
+            PLANT_NODE: {}, CONTROLLER_NODE: {}, GAIN_SERVICE_NODE: {}}
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, STATE_QOS)
         self.create_subscription(Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics,
@@ -124,12 +126,10 @@ class DemoDriver(Node):
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             values = {item.key: item.value for item in status.values}
-            if DIAG_PAUSED in values:
-                self.plant = values
-            elif DIAG_GAIN_VERSION in values:
-                self.controller = values
-            elif DIAG_GAIN_READERS in values:
-                self.gain_service = values
+            for node, key in REPORT_KEYS:
+                if key in values:
+                    self.reports[node] = values
+                    break
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
         """Spin until ``predicate`` holds or ``timeout`` wall seconds pass."""
@@ -142,14 +142,15 @@ class DemoDriver(Node):
 
     def paused_at(self, t: float) -> bool:
         """Tell whether the plant reports being stopped at plant time ``t``."""
-        return (self.plant.get(DIAG_PAUSED) == 'True'
-                and abs(float(self.plant.get(DIAG_SIM_TIME, 'nan')) - t) < TIME_TOL)
+        plant = self.reports[PLANT_NODE]
+        return (plant.get(DIAG_PAUSED) == 'True'
+                and abs(float(plant.get(DIAG_SIM_TIME, 'nan')) - t) < TIME_TOL)
 
     def gain_version(self) -> int:
-        return int(self.controller.get(DIAG_GAIN_VERSION, '-1'))
+        return int(self.reports[CONTROLLER_NODE].get(DIAG_GAIN_VERSION, '-1'))
 
     def pushes(self) -> int:
-        return int(self.plant.get(DIAG_DISTURBANCES, '-1'))
+        return int(self.reports[PLANT_NODE].get(DIAG_DISTURBANCES, '-1'))
 
     def set_params(self, node: str, values: dict) -> tuple[bool, str]:
         """Call SetParameters on ``node`` (what ``ros2 param set`` does); (ok, reason)."""
@@ -197,14 +198,8 @@ def start_plant(run_dir: Path, scenario: Scenario, config: Path) -> NodeProcess:
 def _matched(driver: DemoDriver) -> bool:
     return (all(driver.count_subscribers(topic) >= n for topic, n in MATCHES)
             and driver.push_pub.get_subscription_count() >= PUSH_READERS
-            and all(int(_report(driver, node).get(key, '0')) >= n
+            and all(int(driver.reports[node].get(key, '0')) >= n
                     for node, key, n in PUBLISHER_MATCHES))
-
-
-def _report(driver: DemoDriver, node: str) -> dict[str, str]:
-    """Return the newest /diagnostics values of NODE."""
-    return {PLANT_NODE: driver.plant, CONTROLLER_NODE: driver.controller,
-            GAIN_SERVICE_NODE: driver.gain_service}[node]
 
 
 def bring_up(driver: DemoDriver, processes: list[NodeProcess], run_dir: Path,
@@ -231,7 +226,7 @@ def bring_up(driver: DemoDriver, processes: list[NodeProcess], run_dir: Path,
         return 'not every stream was matched: ' + ', '.join(
             [f'{t} {driver.count_subscribers(t)}/{n}' for t, n in MATCHES]
             + [f'disturbance readers {driver.push_pub.get_subscription_count()}/{PUSH_READERS}']
-            + [f'{key} {_report(driver, node).get(key)}/{n}'
+            + [f'{key} {driver.reports[node].get(key)}/{n}'
                for node, key, n in PUBLISHER_MATCHES])
     driver.wait_for(lambda: False, DISCOVERY_SETTLE)
     return None
