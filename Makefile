@@ -8,7 +8,7 @@ BUILD_STAMP := install/.built
 BUILD_INPUTS := setup.py setup.cfg package.xml resource/ipc_lmi $(wildcard config/*.yaml urdf/*)
 ENV := source ./env.sh >/dev/null &&
 
-.PHONY: setup venv build test demo bench lint report docs docs-demo reliability clean
+.PHONY: setup venv build test demo bench lint report docs docs-demo reliability gains clean
 
 setup: build
 
@@ -36,9 +36,15 @@ $(BUILD_STAMP): $(VENV_STAMP) $(BUILD_INPUTS)
 # Three workers on two cores: the process tests mostly wait on their nodes (two workers kept
 # the CPUs about 65 % busy), and the timing-sensitive ones are in the serial part.
 TEST_JOBS ?= 3
+# Both parts always run, whatever the first one's result; the target fails if either failed
+# (each part's own summary line is printed, then one line for both).
 test: $(BUILD_STAMP)
-	$(ENV) python -m pytest test -m 'not soak and not serial' -n $(TEST_JOBS) --dist loadfile
-	$(ENV) python -m pytest test -m 'serial and not soak'
+	@$(ENV) parallel=0; serial=0; \
+	python -m pytest test -m 'not soak and not serial' -n $(TEST_JOBS) --dist loadfile \
+	    || parallel=$$?; \
+	python -m pytest test -m 'serial and not soak' || serial=$$?; \
+	echo "make test: parallel part exit $$parallel, serial part exit $$serial"; \
+	[ $$parallel -eq 0 ] && [ $$serial -eq 0 ]
 
 # `make demo` writes its bag, logs and analysis to the ignored runs/demo/ and checks the run
 # against the previous one there (identical, or the demo fails).
@@ -66,6 +72,14 @@ docs: docs-demo
 docs-demo: $(BUILD_STAMP)
 	$(ENV) python -m ipc_control.demo --out runs/demo
 	cp $(addprefix runs/demo/,$(DEMO_DOCS)) docs/demo/
+
+# The committed gain files config/gain.yaml (the paper's design) and config/gain_spec.yaml
+# (the spec design): the only target that rewrites them. Both are the same on any machine
+# (K, status, poles; the spec file says which of its figures are exact and which are not).
+gains: $(BUILD_STAMP)
+	$(ENV) python -m ipc_control.cli.design --output config/gain.yaml
+	$(ENV) python -m ipc_control.cli.design --config config/design_spec.yaml \
+	    --output config/gain_spec.yaml --quiet
 
 lint: $(BUILD_STAMP)
 	$(ENV) python -m pytest test/test_flake8.py test/test_pep257.py

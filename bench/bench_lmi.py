@@ -22,8 +22,8 @@ import time
 from bench.common import RESULTS, save_json
 import clarabel
 import cvxpy as cp
-from ipc_control.design.lmi import (
-    LmiDesigner, lqr_gain, SOLVER, SOLVER_TOLERANCES, TOLERANCE_SETTINGS)
+from ipc_control.design.lmi import LmiDesigner, lqr_gain
+from ipc_control.design.lmi_problem import SOLVER, SOLVER_TOLERANCES, TOLERANCE_SETTINGS
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_Q, PAPER_R
 from ipc_lmi.arguments import positive_int
 import numpy as np

@@ -1,9 +1,9 @@
 # State-feedback gain u = K x, state [x, xdot, theta, thetadot] (m, m/s, rad, rad/s),
 # u in volts. Written by `ros2 run ipc_lmi design`; read by the controller.
 # eigenvalues are [real, imaginary] pairs of A + B K.
-K: [9.99999999999969, 16.557420531366454, 64.56625368188944, 9.276071351522722]
+K: [10.0, 16.55742053, 64.56625368, 9.276071352]
 state: [x, xdot, theta, thetadot]
-gamma: 2.902782153134235
+gamma: 2.902782153
 Q:
 - [100.0, 0.0, 0.0, 0.0]
 - [0.0, 1.0, 0.0, 0.0]
@@ -13,30 +13,35 @@ R:
 - [1.0]
 x0: [0.0, 0.0, 0.1, 0.0]
 eigenvalues:
-- [-16.970247647907975, 10.097877508912262]
-- [-16.970247647907975, -10.097877508912262]
-- [-1.169761730518029, 0.8545276780311111]
-- [-1.169761730518029, -0.8545276780311111]
-sampled_spectral_radius: 0.9941299410497548
+- [-16.97024765, 10.09787751]
+- [-16.97024765, -10.09787751]
+- [-1.169761731, 0.854527678]
+- [-1.169761731, -0.854527678]
+sampled_spectral_radius: 0.994129941
 solver: CLARABEL
 status: optimal
-solve_time_s: 0.00687234800011538
 options: {decay_rate: 0.0, v_max: null, n_vertices: 0}
 P:
-- [120.18598433659061, 61.859687048420525, 92.76071351522766, 26.375070719585292]
-- [61.859687048420525, 63.510031354170025, 85.44196243239989, 27.833904780552565]
-- [92.76071351522766, 85.44196243239989, 290.27821531342346, 42.52274985927073]
-- [26.375070719585292, 27.833904780552565, 42.52274985927073, 12.440937401872262]
+- [120.1859843, 61.85968705, 92.76071352, 26.37507072]
+- [61.85968705, 63.51003135, 85.44196243, 27.83390478]
+- [92.76071352, 85.44196243, 290.2782153, 42.52274986]
+- [26.37507072, 27.83390478, 42.52274986, 12.4409374]
 plant: preset paper
 config: share/ipc_lmi/config/design.yaml (default)
 rate_hz: 200.0
 robust_ranges: {}
-lqr_K: [10.000000000000208, 16.557420531366734, 64.5662536818897, 9.27607135152287]
-lqr_max_relative_difference: 5.186961971048623e-14
+lqr_K: [10.0, 16.55742053, 64.56625368, 9.276071352]
+lqr_max_relative_difference: 1.1901590823981667e-14
 certificate:
   loop: continuous linear loop (no sampling, no delay)
   holds: true
   worst_lmi: (15) at nominal
-  worst_relative_min_eigenvalue: -3.822899111027851e-16
+  worst_relative_min_eigenvalue: -3.281957743509301e-16
   notes: [polished by Newton steps on the Riccati equation (the plain problem's exact optimum)]
-created: '2026-12-14T23:54:02+00:00'
+sampled_loop_certificate: {loop: 'linear loop sampled at 200 Hz, zero-order hold, one sample of delay',
+  gamma: 3.194050616636441, spectral_radius: 0.9941299410497546, peak_input_v: 6.634863636798481, input_bound_loop: continuous,
+  continuous_bound_used_v: null, worst_relative_residual: -1.736012444908397e-09}
+accuracy: 'K, gamma, P, the poles and lqr_K are given to 10 significant digits (the plain design is polished
+  to the Riccati solution, 1e-12): the same on any machine. A constrained design (options) is the solver''s
+  answer, checked: its K is accurate to about 1e-5 relative. Residuals, lqr_max_relative_difference and
+  the sampled-loop figures are computed to round-off: their last digits differ between machines.'

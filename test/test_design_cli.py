@@ -41,20 +41,21 @@ def assert_clean_refusal(run: subprocess.CompletedProcess[str], status: int, tex
 
 
 def test_default_run_reproduces_the_paper(tmp_path: Path) -> None:
-    run = design(cwd=tmp_path)    # default config, default output ./gain.yaml
+    run = design(cwd=tmp_path)    # default config, default output ./runs/gain.yaml
     assert run.returncode == 0, run.stderr
-    data = yaml.safe_load((tmp_path / 'gain.yaml').read_text())
+    data = yaml.safe_load((tmp_path / 'runs' / 'gain.yaml').read_text())
     np.testing.assert_allclose(data['K'], PAPER_K, rtol=1e-3)
     np.testing.assert_allclose(data['K'], data['lqr_K'], rtol=1e-4)
     assert data['status'] == 'optimal' and data['solver'] == 'CLARABEL'
     for key in ('gamma', 'Q', 'R', 'x0', 'eigenvalues', 'sampled_spectral_radius', 'P',
-                'solve_time_s', 'plant', 'config', 'options'):
+                'accuracy', 'plant', 'config', 'options'):
         assert key in data, key
     assert data['config'].endswith('(default)')
     for text in ('K ', 'LQR', 'max relative difference', 'gamma', 'closed-loop poles',
-                 'spectral radius', 'solve time', 'wrote gain.yaml'):
+                 'spectral radius', 'solve time', 'wrote runs/gain.yaml'):
         assert text in run.stdout, text
-    assert sorted(p.name for p in tmp_path.iterdir()) == ['gain.yaml']
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob('*')) == [
+        'runs', 'runs/gain.yaml']
 
 
 def test_physical_plant_with_options(tmp_path: Path) -> None:
@@ -122,7 +123,7 @@ def test_readme_and_committed_gain_file_equal_a_fresh_design(tmp_path: Path) -> 
     assert len(printed) == len(REPRODUCIBLE_PREFIXES), run.stdout
     for line in printed:
         assert line in readme, f'README does not show what design prints: {line!r}'
-    fresh = yaml.safe_load((tmp_path / 'gain.yaml').read_text())
+    fresh = yaml.safe_load((tmp_path / 'runs' / 'gain.yaml').read_text())
     committed = yaml.safe_load((CONFIG_DIR / 'gain.yaml').read_text())
     np.testing.assert_allclose(committed['K'], fresh['K'], rtol=COMMITTED_GAIN_TOLERANCE)
     assert committed['certificate']['holds'] and fresh['certificate']['holds']

@@ -141,8 +141,10 @@ def test_command_line_overrides() -> None:
 @pytest.mark.slow
 @pytest.mark.ros
 def test_paper_spec_with_12_v_is_met_on_the_robot(tmp_path: Path) -> None:
-    run = run_executable('design', ['--config', str(CONFIG), '--output', 'spec.yaml',
-                                    '--quiet'], timeout=CLI_TIMEOUT_S, cwd=tmp_path)
+    # The README's command, from the repository root as written, output to a named path.
+    run = run_executable('design', ['--config', 'config/design_spec.yaml', '--output',
+                                    str(tmp_path / 'spec.yaml'), '--quiet'],
+                         timeout=CLI_TIMEOUT_S, cwd=CONFIG.parent.parent)
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'every line met' in run.stdout
     data = yaml.safe_load((tmp_path / 'spec.yaml').read_text())
@@ -156,6 +158,25 @@ def test_paper_spec_with_12_v_is_met_on_the_robot(tmp_path: Path) -> None:
     assert any('continuous' in loop for loop in loops)
     assert any('nonlinear pybullet robot' in loop and '1 sample(s) of delay' in loop
                for loop in loops)
+    assert_same_as_committed(data, yaml.safe_load(COMMITTED_SPEC_GAIN.read_text()))
+
+
+COMMITTED_SPEC_GAIN = CONFIG.parent / 'gain_spec.yaml'
+# The certificate of the rounded K (P, gamma) comes from one more SDP solve: accurate to the
+# solver's feasibility and gap tolerances (1e-8), i.e. about 1e-7 relative after the
+# scaling; measured 1.3e-8 apart between OpenBLAS kernels (OPENBLAS_CORETYPE=Prescott vs this
+# machine's). Everything else in the file is exact on any machine (design_spec.ACCURACY_NOTE).
+CERTIFICATE_RELATIVE = 1.0e-6
+
+
+def assert_same_as_committed(fresh: dict, committed: dict) -> None:
+    """Assert a fresh spec design equals the committed file (P, gamma to their accuracy)."""
+    assert fresh['K'] == committed['K'] and fresh['status'] == committed['status'] == 'optimal'
+    for key in ('gamma', 'P'):
+        np.testing.assert_allclose(fresh[key], committed[key], rtol=CERTIFICATE_RELATIVE,
+                                   err_msg=key)
+    exact = {key: value for key, value in fresh.items() if key not in ('gamma', 'P')}
+    assert exact == {key: value for key, value in committed.items() if key not in ('gamma', 'P')}
 
 
 @pytest.mark.ros

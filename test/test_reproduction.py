@@ -9,6 +9,7 @@ import subprocess
 import sys
 from typing import Any
 
+from ipc_control.design.attraction import POLISHED_AGREEMENT, RESOLUTION_RAD
 from ipc_control.design.lmi import lqr_gain
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_K, PAPER_Q, PAPER_R
 from ipc_control.study.figures import FIGURE_NAMES
@@ -54,10 +55,17 @@ SOLVED_METRIC_ABSOLUTE = 1.0e-3
 SOLVED_SWEEP_COUNT = 3
 # The bisection stops within its tolerance; a K that moved may end one step to either side.
 BISECTION_KEYS = ('max_recoverable_tilt_rad', 'tilt_rad', 'measured_rad')
-# Numbers an SDP computes for any gain (the sampled loop's input-bound certificate, the
-# certified region of attraction): repeated solves agree to 5e-5 (relative); 1e-3 here.
-SDP_CERTIFICATE_KEYS = ('peak_input_v', 'certified_rad')
+# The sampled loop's input-bound certificate, an SDP computed for any gain: repeated solves
+# agree to 5e-5 (relative); 1e-3 here.
+SDP_CERTIFICATE_KEYS = ('peak_input_v',)
 SDP_CERTIFICATE_RELATIVE = 1.0e-3
+# The certified region of attraction (attraction.certified_tilt): the polished optimum is
+# floored to RESOLUTION_RAD. Two machines whose optima differ by up to POLISHED_AGREEMENT can
+# floor to neighbouring multiples: one resolution step plus the agreement. (Before the polish
+# the unpolished figure differed by 8.1e-4 rad between two CPUs, 0.553239 vs 0.552428: inside
+# this tolerance too.)
+ATTRACTION_KEYS = ('certified_rad',)
+ATTRACTION_ABSOLUTE = RESOLUTION_RAD + POLISHED_AGREEMENT
 BISECTION_DEGREES_KEYS = ('max_recoverable_tilt_deg',)
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 
@@ -94,6 +102,8 @@ def _solved_designs(summary: dict[str, Any]) -> set[str]:
 
 def _tolerance(path: tuple[str, ...], solved: set[str], n_samples: int) -> dict[str, float]:
     """Return pytest.approx's rel and abs for the number at ``path`` (see the constants)."""
+    if path[-1] in ATTRACTION_KEYS:
+        return {'rel': 0.0, 'abs': ATTRACTION_ABSOLUTE}
     if path[-1] in SDP_CERTIFICATE_KEYS:
         return {'rel': SDP_CERTIFICATE_RELATIVE, 'abs': 0.0}
     if not solved.intersection(path):
@@ -294,3 +304,22 @@ def test_default_output_is_an_ignored_run_folder() -> None:
     assert ignored.returncode == 0, 'runs/report/ is not ignored by git'
     makefile = (ROOT / 'Makefile').read_text()
     assert 'ipc_control.cli.report --out docs' in makefile
+
+
+def test_attraction_tolerance_admits_the_two_cpus_of_issue_19() -> None:
+    """The figure that differed between two CPUs before the polish passes this comparison."""
+    path = ('json', 'beyond', 'attraction', 'vmax_6', 'certified_rad')
+    tolerance = _tolerance(path, {'vmax_6'}, 2000)
+    assert 0.553239370856854 == pytest.approx(0.5524280026268358, **tolerance)
+    assert not 0.5545 == pytest.approx(0.5524280026268358, **tolerance)
+
+
+def test_certified_tilt_is_the_same_for_a_gain_a_solver_moved() -> None:
+    """A 1e-5 change of K (what CPUs give a constrained design) leaves the figure as it is."""
+    from ipc_control.design.attraction import certified_tilt
+    rng = np.random.default_rng(19)
+    base = certified_tilt(PAPER_A, PAPER_B, PAPER_K, SETTINGS.loop.v_max)
+    assert round(base / RESOLUTION_RAD) * RESOLUTION_RAD == pytest.approx(base, abs=1e-12)
+    for _ in range(2):
+        moved = PAPER_K * (1.0 + 1.0e-5 * rng.standard_normal(PAPER_K.size))
+        assert certified_tilt(PAPER_A, PAPER_B, moved, SETTINGS.loop.v_max) == base

@@ -3,8 +3,9 @@ The ``design`` executable: offline LMI design from a YAML configuration to a gai
 
 ``ros2 run ipc_lmi design [--config FILE] [--output FILE]``. The default configuration is the
 installed ``share/ipc_lmi/config/design.yaml`` (the paper's case); the default output is
-``gain.yaml`` in the current folder (the controller's default gain file is the installed
-``config/gain.yaml``; regenerate it with ``--output config/gain.yaml`` from the source tree).
+``runs/gain.yaml`` under the current folder (``runs/`` is created if need be; it is ignored by
+git in the source tree). The controller's default gain file is the installed
+``config/gain.yaml``; ``make gains`` regenerates the committed ones from the source tree.
 Prints K, gamma, the closed-loop poles, the sampled-loop check, the solve time and the LQR
 cross-check (SciPy's CARE). Exit status: 0 done, 1 the design failed (infeasible, solver
 failure, gain rejected), 2 bad configuration or command line. Nothing is written on error.
@@ -13,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
-from datetime import datetime, timezone
 from pathlib import Path
 import sys
 from typing import Sequence
@@ -22,7 +22,7 @@ from ipc_control.design.certificate import describe
 from ipc_control.design.config import DesignConfig, load_design_config
 from ipc_control.design.discrete import (
     certify_sampled, design_sampled_input_bound, SampledCertificate)
-from ipc_control.design.gain_file import write_gain_file
+from ipc_control.design.gain_file import FIGURE_DIGITS, significant, write_gain_file
 from ipc_control.design.lmi import CONTINUOUS_LOOP, DesignResult, LmiDesigner, lqr_gain
 from ipc_lmi.contract import STATE_NAMES
 from ipc_lmi.errors import (
@@ -31,13 +31,19 @@ from ipc_lmi.physical import default_config_dir
 import numpy as np
 
 DEFAULT_CONFIG_NAME = 'design.yaml'
-DEFAULT_OUTPUT = 'gain.yaml'
+DEFAULT_OUTPUT = Path('runs') / 'gain.yaml'
 EXIT_DESIGN_FAILED = 1
 EXIT_BAD_CONFIG = 2
 EXIT_INTERRUPTED = 130
 COLUMN = 11
 # Differences below this are round-off; their digits differ between CPUs (issue 9).
 REPRODUCIBLE_DIFFERENCE = 1.0e-10
+ACCURACY_NOTE = (
+    'K, gamma, P, the poles and lqr_K are given to 10 significant digits (the plain design is '
+    'polished to the Riccati solution, 1e-12): the same on any machine. A constrained design '
+    "(options) is the solver's answer, checked: its K is accurate to about 1e-5 relative. "
+    'Residuals, lqr_max_relative_difference and the sampled-loop figures are computed to '
+    'round-off: their last digits differ between machines.')
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -47,8 +53,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--config', type=Path, default=None,
                         help='design configuration YAML (default: the installed '
                         f"share/ipc_lmi/config/{DEFAULT_CONFIG_NAME}, the paper's case)")
-    parser.add_argument('--output', type=Path, default=Path(DEFAULT_OUTPUT),
-                        help=f'gain file to write (default: ./{DEFAULT_OUTPUT})')
+    parser.add_argument('--output', type=Path, default=None,
+                        help=f'gain file to write (default: ./{DEFAULT_OUTPUT}, folder created)')
     parser.add_argument('--spec', action='append', default=[], metavar='KEY=VALUE',
                         help="design to a specification: override a line of the config's "
                         "`spec` section (or of the paper's specification when it has none), "
@@ -183,13 +189,13 @@ def run(config_path: Path, output: Path, config_label: str | None = None,
         'config': config_label or config.source,
         'rate_hz': config.rate_hz,
         'robust_ranges': {name: list(bounds) for name, bounds in config.robust_ranges.items()},
-        'lqr_K': lqr,
+        'lqr_K': [significant(k) for k in lqr],
         'lqr_max_relative_difference': difference,
         'certificate': _certificate_metadata(result),
         'sampled_loop_certificate': _sampled_metadata(sampled, config, bound_used),
-        'created': datetime.now(timezone.utc).isoformat(timespec='seconds'),
+        'accuracy': ACCURACY_NOTE,
     }
-    write_gain_file(output, result, metadata)
+    write_gain_file(output, result, metadata, FIGURE_DIGITS)
     return True, (_report(config, result, lqr, difference) + '\n' +
                   _sampled_lines(sampled, config, bound_used) + f'\nwrote {output}')
 
@@ -200,8 +206,12 @@ def main(args: Sequence[str] | None = None) -> int:
     config_path = parsed.config or default_config_dir() / DEFAULT_CONFIG_NAME
     # The default is named by its place in the package, not this machine's install path.
     label = None if parsed.config else f'share/ipc_lmi/config/{DEFAULT_CONFIG_NAME} (default)'
+    output = parsed.output
+    if output is None:
+        output = DEFAULT_OUTPUT
+        output.parent.mkdir(exist_ok=True)
     try:
-        done, text = run(config_path, parsed.output, label, parsed.spec, parsed.quiet)
+        done, text = run(config_path, output, label, parsed.spec, parsed.quiet)
         print(text)
         if not done:
             return EXIT_DESIGN_FAILED

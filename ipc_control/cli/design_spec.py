@@ -7,7 +7,6 @@ verifier ``study.spec_verify.robot_verifier``; this module formats and writes.
 """
 from __future__ import annotations
 
-from datetime import datetime, timezone
 import functools
 from pathlib import Path
 import sys
@@ -16,9 +15,9 @@ from typing import Any, Sequence
 
 from ipc_control.design.config import DesignConfig
 from ipc_control.design.gain_check import check_gain
-from ipc_control.design.gain_file import write_gain_file
+from ipc_control.design.gain_file import FIGURE_DIGITS, write_gain_file
 from ipc_control.design.lmi import DesignOptions, DesignResult
-from ipc_control.design.regional import SOLVER
+from ipc_control.design.regional import GAIN_DIGITS, SOLVER
 from ipc_control.design.spec import (
     parse_spec, spec_search, spec_with_overrides, Specification, SpecOutcome)
 from ipc_control.study.spec_verify import describe_loop, robot_verifier, spec_loop
@@ -28,6 +27,16 @@ import numpy as np
 from tqdm import tqdm
 
 PARAMS_NAME = 'physical.yaml'
+# The spec lines in the file: a simulation with 1 ms physics and 5 ms control steps resolves
+# them to far less than 1e-6 s (or deg, V); the last digits differ between CPUs' round-off.
+LINE_DECIMALS = 6
+ACCURACY_NOTE = (
+    f'K is given to {GAIN_DIGITS} significant digits and is the same on any machine: the '
+    'polished LMI answer (re-centred solves that agree to better than 1e-6 relative), rounded, '
+    'then certified on its own (P and gamma from the problem with K fixed, every LMI checked '
+    'with them). P and gamma are accurate to about 1e-7 relative (their last digits differ '
+    'between CPUs); the poles and the spectral radius are those of this K, to 10 digits; the '
+    f'spec lines are measured on the robot with this K, to {LINE_DECIMALS} decimals.')
 CONTINUOUS = 'continuous linear loop (no sampling, no delay)'
 
 
@@ -92,6 +101,12 @@ def run_spec(config: DesignConfig, overrides: Sequence[str], output: Path,
     return True, '\n'.join(text + [f'wrote {output}'])
 
 
+def _resolved(line: dict[str, Any]) -> dict[str, Any]:
+    """Return a spec line with its measured value rounded to ``LINE_DECIMALS``."""
+    value = line['value']
+    return {**line, 'value': None if value is None else round(value, LINE_DECIMALS)}
+
+
 def _peak(outcome: SpecOutcome) -> float:
     return max(line.value for line in outcome.chosen.lines if line.unit == 'V')
 
@@ -116,11 +131,11 @@ def _write(output: Path, config: DesignConfig, spec: Specification, outcome: Spe
                        'sector_deg': chosen.region.sector_deg,
                        'max_pole_magnitude': chosen.region.max_pole_magnitude},
             'verified_on': loop_text,
-            'lines': [line.as_dict() for line in chosen.lines],
+            'lines': [_resolved(line.as_dict()) for line in chosen.lines],
             'certificates': certs,
             'supply_voltage': spec.supply_voltage,
             'note': f'the verified runs peak at {_peak(outcome):.2f} V: a controller whose '
                     'v_max is at least that applies them unsaturated'},
-        'created': datetime.now(timezone.utc).isoformat(timespec='seconds'),
+        'accuracy': ACCURACY_NOTE,
     }
-    write_gain_file(output, design, metadata)
+    write_gain_file(output, design, metadata, FIGURE_DIGITS)

@@ -13,8 +13,10 @@ when it is for both vertex loops. With ``Y = H S`` (free) every condition is an 
     [[1, beta d^T], [beta d, S]] >= 0                               (beta d in E)
 
 Maximise beta for the direction ``d`` of a tilt from rest: every start inside E (so every tilt
-up to beta) returns to upright on the linear model with saturation. It speaks about the linear
-sampled model; the robot's own nonlinearity is measured beside it (``study.reproduction``).
+up to beta) returns to upright on the linear model with saturation. The optimum is polished by
+re-centred solves and reported floored to 1 mrad, so that it is the same on any machine. It
+speaks about the linear sampled model; the robot's own nonlinearity is measured beside it
+(``study.reproduction``).
 """
 from __future__ import annotations
 
@@ -30,13 +32,26 @@ from scipy.linalg import solve_discrete_lyapunov
 # Contraction per step asked of both vertex loops: between the loop's own spectral radius
 # and 1, so that the unsaturated vertex is feasible and E is strictly contractive.
 CONTRACTION_SHARE = 0.5
+# The polish (see certified_tilt) stops when two passes agree this closely (rad); measured:
+# passes 2 and 3 agree to 1e-8 (2e-5 for the 6 V design), and 1e-5 relative changes of K move
+# the polished tilt by about 1e-6.
+POLISHED_AGREEMENT = 5.0e-5
+MAX_PASSES = 4
+# The reported resolution: the figure is floored to 1 mrad, 20 times the polished agreement.
+RESOLUTION_RAD = 1.0e-3
 ATTRACTION_LOOP = ('linear model sampled at {rate:g} Hz, zero-order hold, one sample of delay, '
                    'saturation at {u_max:g} V')
 
 
 def certified_tilt(a: np.ndarray, b: np.ndarray, gain: np.ndarray, u_max: float,
                    rate_hz: float = 200.0) -> float:
-    """Return the largest tilt from rest certified to recover under saturation (rad)."""
+    """
+    Return the largest tilt from rest certified to recover under saturation (rad).
+
+    The figure is floored to ``RESOLUTION_RAD``: still certified (a smaller tilt lies inside
+    the same ellipsoid), and the same on any machine unless the polished optimum lies within
+    ``POLISHED_AGREEMENT`` of a multiple of the resolution.
+    """
     n = a.shape[0]
     ad, bd = discretise_zoh(a, b, rate_hz)
     f = np.zeros((n + 1, n + 1))
@@ -50,29 +65,61 @@ def certified_tilt(a: np.ndarray, b: np.ndarray, gain: np.ndarray, u_max: float,
     rho = radius + CONTRACTION_SHARE * (1.0 - radius)
     d = np.zeros((n + 1, 1))
     d[2, 0] = 1.0
-    # Solver coordinates xi = T z with T = Pl^(-1/2), Pl the loop's own Lyapunov matrix
-    # (Fc^T Pl Fc - Pl = -I): every LMI is invariant under the congruence, only the
-    # conditioning changes (states in m, rad and V differ by orders of magnitude).
+    # First solver coordinates xi = T z with T = Pl^(-1/2), Pl the loop's own Lyapunov matrix
+    # (Fc^T Pl Fc - Pl = -I). Every LMI is invariant under a congruence, only the conditioning
+    # changes: from Pl alone Clarabel stops short ('optimal_inaccurate', the tilt 1 % low and
+    # 1e-3 apart between CPUs), so each later pass re-centres on the ellipsoid just found
+    # (T = S^(1/2) / beta: there S = I) and solves again, until two passes agree.
     lyapunov = solve_discrete_lyapunov(closed.T, np.eye(n + 1))
-    values, vectors = np.linalg.eigh((lyapunov + lyapunov.T) / 2.0)
-    to_z = (vectors / np.sqrt(values)) @ vectors.T
-    from_z = (vectors * np.sqrt(values)) @ vectors.T
-    f, g, kbar, d = from_z @ f @ to_z, from_z @ g, kbar @ to_z, from_z @ d
-    s = cp.Variable((n + 1, n + 1), symmetric=True)
-    y = cp.Variable((1, n + 1))
+    to_xi = _inverse_root(lyapunov)
+    tilt = -math.inf
+    for _ in range(MAX_PASSES):
+        previous = tilt
+        tilt, s_xi = _solve_in(to_xi, f, g, kbar, d, rho, u_max)
+        if abs(tilt - previous) <= POLISHED_AGREEMENT:
+            break
+        to_xi = _root(s_xi) / tilt
+    else:
+        raise SolverFailureError(
+            f'region of attraction: the polished passes still differ by {abs(tilt - previous):.1e}'
+            f' rad (> {POLISHED_AGREEMENT:g}): the figure would depend on the machine')
+    # round(): the floored multiple printed without binary noise (0.524, not 0.52400000001).
+    return round(math.floor(tilt / RESOLUTION_RAD) * RESOLUTION_RAD, 9)
+
+
+def _solve_in(to_xi: np.ndarray, f: np.ndarray, g: np.ndarray, kbar: np.ndarray,
+              d: np.ndarray, rho: float, u_max: float) -> tuple[float, np.ndarray]:
+    """Solve in the coordinates xi = to_xi z; return the checked tilt and S in xi."""
+    from_xi = np.linalg.inv(to_xi)
+    f_z, g_z, kbar_z, d_z = from_xi @ f @ to_xi, from_xi @ g, kbar @ to_xi, from_xi @ d
+    size = f.shape[0]
+    s = cp.Variable((size, size), symmetric=True)
+    y = cp.Variable((1, size))
     beta = cp.Variable()
     constraints = []
-    for m in (f @ s + g @ kbar @ s, f @ s + g @ y):
+    for m in (f_z @ s + g_z @ kbar_z @ s, f_z @ s + g_z @ y):
         constraints.append(_sym(cp.bmat([[rho * s, m.T], [m, rho * s]])) >> 0)
     constraints += [
         _sym(cp.bmat([[np.array([[u_max ** 2]]), y], [y.T, s]])) >> 0,
-        _sym(cp.bmat([[np.eye(1), beta * d.T], [beta * d, s]])) >> 0,
+        _sym(cp.bmat([[np.eye(1), beta * d_z.T], [beta * d_z, s]])) >> 0,
     ]
     problem = cp.Problem(cp.Maximize(beta), constraints)
     solve_checked(problem, 'region of attraction')
     if s.value is None:
         raise SolverFailureError(f'region of attraction: solver status {problem.status!r}')
-    return _checked(f, g, kbar, s.value, y.value, float(beta.value), rho, u_max, d)
+    tilt = _checked(f_z, g_z, kbar_z, s.value, y.value, float(beta.value), rho, u_max, d_z)
+    s_z = (s.value + s.value.T) / 2.0
+    return tilt, to_xi @ s_z @ to_xi.T
+
+
+def _root(matrix: np.ndarray) -> np.ndarray:
+    values, vectors = np.linalg.eigh((matrix + matrix.T) / 2.0)
+    return (vectors * np.sqrt(values)) @ vectors.T
+
+
+def _inverse_root(matrix: np.ndarray) -> np.ndarray:
+    values, vectors = np.linalg.eigh((matrix + matrix.T) / 2.0)
+    return (vectors / np.sqrt(values)) @ vectors.T
 
 
 def _checked(f: np.ndarray, g: np.ndarray, kbar: np.ndarray, s: np.ndarray, y: np.ndarray,

@@ -22,7 +22,7 @@ from scipy.linalg import solve_continuous_lyapunov
 
 # A certificate LMI counts as holding when its smallest eigenvalue is >= -this, relative to
 # the size of its terms. Round-off of a correct certificate is about 1e-12 relative; Clarabel's
-# feasibility tolerance (1e-11 .. 1e-8, lmi.SOLVER_TOLERANCES) moves it by about that much.
+# feasibility tolerance (1e-11 .. 1e-8, lmi_problem.SOLVER_TOLERANCES) moves it by about that much.
 RESIDUAL_TOLERANCE = 1.0e-7
 # Newton (Kleinman) iteration: stop when K changes by less than this relative amount, or when
 # the change stops shrinking (round-off reached; quadratic convergence gets there in a few).

@@ -23,6 +23,7 @@ import yaml
 if TYPE_CHECKING:  # the controller reads gain files: keep cvxpy out of its start-up
     from ipc_control.design.lmi import DesignResult
 
+FIGURE_DIGITS = 10
 HEADER = ('# State-feedback gain u = K x, state [x, xdot, theta, thetadot] (m, m/s, rad, rad/s),\n'
           '# u in volts. Written by `ros2 run ipc_lmi design`; read by the controller.\n')
 
@@ -51,25 +52,41 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def gain_document(result: DesignResult, metadata: Mapping[str, Any] | None = None
-                  ) -> dict[str, Any]:
-    """Return the mapping written to a gain file for ``result`` plus extra ``metadata``."""
+def significant(value: complex | float, digits: int = FIGURE_DIGITS) -> complex | float:
+    """Return ``value`` to ``digits`` significant digits."""
+    if isinstance(value, complex):
+        return complex(significant(value.real, digits), significant(value.imag, digits))
+    return float(f'{float(value):.{digits}g}')
+
+
+def gain_document(result: DesignResult, metadata: Mapping[str, Any] | None = None,
+                  digits: int | None = None) -> dict[str, Any]:
+    """
+    Return the mapping written to a gain file for ``result`` plus extra ``metadata``.
+
+    With ``digits`` the figures of the result are given to that many significant digits
+    (``design`` writes ``FIGURE_DIGITS``): the last digits of a polished K, P and gamma and of
+    the poles and spectral radius LAPACK computes from them are round-off that differs between
+    CPUs (1e-14 relative), not a property of the design. Without it, full precision.
+    """
+    def fig(value: Any) -> Any:
+        return value if digits is None else significant(value, digits)
+
     options = result.options
     document = {
-        'K': result.K,
+        'K': [fig(k) for k in result.K],
         'state': list(STATE_NAMES),
-        'gamma': result.gamma,
+        'gamma': fig(result.gamma),
         'Q': result.Q,
         'R': result.R,
         'x0': result.x0,
-        'eigenvalues': [complex(value) for value in result.eigenvalues],
-        'sampled_spectral_radius': result.sampled_spectral_radius,
+        'eigenvalues': [fig(complex(value)) for value in result.eigenvalues],
+        'sampled_spectral_radius': fig(result.sampled_spectral_radius),
         'solver': result.solver,
         'status': result.status,
-        'solve_time_s': result.solve_time_s,
         'options': {'decay_rate': options.decay_rate, 'v_max': options.v_max,
                     'n_vertices': len(options.vertices)},
-        'P': result.P,
+        'P': [[fig(value) for value in row] for row in np.asarray(result.P)],
     }
     for key, value in (metadata or {}).items():
         if key in document:
@@ -79,11 +96,13 @@ def gain_document(result: DesignResult, metadata: Mapping[str, Any] | None = Non
 
 
 def write_gain_file(path: str | Path, result: DesignResult,
-                    metadata: Mapping[str, Any] | None = None) -> Path:
+                    metadata: Mapping[str, Any] | None = None, digits: int | None = None
+                    ) -> Path:
     """Write the gain file atomically; raise ConfigError if the folder is not writable."""
     path = Path(path)
     text = HEADER + '# eigenvalues are [real, imaginary] pairs of A + B K.\n' + yaml.safe_dump(
-        gain_document(result, metadata), sort_keys=False, default_flow_style=None, width=99)
+        gain_document(result, metadata, digits), sort_keys=False, default_flow_style=None,
+        width=99)
     temporary = None
     try:
         with tempfile.NamedTemporaryFile('w', dir=path.parent, prefix=f'.{path.name}.',

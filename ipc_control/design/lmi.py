@@ -26,7 +26,8 @@ from ipc_control.design.gain_check import check_gain, GainCheck
 from ipc_control.design.lmi_inputs import (
     check_plausible_params, check_stabilisable, check_weighted_on_axis, cost_matrices,
     initial_state, plant_matrices)
-from ipc_control.design.lmi_problem import build_lmi_problem, LmiProblem, SOLVER
+from ipc_control.design.lmi_problem import (
+    build_lmi_problem, LmiProblem, SOLVER, SOLVER_TOLERANCES, TOLERANCE_SETTINGS)
 from ipc_control.design.model import linearise
 from ipc_lmi.errors import (
     DesignInfeasibleError, DesignInputError, GainRejectedError, SolverFailureError)
@@ -34,12 +35,6 @@ from ipc_lmi.physical import PhysicalParams
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-# K is recovered to about the square root of the solver's tolerance (at the optimum the gain
-# enters the LMI quadratically), so the first try is tight; a problem that cannot reach it
-# (about 1 in 10 nominal ones, polytopes typically) is solved again at the next, down to
-# Clarabel's standard 1e-8. Accuracy and time per tier: bench/bench_lmi.py.
-SOLVER_TOLERANCES = (1.0e-11, 1.0e-10, 1.0e-8)
-TOLERANCE_SETTINGS = ('tol_gap_abs', 'tol_gap_rel', 'tol_feas')
 DEFAULT_RATE_HZ = 200.0
 # Strict promises from non-strict LMIs: design for a slightly faster decay and a slightly
 # smaller input bound than asked for, then check the asked-for values on the result.

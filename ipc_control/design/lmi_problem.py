@@ -25,6 +25,12 @@ from ipc_lmi.errors import SolverFailureError
 import numpy as np
 
 SOLVER = 'CLARABEL'
+# K is recovered to about the square root of the solver's tolerance (at the optimum the gain
+# enters the LMI quadratically), so the first try is tight; a problem that cannot reach it
+# (about 1 in 10 nominal ones, polytopes typically) is solved again at the next, down to
+# Clarabel's standard 1e-8. Accuracy and time per tier: bench/bench_lmi.py.
+SOLVER_TOLERANCES = (1.0e-11, 1.0e-10, 1.0e-8)
+TOLERANCE_SETTINGS = ('tol_gap_abs', 'tol_gap_rel', 'tol_feas')
 # Statuses whose solution a caller may check further (its own residual checks decide).
 CHECKED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 
