@@ -50,6 +50,21 @@ TRIGGER_TIMEOUT = 5.0  # s per call
 PUSH_TO_FALL_N = 30.0   # issue 10: a 30 N push topples the robot
 SMALL_PUSH_N = 1.0      # issue 14: the lossy link must carry the robot through 1 N pushes
 PROBE_LOG_ENV = 'IPC_LMI_PROBE_LOG'
+# The longest wait for an event a test asserts on: a loaded machine (load average 14 on two
+# cores) delays it by a second or two, a broken controller forever.
+EVENT_TIMEOUT = 30.0
+# The controller's watchdog_timeout (its default, 1 s) plus its check period (a quarter of it),
+# with room: a report published this long after the plant's states were crowded out or stopped
+# shows the watchdog fault if there is to be one.
+AFTERMATH_S = 1.5
+# Plant states sent before it is stopped beside a second publisher: that one numbers its
+# messages from 1 and sends at most one a plant period, so its numbers stay below the plant's
+# last (and its states are dropped as another publisher's, whatever their content) for 5 s of
+# silence, of which the watchdog needs 1 s plus the controller's lag.
+ROGUE_HEADROOM = 1000
+# The controller's last plant state taken may be a few behind the last the test saw: the
+# second publisher stops this far short of that number.
+ROGUE_NUMBER_MARGIN = 100
 
 
 def record(probe: str, **values: object) -> None:
@@ -68,6 +83,8 @@ class Probe:
         self.states: list[tuple[float, float]] = []     # (source time s, theta)
         self.volts: list[tuple[float, float]] = []      # (source time s, V)
         self.diagnostics: list[dict[str, str]] = []
+        # The same reports with their publish times (source time s); never cleared.
+        self.reports: list[tuple[float, dict[str, str]]] = []
         node.create_subscription(JointState, state_topic, self._on_state, 100)
         node.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_volts, 100)
         node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, 50)
@@ -82,10 +99,12 @@ class Probe:
     def _on_volts(self, msg: Float64, info: dict) -> None:
         self.volts.append((info['source_timestamp'] * 1e-9, msg.data))
 
-    def _on_diag(self, msg: DiagnosticArray) -> None:
+    def _on_diag(self, msg: DiagnosticArray, info: dict) -> None:
         for status in msg.status:
             if status.name.startswith('controller'):
-                self.diagnostics.append({kv.key: kv.value for kv in status.values})
+                values = {kv.key: kv.value for kv in status.values}
+                self.diagnostics.append(values)
+                self.reports.append((info['source_timestamp'] * 1e-9, values))
 
     def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
         return spin_until(self.node, predicate, timeout)
@@ -99,6 +118,12 @@ class Probe:
 
     def fault(self) -> str:
         return self.diagnostics[-1]['fault'] if self.diagnostics else 'none'
+
+    def report_since(self, since: float) -> dict[str, str] | None:
+        """Return the newest controller diagnostics if published at or after ``since`` (s)."""
+        if self.reports and self.reports[-1][0] >= since:
+            return self.reports[-1][1]
+        return None
 
     def trigger(self, suffix: str) -> Trigger.Response:
         """
@@ -150,6 +175,11 @@ def first_zero_after(volts: list[tuple[float, float]], start: float) -> float | 
         if stamp > start and value == 0.0:
             return stamp
     return None
+
+
+def off_grid(stamps: list[float]) -> list[float]:
+    """Return the stamps off the plant's 5 ms grid: the second publishers' (1 ms off it)."""
+    return [t for t in stamps if abs(t / PLANT_PERIOD_S - round(t / PLANT_PERIOD_S)) > 1e-3]
 
 
 @pytest.mark.serial  # a 20 ms deadline: measured without the parallel tests' load
@@ -284,8 +314,23 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
     before = probe.diagnostics[-1]
     used.clear()
     rogue = ros_node.create_publisher(JointState, JOINT_STATES_TOPIC, 10)
-    sent, end = 0, time.monotonic() + 3.0
-    while time.monotonic() < end:
+
+    def reported() -> bool:
+        """Tell whether the controller has reported the second publisher: named, dropped."""
+        diag = probe.diagnostics[-1]
+        return (int(diag['states_dropped_other_publisher']) > 0
+                and diag['foreign_state_publishers'] != 'none')
+
+    # 3 s of rogue states at least, and on until the controller has reported them, with 100
+    # commands meanwhile (discovery of a new publisher takes longer on a loaded machine).
+    sent, began, checked = 0, time.monotonic(), 0
+    while time.monotonic() - began < 3.0 or not (reported() and len(used) > 100):
+        assert not off_grid(used[checked:]), (
+            f'commands used states of the second publisher: stamps {off_grid(used)[:5]}')
+        checked = len(used)
+        assert time.monotonic() - began < EVENT_TIMEOUT, (
+            f'not reported in {EVENT_TIMEOUT:g} s ({sent} states sent, {len(used)} commands): '
+            f'{probe.diagnostics[-1]}')
         # The plant's newest state, 0.1 mrad off and stamped 1 ms later: plausible (the checks
         # allow a h^2 / 4 = 0.7 mrad off the trapezoid in 1 ms), and newer
         # than the state it copies, so only the publisher tells it apart.
@@ -296,7 +341,9 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
         rogue.publish(msg)
         sent += 1
         probe.spin_for(0.01)
-    probe.spin_for(1.0)
+    # A rogue state still on its way would be used by one of the next 100 commands.
+    answered = len(used)
+    probe.spin_until(lambda: len(used) > answered + 100, EVENT_TIMEOUT)
     diag = probe.diagnostics[-1]
     dropped = int(diag['states_dropped_other_publisher'])
     checks = sum(int(diag[key]) - int(before[key]) for key in (
@@ -307,8 +354,7 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
     # No command used a rogue state. How many rogue messages reached the controller's queue
     # depends on the load (best effort, depth 5): those that did were dropped as another
     # publisher's, none by the value checks, which they would pass.
-    off_grid = [t for t in used if abs(t / PLANT_PERIOD_S - round(t / PLANT_PERIOD_S)) > 1e-3]
-    assert len(used) > 100 and not off_grid, (len(used), off_grid[:5])
+    assert len(used) > 100 and not off_grid(used), (len(used), off_grid(used)[:5])
     assert dropped > 0 and int(before['states_dropped_other_publisher']) == 0, (dropped, sent)
     assert diag['foreign_state_publishers'] != 'none'
 
@@ -321,32 +367,62 @@ def test_a_second_publisher_is_not_taken_up_while_armed_when_the_plant_falls_sil
 
     Seen under load: the plant silent for over watchdog_timeout while a second publisher sent
     plausible states; the next of those (every 5 ms) came before the watchdog's check (every
-    0.25 s), bound the series and kept the watchdog quiet: commands used its states.
+    0.25 s), bound the series and kept the watchdog quiet: commands used its states. The plant
+    stays stopped, and the second publisher sends, until the controller reports the watchdog:
+    the silence it sees by its own clock lasts as long as it needs, however late a loaded
+    controller takes the plant's last states. A controller that took up the second publisher
+    would never report it.
     """
     probe = Probe(ros_node)
     latest: list[JointState] = []
-    ros_node.create_subscription(JointState, JOINT_STATES_TOPIC, latest.append, 10)
-    records: list[list[float]] = []
-    ros_node.create_subscription(Float64MultiArray, COMMAND_INFO_RESOLVED,
-                                 lambda msg: records.append(list(msg.data)), 1000)
+    numbers: list[int] = []  # their message numbers: the plant's until the second publisher's
+
+    def on_state(msg: JointState, info: dict) -> None:
+        latest.append(msg)
+        numbers.append(info['publication_sequence_number'])
+
+    ros_node.create_subscription(JointState, JOINT_STATES_TOPIC, on_state, 10)
+    # The state stamps of the commands that drove the robot (not the latched loop's 0 V), and
+    # of those the ones off the plant's grid: second-publisher states used.
+    driven: list[float] = []
+    rogue_used: list[float] = []
+
+    def on_record(msg: Float64MultiArray) -> None:
+        if msg.data[COMMAND_INFO_VOLTAGE] != 0.0:
+            stamp = msg.data[COMMAND_INFO_STAMP]
+            driven.append(stamp)
+            if off_grid([stamp]):
+                rogue_used.append(stamp)
+
+    ros_node.create_subscription(Float64MultiArray, COMMAND_INFO_RESOLVED, on_record, 1000)
+
     start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2',
                '-p', 'publish_command_info:=true')
     plant = start_node('plant', '--ros-args', '-p', 'initial_state:=[0.0, 0.0, 0.02, 0.0]')
-    assert probe.spin_until(lambda: len(probe.states) > 100 and probe.diagnostics, START_TIMEOUT)
-    probe.spin_for(1.0)
+    assert probe.spin_until(
+        lambda: bool(numbers) and numbers[-1] >= ROGUE_HEADROOM and len(driven) > 100
+        and bool(probe.diagnostics), START_TIMEOUT), (
+            numbers[-1:], len(driven), probe.diagnostics[-1:])
+    assert probe.fault() == 'none', probe.diagnostics[-1]
     rogue = ros_node.create_publisher(JointState, JOINT_STATES_TOPIC, 10)
     os.kill(plant.pid, signal.SIGSTOP)
+    stopped = time.monotonic()
     try:
-        probe.spin_for(0.1)  # the plant's last states delivered
-        last = latest[-1]
+        # The plant's last states on their way here. However late this sees them, the second
+        # publisher's stamps run on from the stop, so they come after the plant's last.
+        probe.spin_for(0.1)
+        last, plant_number = latest[-1], numbers[-1]
         x, theta = last.position
         xdot, thetadot = last.velocity
         stamp0 = last.header.stamp.sec + 1e-9 * last.header.stamp.nanosec
-        stopped = time.monotonic()
-        while time.monotonic() - stopped < 1.5:
-            # What the plant would send if it coasted: positions on the line of the last
-            # velocities (the consistency check's own prediction), stamps 1 ms off its grid.
-            step = time.monotonic() - stopped + 0.1 + 1e-3
+        sent = 0
+
+        def coast() -> None:
+            """Send what the plant would if it coasted; spin for one of its periods."""
+            nonlocal sent
+            # Positions on the line of the last velocities (the consistency check's own
+            # prediction), stamps 1 ms off the plant's grid.
+            step = time.monotonic() - stopped + 1e-3
             stamp = stamp0 + round(step / PLANT_PERIOD_S) * PLANT_PERIOD_S + 1e-3
             step = stamp - stamp0
             msg = JointState(name=list(JOINT_NAMES), position=[x + xdot * step,
@@ -354,15 +430,42 @@ def test_a_second_publisher_is_not_taken_up_while_armed_when_the_plant_falls_sil
                              velocity=[xdot, thetadot])
             msg.header.stamp.sec, msg.header.stamp.nanosec = int(stamp), int(stamp % 1.0 * 1e9)
             rogue.publish(msg)
+            sent += 1
             probe.spin_for(PLANT_PERIOD_S)
+
+        while probe.fault() == 'none':
+            silent = time.monotonic() - stopped
+            assert not rogue_used, (
+                f'commands answered states of the second publisher while armed, {silent:.2f} s '
+                f'after the plant stopped: stamps {rogue_used[:5]}; {probe.diagnostics[-1]}')
+            assert silent < EVENT_TIMEOUT, (
+                f'no fault in {silent:.0f} s of the plant silent beside a second publisher '
+                f'({sent} plausible states sent): {probe.diagnostics[-1]}')
+            # Its message numbers stay below the plant's, or the series would take its next
+            # (a publisher numbering into the window on purpose is not caught: docs/security.md).
+            assert sent < plant_number - ROGUE_NUMBER_MARGIN, (
+                f'{sent} states sent in {silent:.1f} s of silence with no fault: the numbers '
+                f'of the second publisher near the last of the plant ({plant_number})')
+            coast()
+        latched = probe.diagnostics[-1]
+        silent = time.monotonic() - stopped
+        assert latched['fault'] == 'watchdog', latched
+        # The second publisher's states are plausible: taken (answered with 0 V) once the
+        # watchdog had latched, so before that only the watchdog kept them out.
+        taken = probe.received()
+        while probe.received() <= taken:
+            assert time.monotonic() - stopped < silent + EVENT_TIMEOUT, (
+                'no state of the second publisher taken after the watchdog latched: '
+                f'{probe.diagnostics[-1]}')
+            coast()
     finally:
         os.kill(plant.pid, signal.SIGCONT)
+    print(f'watchdog reported {silent:.2f} s after the plant stopped, {sent} states sent')
+    # The records still on their way: the latched loop sends FAULT_ZERO_COMMANDS (5) of 0 V,
+    # then none, and a late record can only show a rogue state used, never hide one.
     probe.spin_for(1.0)
-    assert probe.fault() == 'watchdog', probe.diagnostics[-1]
     # Commands that drove the robot (not the latched loop's 0 V) used only the plant's states.
-    driven = [r[COMMAND_INFO_STAMP] for r in records if r[COMMAND_INFO_VOLTAGE] != 0.0]
-    off_grid = [t for t in driven if abs(t / PLANT_PERIOD_S - round(t / PLANT_PERIOD_S)) > 1e-3]
-    assert len(driven) > 100 and not off_grid, (len(driven), off_grid[:5])
+    assert len(driven) > 100 and not rogue_used, (len(driven), rogue_used[:5])
 
 
 @pytest.mark.slow
@@ -392,9 +495,19 @@ def test_a_flood_of_invalid_states_does_not_starve_the_plants(
             flood.publish(bad)
         sent += max(due, 0)
         rclpy.spin_once(ros_node, timeout_sec=FLOOD_SLICE_S)
-    rate = sent / (time.time() - start)
-    probe.spin_for(1.0)
-    diag = probe.diagnostics[-1]
+    ended = time.time()
+    rate = sent / (ended - start)
+
+    def aftermath() -> dict[str, str] | None:
+        """Return a report from AFTERMATH_S after the flood on that names the flood's node."""
+        diag = probe.report_since(ended + AFTERMATH_S)
+        return diag if diag and diag['foreign_state_publishers'] != 'none' else None
+
+    # A plant crowded out by the flood has latched the watchdog by then; the flood publisher
+    # (alive until the test ends) is named at a graph check, late on a loaded machine.
+    probe.spin_until(lambda: aftermath() is not None, EVENT_TIMEOUT)
+    diag = probe.report_since(ended + AFTERMATH_S)
+    assert diag is not None, f'no diagnostics {AFTERMATH_S:g} s after the flood'
     tilt = probe.tilt_since(start)
     # Dropped message by message as another publisher's (its numbers are not the plant's),
     # or, while its count runs through the plant's window, as non-finite states.
@@ -421,12 +534,20 @@ def test_a_sim_time_controller_started_late_commands_without_a_fault(
     assert probe.spin_until(lambda: len(probe.states) > 100, START_TIMEOUT), plant.output()
     for start in range(LATE_STARTS):
         probe.volts.clear()
-        probe.diagnostics.clear()
+        started = time.time()
         controller = start_node('controller', '--ros-args', '-p', 'use_sim_time:=true',
                                 '-p', 'diagnostics_period:=0.2')
-        assert probe.spin_until(lambda: len(probe.volts) > 100 and probe.diagnostics,
-                                START_TIMEOUT), (start, controller.output())
-        assert probe.fault() == 'none', (start, controller.output())
+
+        def commanded() -> dict[str, str] | None:
+            """Return a report of this controller from after its 101st command, if any."""
+            # By source time: a late message of the controller before is no command of this.
+            ours = [stamp for stamp, _ in probe.volts if stamp >= started]
+            return probe.report_since(ours[100]) if len(ours) > 100 else None
+
+        assert probe.spin_until(lambda: commanded() is not None, START_TIMEOUT), (
+            start, len(probe.volts), controller.output())
+        diag = commanded()
+        assert diag['fault'] == 'none', (start, diag['fault_reason'], controller.output())
         assert controller.stop() == 0
         # Upright again and holding, its time going on, for the next controller to find.
         assert probe.trigger(basename(RESET_SERVICE)).success
