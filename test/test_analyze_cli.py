@@ -14,7 +14,11 @@ from node_process import run_executable
 import numpy as np
 import pytest
 
-SAMPLE_S = 0.005
+SAMPLE_S = 0.005  # the 200 Hz sampling grid: an event lands on a sample, within SAMPLE_S / 2
+# The report against the metrics of the same simulated samples, in this process: the bag
+# holds them as exact float64 and integer-ns stamps, so only the times' round-off differs
+# (~1e-15 s); 1e-9 is far above it and far below any real difference.
+SAME_SAMPLES_S = 1e-9
 
 
 def analyse(bag: Path, out: Path, *extra: str) -> dict:
@@ -33,14 +37,19 @@ def test_tilt_recovery_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     t, theta = simulated_theta_settling(run)
     expected = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0)
     m = seg['metrics']
-    assert m['settling_time_s'] == pytest.approx(expected.settling_time_s, abs=1e-9)
-    assert m['overshoot_deg'] == pytest.approx(expected.overshoot_deg, abs=1e-9)
+    assert m['settling_time_s'] == pytest.approx(expected.settling_time_s, abs=SAME_SAMPLES_S)
+    assert m['overshoot_deg'] == pytest.approx(expected.overshoot_deg, abs=SAME_SAMPLES_S)
     # design.md erratum 6: with the paper's K, from 0.1 rad: about 2.4 s, 1.26 deg, 6.5 V.
+    # The linear model with the paper's printed K (no solver): 2.3467 s and 1.2509 deg to
+    # round-off on any machine; the bands are the erratum's rounding plus a margin.
     assert 2.2 < m['settling_time_s'] < 2.6
     assert 1.1 < m['overshoot_deg'] < 1.4
+    # The peak is the first command, K x0 = K[2] theta0 exactly (round-off only).
     assert m['peak_abs_voltage_v'] == pytest.approx(float(PAPER_K[2]) * 0.1, rel=1e-6)
     assert [row['result'] for row in seg['spec_table']] == ['pass', 'pass', 'pass']
     timing = report['loop_timing']
+    # Receive times are integer-ns stamps plus fixed delays: rate and latency exact to
+    # round-off.
     assert timing['commands']['rate_hz'] == pytest.approx(200.0, rel=1e-6)
     assert timing['commands']['gaps']['count'] == 0
     assert timing['state_to_command']['latency']['p50_ms'] == pytest.approx(0.5, abs=1e-6)
@@ -64,10 +73,12 @@ def test_segments_per_gain_and_set_point_change(tmp_path: Path) -> None:
     starts = [s['t_start_s'] - run.hold_s for s in report['segments']]
     assert starts == pytest.approx([0.0, 6.0, 8.0], abs=SAMPLE_S / 2)
     gain_seg, step_seg = report['segments'][1:]
-    assert gain_seg['gain'] == pytest.approx(stiffer)
+    assert gain_seg['gain'] == pytest.approx(stiffer)  # float64 through the bag: exact
     assert gain_seg['verdict'] == 'not excited'
     assert step_seg['x_ref_m'] == 0.1 and step_seg['x_ref_before_m'] == 0.0
     step = step_seg['metrics']
+    # step = x_ref - x at the step: the cart is back near 0 after the first recovery, well
+    # within 1 mm (not a property of the arithmetic).
     assert step['step_m'] == pytest.approx(0.1, abs=1e-3)
     assert step['cart_undershoot_m'] > 0.0
     assert {r['metric']: r['result'] for r in step_seg['spec_table']}['rise time'] == 'fail'
@@ -89,6 +100,7 @@ def test_lost_first_commands_start_the_segment_at_the_end_of_the_hold(tmp_path: 
     late = analyse(run.write(tmp_path / 'late', drop_first_commands=14),
                    tmp_path / 'o_late')['segments'][0]
     assert late['unrecorded_commands'] == 14 and 'not in the bag' in late['note']
+    # The same samples: the start and the settling time are those of the full bag (round-off).
     assert late['t_start_s'] == pytest.approx(full['t_start_s'])
     assert late['metrics']['settling_time_s'] == pytest.approx(
         full['metrics']['settling_time_s'])
@@ -201,11 +213,13 @@ def test_a_push_received_late_is_placed_where_the_plant_says_it_acted(tmp_path: 
         if report_it:
             m, expected = push_seg['metrics'], simulated_push(run, 7.0)
             assert m['peak_abs_theta_deg'] == pytest.approx(expected['peak_abs_theta_deg'],
-                                                            abs=1e-9)
-            assert m['settling_time_s'] == pytest.approx(expected['settling_time_s'], abs=1e-9)
+                                                            abs=SAME_SAMPLES_S)
+            assert m['settling_time_s'] == pytest.approx(expected['settling_time_s'],
+                                                         abs=SAME_SAMPLES_S)
     first_stamp = run.simulate()[0][0] / 1e9
-    assert placed[True] == pytest.approx(exact_stamp - first_stamp, abs=1e-9)
-    # From the receive order alone the push lands about 12 states late.
+    assert placed[True] == pytest.approx(exact_stamp - first_stamp, abs=SAME_SAMPLES_S)
+    # From the receive order alone the push lands about 12 states late (12 x 5 ms = 60 ms,
+    # to two samples: it is popped at the next state after its receive time).
     assert placed[False] - placed[True] == pytest.approx(late / 1e9, abs=2 * SAMPLE_S)
 
 
@@ -221,8 +235,9 @@ def test_a_gain_message_received_late_starts_its_segment_at_the_new_version(
         (seg,) = [s for s in report['segments'] if s['cause'] == 'gain change']
         assert seg['gain'] == pytest.approx(RETUNED_K)
         starts[info] = seg['t_start_s'] - run.hold_s
+    # command_info places it on the very state: round-off of the stamps only.
     assert starts[True] == pytest.approx(5.0, abs=1e-6)
-    # From the receive order alone the change lands about 12 states late.
+    # From the receive order alone the change lands about 12 states late (to two samples).
     assert starts[False] - starts[True] == pytest.approx(late / 1e9, abs=2 * SAMPLE_S)
 
 
@@ -244,10 +259,12 @@ def test_push_gets_its_own_disturbance_segment(tmp_path: Path,
     m, expected = push_seg['metrics'], simulated_push(run, 7.0)
     for key in ('peak_abs_theta_deg', 'peak_theta_deg', 'peak_time_s', 'settling_time_s',
                 'peak_abs_x_m', 'peak_x_time_s', 'cart_settling_time_s', 'theta_band_deg'):
-        assert m[key] == pytest.approx(expected[key], abs=1e-9), key
+        assert m[key] == pytest.approx(expected[key], abs=SAME_SAMPLES_S), key
+    # The same samples through independent arithmetic: round-off only.
     for key, value in expected['brute_force'].items():
         assert m[key] == pytest.approx(value, rel=1e-9), key
-    # The linear model's answer, which the pybullet plant in the demo reproduces closely.
+    # The linear model's answer, which the pybullet plant in the demo reproduces closely:
+    # 10.52 deg and 2.727 s from the hard-coded K and push (no solver), to round-off.
     assert 10.0 < m['peak_abs_theta_deg'] < 11.0 and m['peak_theta_deg'] < 0.0
     assert 2.5 < m['settling_time_s'] < 3.0
     rows = {r['metric']: r['result'] for r in push_seg['spec_table']}
@@ -275,7 +292,7 @@ def test_push_on_the_state_of_a_gain_change_names_the_segment(tmp_path: Path) ->
     segments = analyse(run.write(tmp_path / 'run'), tmp_path / 'out')['segments']
     # A zero force is no push: no segment.
     assert [s['cause'] for s in segments] == ['control start', 'disturbance']
-    assert segments[1]['gain'] == pytest.approx(RETUNED_K)
+    assert segments[1]['gain'] == pytest.approx(RETUNED_K)  # float64 through the bag: exact
     assert segments[1]['t_start_s'] - run.hold_s == pytest.approx(5.0, abs=SAMPLE_S)
 
 
@@ -289,7 +306,8 @@ def test_bag_without_the_disturbance_topic_analyses_as_before(tmp_path: Path) ->
     first = report['segments'][0]['metrics']
     expected = metrics.tilt_recovery(t[t < 6.0], np.zeros(int(np.sum(t < 6.0))),
                                      theta[t < 6.0], 0.0)
-    assert first['settling_time_s'] == pytest.approx(expected.settling_time_s, abs=1e-9)
+    assert first['settling_time_s'] == pytest.approx(expected.settling_time_s,
+                                                     abs=SAME_SAMPLES_S)
 
 
 def test_sim_time_receive_clock_gets_a_timing_caution(tmp_path: Path,
@@ -316,6 +334,8 @@ def test_a_sim_time_recorder_that_fell_behind_is_flagged(
     late = analyse(run.write(tmp_path / 'late', custom_data=sim, state_lag_ns=lag),
                    tmp_path / 'o_late')
     placement = late['event_placement']
+    # The spread of receive time - stamp is the lag's 0.8 s range exactly, but in epoch seconds
+    # (float64 ulp 2.4e-7 s at 1.7e9 s): 1e-3 is that round-off with room to spare.
     assert placement['uncertainty_s'] == pytest.approx(0.8, abs=1e-3)
     assert 'segment boundaries are unreliable' in placement['note']
     assert 'WARNING: the sim-time recorder fell behind' in capsys.readouterr().out
@@ -335,11 +355,12 @@ def test_a_second_of_joint_states_cut_out_is_reported_as_a_one_second_gap(
     recording = report['recording']
     assert not recording['lossless']
     [gap] = [g for g in recording['gaps'] if g['stream'] == '/joint_states']
-    # 200 states at 200 Hz; the gap lies between the states before and after the cut.
-    assert gap['missing'] == 200 and gap['duration_s'] == pytest.approx(1.0, abs=1e-9)
+    # 200 states at 200 Hz; the gap lies between the states before and after the cut. Its
+    # ends are plant stamps (integer ns): exact to round-off.
+    assert gap['missing'] == 200 and gap['duration_s'] == pytest.approx(1.0, abs=SAME_SAMPLES_S)
     hold = run.hold_s
-    assert gap['start_s'] == pytest.approx(hold + 1.0 - 0.005, abs=1e-9)
-    assert gap['end_s'] == pytest.approx(hold + 2.0, abs=1e-9)
+    assert gap['start_s'] == pytest.approx(hold + 1.0 - 0.005, abs=SAME_SAMPLES_S)
+    assert gap['end_s'] == pytest.approx(hold + 2.0, abs=SAME_SAMPLES_S)
     # The cut lies in the first segment (the tilt recovery), not in the cart step's window.
     first, step = report['segments'][:2]
     assert first['gaps'] and 'gaps' in first['gap_note']
@@ -382,10 +403,10 @@ def test_commands_ignored_during_the_hold_do_not_start_the_response(tmp_path: Pa
     first = report['segments'][0]
     # The last held state is the one the first real command answers: 2.0 s minus one period
     # counts from 0 at the first state; the hold end is exact to the state.
-    assert report['control_start_s'] == pytest.approx(run.hold_s, abs=1e-9)
+    assert report['control_start_s'] == pytest.approx(run.hold_s, abs=SAME_SAMPLES_S)
     t, theta = simulated_theta_settling(run)
     expected = metrics.tilt_recovery(t, np.zeros_like(t), theta, 0.0).settling_time_s
-    assert first['metrics']['settling_time_s'] == pytest.approx(expected, abs=1e-9)
+    assert first['metrics']['settling_time_s'] == pytest.approx(expected, abs=SAME_SAMPLES_S)
 
 
 def test_a_reset_ends_the_segment_and_the_response_starts_at_the_end_of_its_hold(
@@ -400,13 +421,15 @@ def test_a_reset_ends_the_segment_and_the_response_starts_at_the_end_of_its_hold
     assert second['cause'] == 'hold end' and second['kind'] == 'tilt_recovery'
     # The hold's last state, the one the first effective command answers: 0.5 s (the first
     # hold) + 4.0 s + 0.5 s, as the first response starts at the end of the first hold.
-    assert second['t_start_s'] == pytest.approx(run.hold_s + 4.5, abs=1e-9)
-    assert first['t_start_s'] == pytest.approx(run.hold_s, abs=1e-9)
-    # The first segment ends where the hold starts (the held stretch is no response).
+    assert second['t_start_s'] == pytest.approx(run.hold_s + 4.5, abs=SAME_SAMPLES_S)
+    assert first['t_start_s'] == pytest.approx(run.hold_s, abs=SAME_SAMPLES_S)
+    # The first segment ends where the hold starts (the held stretch is no response), to one
+    # 5 ms sample (the last state before the hold or the first held one).
     assert first['t_start_s'] + first['duration_s'] == pytest.approx(run.hold_s + 4.0,
                                                                      abs=0.0051)
-    # Both releases start from the same tilt: the same recovery, the same settling time.
+    # Both releases start from the same tilt: the same recursion from the same state, so the
+    # same numbers but for the time axis' round-off.
     assert second['metrics']['initial_theta_deg'] == pytest.approx(
         first['metrics']['initial_theta_deg'], abs=1e-12)
     assert second['metrics']['settling_time_s'] == pytest.approx(
-        first['metrics']['settling_time_s'], abs=1e-9)
+        first['metrics']['settling_time_s'], abs=SAME_SAMPLES_S)

@@ -27,6 +27,7 @@ def test_simulated_run_reads_back_exactly(tmp_path: Path, storage: str) -> None:
     bag = read_bag(run.write(tmp_path / 'bag', storage))
     js = bag.joint_states
     assert js.x.size == stamps.size
+    # sec + nanosec * 1e-9 against ns / 1e9: round-off of times up to 10 s (2e-15 s).
     np.testing.assert_allclose(js.t_stamp, stamps / 1e9, rtol=0.0, atol=1e-12)
     np.testing.assert_array_equal(np.column_stack([js.x, js.xdot, js.theta, js.thetadot]),
                                   states)
@@ -52,6 +53,7 @@ def test_pushes_are_read_from_the_disturbance_topic(tmp_path: Path, storage: str
     assert bag.recv_origin_ns == EPOCH_NS + stamps[0] + STATE_DELAY_NS
     want = [stamps[run.push_index(t)] + PUSH_DELAY_NS - stamps[0] - STATE_DELAY_NS
             for t in (1.0, 2.0)]
+    # Integer-ns differences over 1e9: round-off only.
     np.testing.assert_allclose(bag.disturbance.t_recv, np.asarray(want) / 1e9, rtol=0.0,
                                atol=1e-12)
     assert bag.dropped['disturbance'] == 0
@@ -114,6 +116,8 @@ def test_vectorised_joint_states_agree_with_the_deserializer() -> None:
     got = np.column_stack([js.x, js.xdot, js.theta, js.thetadot, js.effort])
     want = np.array(expected)
     np.testing.assert_array_equal(got, want[:, 1:])
+    # Stamps up to 2^40 ns = 1100 s: sec + nanosec * 1e-9 and ns / 1e9 differ by round-off
+    # (float64 ulp 2.3e-13 s there).
     np.testing.assert_allclose(js.t_stamp, want[:, 0], rtol=0.0, atol=1e-9)
 
 

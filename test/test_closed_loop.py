@@ -184,7 +184,9 @@ def test_balances_from_tilt_and_moves_to_a_new_set_point(start_node, ros_node) -
     assert state[STAMP] - t0 >= 5.0
     assert abs(state[THETA]) < math.radians(0.5), f'theta {math.degrees(state[THETA]):.3f} deg'
     assert abs(state[X] - state[X_REF]) < 0.02, f'x {state[X]:.4f} m'
-    assert np.max(np.abs(rows[:, THETA])) <= THETA0 + 1e-6  # it started tilted and recovered
+    # It started tilted and recovered: the first state is the reset tilt itself and the first
+    # command turns the rod back at once (theta'' = -51 rad/s^2), so 1e-6 is read-back slack.
+    assert np.max(np.abs(rows[:, THETA])) <= THETA0 + 1e-6
     response = step_response(probe, 0.1, 8.0)
     final = response[-1]
     assert abs(final[X] - 0.1) < 0.02 and abs(final[THETA]) < math.radians(0.5), final
@@ -198,6 +200,8 @@ def test_balances_from_tilt_and_moves_to_a_new_set_point(start_node, ros_node) -
     unclipped = np.array([np.dot(gains[int(row[VERSION])], error)
                           for row, error in zip(rows, errors)])
     assert np.max(np.abs(unclipped)) < V_MAX, f'max |K (x - x_ref)| {np.max(np.abs(unclipped))}'
+    # The same K (the file's float64, or the topic's) on the same float64 state: the dot
+    # product to round-off (~1e-14 V).
     assert rows[:, VOLTAGE] == pytest.approx(unclipped, abs=1e-9)
     assert probe.spin_until(lambda: probe.diagnostics, 5.0)
     assert probe.diagnostics[-1]['saturated_cycles'] == '0'
@@ -232,13 +236,16 @@ def test_q_change_is_applied_and_speeds_up_the_cart_as_predicted(start_node, ros
                                       periods[-1] + 1)[periods]
         responses[q0] = (rows, predicted, gain, full)
     old_gain, new_gain = responses[100.0][2], responses[400.0][2]
-    assert new_gain[0] == pytest.approx(2.0 * old_gain[0], rel=0.01)  # K[0] ~ sqrt(q[0])
+    # K[0] = sqrt(q[0] / r) exactly for this plant's LQR gain (10 and 20), which the plain
+    # design is polished to (1e-12): 1 % only tells the retune happened.
+    assert new_gain[0] == pytest.approx(2.0 * old_gain[0], rel=0.01)
     iae = {}
     for q0, (rows, predicted, _, full) in responses.items():
         # The pybullet robot follows the linear model closely for a 10 cm step (~0.1 mm).
         assert np.max(np.abs(rows[:, X] - predicted[:, 0])) < 0.001, q0
         measured = np.mean(np.abs(rows[:, X] - 0.1))
         expected = np.mean(np.abs(predicted[:, 0] - 0.1))
+        # Model mismatch of ~0.1 mm against a mean error of ~3 cm is 0.3 %: 3 % is ten times it.
         assert measured == pytest.approx(expected, rel=0.03), q0
         iae[q0] = (np.sum(np.abs(full[:, 0] - 0.1)) / RATE_HZ, expected)
     # Larger q[0]: the cart converges faster (IAE over the 4 s, 0.125 -> 0.091 m s); the robot
@@ -363,6 +370,7 @@ def test_stale_states_hold_off_then_the_watchdog_latches(start_node, ros_node) -
     assert probe.spin_until(lambda: probe.diagnostics, START_TIMEOUT)
     publish_for(1.0)
     theta_gain = float(probe.diagnostics[-1]['gain'].strip('[]').split(',')[2])
+    # Diagnostics print K to 6 significant digits (5e-6 relative); V = K[2] 0.01 exactly.
     assert probe.info and last_voltage() == pytest.approx(0.01 * theta_gain, rel=1e-3), (
         controller.output()[-2000:])
     # Silence longer than stale_timeout: 0 V, not latched; commands resume with the states.
@@ -503,9 +511,12 @@ def test_restarted_controller_gets_the_latest_gain_not_the_file(start_node, ros_
                             probe.diagnostics[-1]['gain_version'] == '1', START_TIMEOUT)
     diag = probe.diagnostics[-1]
     applied = [float(k) for k in diag['gain'].strip('[]').split(',')]
+    # Diagnostics print K to 6 significant digits: within 5e-6 relative of the topic's.
     assert applied == pytest.approx(latest, rel=1e-5)
     assert diag['gain_source'] == 'gain topic'
     # It started from the file's gain (paper: K[0] = 10) and replaced it with the latched one.
+    # K[0] = sqrt(q[0] / r) = 20 for the polished plain design (1e-12); the log prints the
+    # file's K[0] = 10.0 (stored to 10 digits) to 4 decimals.
     assert latest[0] == pytest.approx(20.0, rel=1e-3)
     assert 'K=[10.0000' in second.output().split('gain version 0 from')[1].splitlines()[0]
     assert 'applied gain version 1' in second.output()
@@ -542,7 +553,9 @@ def test_gain_service_reuses_the_problem_and_reports_the_design(start_node, ros_
     assert 'accepted decay_rate=1.5 (new problem for changed options' in log
     assert 'accepted v_max_bound=12 (new problem for changed options' in log
     assert 'accepted r=2 (re-solved' in log
-    # Decay rate honoured by the published gain's poles.
+    # Decay rate honoured by the published gain's poles, printed to 4 significant digits
+    # (+-0.0005 at 1.5): the design asks for 1.5 (1 + 1e-3) + 1e-4 = 1.5016 (lmi.DECAY_MARGIN_*),
+    # beyond both the printing and the solver's ~1e-5.
     poles = [complex(p.replace(' ', '')) for p in gain_diagnostics[-1]['poles'].strip('[]')
              .split(',')]
     assert max(p.real for p in poles) < -1.5

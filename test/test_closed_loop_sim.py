@@ -32,7 +32,7 @@ def test_paper_gain_recovers_and_saturates_at_v_max() -> None:
         large = sim.run(PAPER_K, [0.0, 0.0, 0.4, 0.0], 10.0)
     assert small.recovered() and not small.faulted
     assert np.max(np.abs(small.voltage)) < LoopSettings().v_max
-    assert np.isclose(np.max(np.abs(large.voltage)), LoopSettings().v_max)
+    assert np.isclose(np.max(np.abs(large.voltage)), LoopSettings().v_max)  # clipped to it
 
 
 def test_tilt_beyond_the_controller_limit_latches_zero_volts() -> None:

@@ -18,6 +18,7 @@ def test_command_is_k_times_state_error() -> None:
     x_ref = 0.01
     expected = float(PAPER_K @ (np.array(state) - np.array([x_ref, 0.0, 0.0, 0.0])))
     command = compute_command(holder.snapshot(), state, x_ref, V_MAX)
+    # The same dot product, perhaps summed in another order: round-off (1e-16).
     assert command.voltage == pytest.approx(expected, rel=1e-12)
     assert not command.saturated
     assert command.gain_version == 0

@@ -38,6 +38,7 @@ def test_shipped_config_is_the_papers_case() -> None:
 
 def test_physical_plant_file_relative_to_the_config() -> None:
     config = parse({**VALID, 'plant': {'physical_params_file': 'physical.yaml'}})
+    # The 0.5 % per entry of the paper's A (test_model.py; 0.035 % measured).
     np.testing.assert_allclose(config.a, PAPER_A, rtol=5e-3, atol=1e-12)
     assert 'physical.yaml' in config.plant
 

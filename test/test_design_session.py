@@ -18,8 +18,9 @@ DEFAULTS = {
     'robust_rod_half_length': [], 'robust_motor_alpha': [], 'robust_motor_beta': [],
 }
 RATE_HZ = 200.0
-# Clarabel's default tolerances give the LMI optimum to about 1e-6 relative (test_lmi.py
-# compares with scipy's CARE the same way); 1e-4 leaves room for any BLAS.
+# These designs are plain (no options): polished by Newton's method to the Riccati solution,
+# they agree with SciPy's CARE to round-off (~1e-13 on any BLAS). 1e-4 is the CARE bar
+# (test_lmi.CARE_TOLERANCE), not a property of the solver.
 GAIN_RTOL = 1e-4
 
 
@@ -73,6 +74,8 @@ def test_changed_options_build_a_new_problem(plant) -> None:
     assert proposal.accepted and 'new problem for changed options' in proposal.message
     design = made.commit()
     assert design.designer is not first.designer
+    # Strict: the design asks for 1.5 (1 + 1e-3) + 1e-4 (lmi.DECAY_MARGIN_*), beyond the
+    # solver's ~1e-5.
     assert max(design.result.eigenvalues.real) < -1.5
 
 

@@ -9,6 +9,8 @@ import pytest
 from scipy.special import lambertw
 
 DT = 0.005
+# Linear interpolation of a band crossing between 5 ms samples of these smooth signals: error
+# O(DT^2 y'' / y'), 9e-6 s measured.
 TIME_TOL_S = 1.0e-3
 TAU = 0.25          # s: time constant of the tilt response
 TAU_X = 0.6         # s: time constant of the cart's excursion
@@ -37,6 +39,8 @@ def test_peak_recovery_and_cart_excursion_match_closed_form() -> None:
     t, x, theta = response(amplitude)
     m = metrics.disturbance_rejection(t, x, theta, X_REF, force=1.5)
     peak = amplitude * TAU / math.e
+    # Both peaks (t = TAU = 50 DT, TAU_X = 120 DT) fall on samples: exact but for round-off,
+    # so rel 1e-4 is slack; their times are taken on the 5 ms grid (abs DT).
     assert m.kind == 'disturbance' and m.excited and m.push_force_n == 1.5
     assert m.peak_abs_theta_deg == pytest.approx(math.degrees(peak), rel=1e-4)
     assert m.peak_theta_deg < 0.0
@@ -53,7 +57,7 @@ def test_peak_recovery_and_cart_excursion_match_closed_form() -> None:
     assert m.rise_time_s is None and analysis.not_excited_reason(m) is None
     rows = {r.metric: r for r in metrics.specification_table(m)}
     assert [r.result for r in rows.values()] == ['pass', 'pass', 'n/a']
-    assert rows['peak tilt'].value == pytest.approx(m.peak_abs_theta_deg)
+    assert rows['peak tilt'].value == pytest.approx(m.peak_abs_theta_deg)  # the same figure
     assert 'not defined for a push' in rows['rise time'].definition
 
 
@@ -82,6 +86,7 @@ def test_push_that_hardly_moves_the_pendulum_is_not_excited() -> None:
     t, x, theta = response(0.02)  # peak 0.1 deg
     m = metrics.disturbance_rejection(t, x, theta + 0.05, X_REF)  # offset: deviation counts
     assert not m.excited
+    # The peak at t = TAU falls on a sample: exact but for round-off.
     assert m.max_theta_change_deg == pytest.approx(math.degrees(0.02 * TAU / math.e), rel=1e-4)
     assert 'from its value at the push' in analysis.not_excited_reason(m)
     assert {r.result for r in metrics.specification_table(m)} == {'n/a'}

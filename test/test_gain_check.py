@@ -25,6 +25,7 @@ def test_zoh_of_double_integrator_is_exact() -> None:
     a = np.array([[0.0, 1.0], [0.0, 0.0]])
     b = np.array([[0.0], [1.0]])
     ad, bd = discretise_zoh(a, b, RATE_HZ)
+    # The series of expm ends after two terms for this nilpotent A: exact but for round-off.
     np.testing.assert_allclose(ad, [[1.0, PERIOD], [0.0, 1.0]], atol=1e-14)
     np.testing.assert_allclose(bd, [[PERIOD ** 2 / 2.0], [PERIOD]], atol=1e-14)
 
@@ -32,7 +33,7 @@ def test_zoh_of_double_integrator_is_exact() -> None:
 def test_sampled_loop_structure() -> None:
     gain = np.array([-3.0])
     loop = sampled_loop_with_delay(INTEGRATOR_A, INTEGRATOR_B, gain, RATE_HZ)
-    # x_{k+1} = x_k + T u_{k-1};  u_k = K x_k
+    # x_{k+1} = x_k + T u_{k-1};  u_k = K x_k  (exact entries: round-off only)
     np.testing.assert_allclose(loop, [[1.0, PERIOD], [-3.0, 0.0]], atol=1e-14)
 
 
@@ -44,6 +45,7 @@ def test_delay_destabilises_a_gain_the_continuous_loop_accepts(k_times_period: f
     expected_radius = np.sqrt(-k_times_period)
     if stable:
         check = check_gain(gain, INTEGRATOR_A, INTEGRATOR_B, RATE_HZ)
+        # Eigenvalues of a 2x2 companion matrix: LAPACK round-off (1e-16) against 1e-9.
         assert check.sampled_spectral_radius == pytest.approx(expected_radius, rel=1e-9)
     else:
         with pytest.raises(GainRejectedError, match='one sample of delay is unstable'):
@@ -87,6 +89,7 @@ def test_a_gain_without_margin_is_refused() -> None:
         check_gain(slow, PAPER_A, PAPER_B, RATE_HZ, min_decay_rate=0.0)
     check = check_gain(slow, PAPER_A, PAPER_B, RATE_HZ, min_decay_rate=0.0,
                        max_spectral_radius=1.0)
+    # The slow pole is at -3e-5 1/s: 1e-3 tells it from the paper gain's -1.17, not its digits.
     assert -1e-3 < np.max(check.continuous_eigenvalues.real) < 0.0
 
 
@@ -94,4 +97,6 @@ def test_the_papers_gain_has_the_margins() -> None:
     """Slowest pole -1.17 1/s and radius exp(-1.17 / 200) = 0.9942, inside both defaults."""
     check = check_gain(PAPER_K, PAPER_A, PAPER_B, RATE_HZ, min_decay_rate=1.0,
                        max_spectral_radius=0.995)
+    # exp(-1.17 / 200) ignores the delay, which moves the slow mode by 3.7e-5 (0.994130
+    # against 0.994167); rounding -1.1698 to -1.17 adds 1.2e-6.
     assert check.sampled_spectral_radius == pytest.approx(np.exp(-1.17 / RATE_HZ), abs=1e-4)

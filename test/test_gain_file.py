@@ -29,6 +29,7 @@ def test_round_trip(tmp_path: Path, result: DesignResult) -> None:
     np.testing.assert_array_equal(meta['Q'], result.Q)
     np.testing.assert_array_equal(meta['x0'], result.x0)
     eigenvalues = [complex(re, im) for re, im in meta['eigenvalues']]
+    # Written at full precision: YAML floats round-trip exactly (allclose's 1e-7 is slack).
     np.testing.assert_allclose(np.sort_complex(eigenvalues), np.sort_complex(result.eigenvalues))
     assert meta['plant'] == 'preset paper'
     assert meta['options'] == {'decay_rate': 0.0, 'v_max': None, 'n_vertices': 0}
@@ -38,7 +39,10 @@ def test_round_trip(tmp_path: Path, result: DesignResult) -> None:
 def test_shipped_gain_file_is_a_design_of_the_paper() -> None:
     read = read_gain_file(SHIPPED_GAIN)
     assert read.metadata['status'] == 'optimal'
+    # The 1e-3 per entry of the paper's printed K (which is 2e-5 off the LQR gain).
     np.testing.assert_allclose(read.K, [9.9998, 16.5573, 64.5656, 9.2759], rtol=1e-3)
+    # The plain design is polished to the Riccati solution: both are stored to 10 digits and
+    # agree to their rounding (5e-10); 1e-4 is the CARE bar, not their last digits.
     np.testing.assert_allclose(read.K, read.metadata['lqr_K'], rtol=1e-4)
 
 

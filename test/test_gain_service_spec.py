@@ -20,7 +20,9 @@ pytestmark = pytest.mark.ros
 
 START_TIMEOUT = 60.0
 SET_TIMEOUT = 30.0
-PAPER_K0 = 10.0          # the design of the shipped parameters (LQR of the paper's Q, R)
+# The design of the shipped parameters (LQR of the paper's Q, R): K[0] = sqrt(q[0] / r) = 10
+# exactly, which the polished plain design gives to 1e-12; rel 1e-4 is the CARE bar.
+PAPER_K0 = 10.0
 
 
 def set_parameter(node: Node, client: AsyncParameterClient, name: str, value: object):

@@ -46,6 +46,7 @@ def test_duplicates_and_reordering() -> None:
     link, out = run(LinkFaults(duplicate=0.1, reorder=0.1))
     items = [item for _, item in out]
     assert len(items) == N + link.counters.duplicated
+    # Binomial standard deviation of 10 % over 20000 is 0.21 %: 0.01 is about 5 sigma.
     assert abs(link.counters.duplicated / N - 0.1) < 0.01
     overtaken = sum(1 for a, b in zip(items, items[1:]) if b < a)
     assert overtaken > 0.5 * link.counters.reordered

@@ -8,9 +8,10 @@ a double integrator. Options: poles left of -alpha; a simulated linear response 
 from __future__ import annotations
 
 from pathlib import Path
+import re
 
 import cvxpy as cp
-from ipc_control.design.certificate import continuous_residuals
+from ipc_control.design.certificate import continuous_residuals, RESIDUAL_TOLERANCE
 from ipc_control.design.gain_check import sampled_loop_with_delay
 from ipc_control.design.lmi import (
     design_gain, DesignOptions, LmiDesigner, lqr_gain, vertices_from_ranges)
@@ -25,8 +26,13 @@ from scipy.linalg import expm, solve_continuous_are
 PHYSICAL_FILE = Path(__file__).resolve().parent.parent / 'config' / 'physical.yaml'
 X0 = np.array([0.0, 0.0, 0.1, 0.0])
 RATE_HZ = 200.0
-PAPER_TOLERANCE = 1e-3      # the issue: K within 1e-3 relative per entry of the paper
-CARE_TOLERANCE = 1e-4       # and within 1e-4 of SciPy's Riccati solution
+# The issue: K within 1e-3 relative per entry of the paper (the paper's printed K is 2e-5 off
+# the Riccati K: its own rounding and solver).
+PAPER_TOLERANCE = 1e-3
+# The issue's bar, and within 1e-4 of SciPy's Riccati solution. The plain design is polished
+# by Newton's method to that solution: K, P and gamma agree with CARE to round-off (~1e-13).
+CARE_TOLERANCE = 1e-4
+# Printed to 0.01 (0.855 to 1e-3) in the design notes: rounding <= 0.005, hence atol 0.01.
 DESIGN_NOTES_POLES = np.array([-16.97 + 10.10j, -16.97 - 10.10j, -1.17 + 0.855j, -1.17 - 0.855j])
 SIMULATION_STEP = 1e-3      # s, exact discretisation of the linear closed loop
 SIMULATION_TIME = 8.0       # s, the slowest paper pole decays by e^-9 in this time
@@ -106,6 +112,7 @@ def test_agrees_with_scipy_care(paper_designer: LmiDesigner) -> None:
     assert relative_error(result.K, k_care) < CARE_TOLERANCE
     assert np.linalg.norm(result.P - p_care) / np.linalg.norm(p_care) < CARE_TOLERANCE
     assert result.gamma == pytest.approx(X0 @ p_care @ X0, rel=CARE_TOLERANCE)
+    # lqr_gain is SciPy's CARE itself: identical but for round-off (rtol 1e-7 of allclose).
     np.testing.assert_allclose(lqr_gain(PAPER_A, PAPER_B, PAPER_Q, PAPER_R), k_care)
 
 
@@ -116,8 +123,11 @@ def test_certificate_satisfies_the_corrected_riccati_inequality(
     gain = result.K.reshape(1, -1)
     closed = PAPER_A + PAPER_B @ gain
     lhs = closed.T @ result.P + result.P @ closed + PAPER_Q + gain.T @ PAPER_R @ gain
+    # Polished to the Riccati solution: the residual is round-off (measured 4e-12 .. 4e-11
+    # across BLAS kernels against the bound's 2e-3).
     assert np.max(np.linalg.eigvalsh(lhs)) <= 1e-6 * np.linalg.norm(PAPER_Q)
     assert np.min(np.linalg.eigvalsh(result.P)) > 0.0
+    # The polished design sets gamma = x0^T P x0 from its P: equal to round-off (1e-16).
     assert result.gamma >= X0 @ result.P @ X0 * (1.0 - 1e-9)
 
 
@@ -167,6 +177,7 @@ def test_problem_is_dpp_and_reused_across_solves() -> None:
         assert designer.problem is problem
         assert relative_error(result.K, care(PAPER_A, PAPER_B, np.diag(q),
                                              np.array([[r]]))[0]) < CARE_TOLERANCE
+        # Polished to the Riccati solution: gamma agrees with CARE's to round-off (~1e-14).
         assert result.gamma == pytest.approx(
             x0 @ care(PAPER_A, PAPER_B, np.diag(q), np.array([[r]]))[1] @ x0, rel=1e-6)
 
@@ -194,6 +205,8 @@ def test_decay_rate_puts_every_pole_left_of_minus_alpha(alpha: float) -> None:
     lqr_slowest = np.max(np.linalg.eigvals(PAPER_A + PAPER_B @ lqr.reshape(1, -1)).real)
     assert lqr_slowest > -alpha, 'the option must matter: LQR alone is slower'
     result = design_gain(PAPER_A, PAPER_B, PAPER_Q, PAPER_R, X0, DesignOptions(decay_rate=alpha))
+    # Strict, with no tolerance: the design asks for alpha (1 + 1e-3) + 1e-4 (lmi.DECAY_MARGIN_*),
+    # far more than the solver's ~1e-5 in K; measured -2.97 and -5.71 here.
     assert np.max(result.eigenvalues.real) < -alpha
     closed = PAPER_A + PAPER_B @ result.K.reshape(1, -1)
     assert np.max(np.linalg.eigvals(closed).real) < -alpha
@@ -205,12 +218,18 @@ def test_input_bound_holds_on_simulated_responses() -> None:
     lqr = lqr_gain(PAPER_A, PAPER_B, PAPER_Q, PAPER_R)
     assert peak_input(PAPER_A, PAPER_B, lqr, X0) > v_max, 'the option must matter'
     result = design_gain(PAPER_A, PAPER_B, PAPER_Q, PAPER_R, X0, DesignOptions(v_max=v_max))
-    assert result.gamma >= X0 @ result.P @ X0 * (1.0 - 1e-9)
+    # A constrained SDP answer: gamma >= x0^T P x0 holds to the solver's feasibility tolerance
+    # (1e-11 .. 1e-8; measured +1.8e-10 and -2.9e-11 on two BLAS kernels), checked by the
+    # design to RESIDUAL_TOLERANCE; 1e-9 was narrower than that.
+    assert result.gamma >= X0 @ result.P @ X0 * (1.0 - RESIDUAL_TOLERANCE)
+    # Strict: the design bounds |K x| by v_max (1 - 1e-4) on the ellipsoid
+    # (lmi.INPUT_BOUND_MARGIN_RELATIVE); the peaks measured are 4.75 V and 4.28 V.
     assert peak_input(PAPER_A, PAPER_B, result.K, X0) <= v_max
     # Every start on the boundary of the invariant ellipsoid x^T P x <= gamma (through x0).
     for start in ellipsoid_boundary_points(result.P, result.gamma, count=8):
         assert peak_input(PAPER_A, PAPER_B, result.K, start) <= v_max
-    # The LMI promises the continuous loop; the 200 Hz loop with its delay is measured too.
+    # The LMI promises the continuous loop; the 200 Hz loop with its delay is measured too
+    # (4.84 V: 3 % below the bound, against the solver's ~1e-5).
     assert peak_input_sampled(PAPER_A, PAPER_B, result.K, X0) <= v_max
 
 
@@ -225,6 +244,8 @@ def test_polytope_stabilises_every_vertex_where_lqr_fails(params: PhysicalParams
     assert max(slowest(lqr, a, b) for a, b in vertices) > 0.0, 'the option must matter'
     result = design_gain(PAPER_A, PAPER_B, PAPER_Q, PAPER_R, X0,
                          DesignOptions(vertices=tuple(vertices)))
+    # Strict signs: the slowest vertex pole is -0.19 1/s and the largest radius 0.99905, both
+    # far beyond the solver's ~1e-5 in K (the design checks each vertex the same way).
     for a, b in vertices:
         assert slowest(result.K, a, b) < 0.0
         radius = np.max(np.abs(np.linalg.eigvals(
@@ -242,6 +263,7 @@ def test_options_combine(params: PhysicalParams) -> None:
     vertices = vertices_from_ranges(params, {'rod_mass': (0.8, 1.2), 'motor_alpha': (0.8, 1.2)})
     options = DesignOptions(decay_rate=1.0, v_max=12.0, vertices=tuple(vertices))
     result = design_gain(PAPER_A, PAPER_B, PAPER_Q, PAPER_R, X0, options)
+    # Strict, as above: poles at -1.72 .. -1.85 and peaks of 7.29 V, far from -1 and 12 V.
     for a, b in [(PAPER_A, PAPER_B), *vertices]:
         assert np.max(np.linalg.eigvals(a + b @ result.K.reshape(1, -1)).real) < -1.0
         assert peak_input(a, b, result.K, X0) <= 12.0
@@ -251,6 +273,8 @@ def test_vertices_from_ranges_builds_every_corner(params: PhysicalParams) -> Non
     vertices = vertices_from_ranges(params, {'rod_mass': (0.8, 1.2), 'motor_alpha': (0.9, 1.1)})
     assert len(vertices) == 4
     corner = linearise(params.scaled(rod_mass=1.2, motor_alpha=0.9))
+    # The same function of the same numbers: identical; allclose's 1e-5 is far below the
+    # 10 % or more between two corners.
     assert any(np.allclose(a, corner[0]) and np.allclose(b, corner[1]) for a, b in vertices)
     assert len(vertices_from_ranges(params, {})) == 1
 
@@ -427,6 +451,8 @@ EXTREME_WEIGHTS = [
 ]
 # The issue's bar for an accepted answer to an extreme weighting: within 1e-4 of CARE.
 EXTREME_CARE_TOLERANCE = 1.0e-4
+# A figure printed to 4 significant digits is within 5e-4 relative of its value.
+QUOTED_TOLERANCE = 1.0e-3
 
 
 @pytest.mark.parametrize('q, r', EXTREME_WEIGHTS)
@@ -451,9 +477,14 @@ def test_extreme_weights_are_solved_to_care_or_refused_for_accuracy(q: np.ndarra
             PAPER_A + PAPER_B @ k_care.reshape(1, -1)).real))
         radius = float(np.max(np.abs(np.linalg.eigvals(
             sampled_loop_with_delay(PAPER_A, PAPER_B, k_care, RATE_HZ)))))
-        quoted = (f'{slowest:.4g} 1/s', f'spectral radius {radius:.4f}',
-                  f'spectral radius {radius:.6f}')
-        assert any(text in str(err) for text in quoted), (str(err), quoted)
+        # The message prints its figure to 4 significant digits (or 4 decimals): read it back
+        # and compare to 1e-3 relative, not its digits, whose last one a 1e-12 difference
+        # between the checked K and CARE's could flip. The solver's own K is 27-33 % off.
+        quoted = [float(value) for value in re.findall(
+            r'(?:pole|spectral radius) (-?\d+(?:\.\d*)?(?:e[-+]?\d+)?)', str(err))]
+        matched = [value == pytest.approx(figure, rel=QUOTED_TOLERANCE)
+                   for value in quoted for figure in (slowest, radius)]
+        assert any(matched), (str(err), quoted, slowest, radius)
         return
     assert relative_error(result.K, k_care) < EXTREME_CARE_TOLERANCE
     assert result.certificate.holds()
@@ -475,9 +506,11 @@ def test_certificate_check_finds_a_violated_lmi() -> None:
     gamma = float(X0 @ p_care @ X0)
     good = continuous_residuals([(PAPER_A, PAPER_B)], PAPER_Q, PAPER_R, X0, k_care, p_care,
                                 gamma)
+    # CARE's own P and K: the residuals are round-off (measured -2e-16 .. -3e-15).
     assert min(good.values()) > -1.0e-9
     bad = continuous_residuals([(PAPER_A, PAPER_B)], PAPER_Q, PAPER_R, X0, k_care,
                                0.99 * p_care, gamma * 0.98)
+    # 1 % off P gives -5e-3, fifty times this bound and far beyond round-off.
     assert bad['(15) at nominal'] < -1.0e-4
     assert bad['gamma >= x0^T P x0'] < 0.0
 

@@ -46,12 +46,14 @@ def test_second_order_unit_step_matches_closed_form() -> None:
     overshoot = math.exp(-math.pi * ZETA / math.sqrt(1.0 - ZETA ** 2))
     t10 = brentq(lambda s: second_order(s) - 0.1, 0.0, math.pi / OMEGA_D)
     t90 = brentq(lambda s: second_order(s) - 0.9, 0.0, math.pi / OMEGA_D)
+    # The peak is taken on the 5 ms grid: it falls up to DT / 2 from a sample, where the
+    # overshoot is lower by (wn DT / 2)^2 / 2 relative at most, 5e-5 (2.9e-5 measured).
     assert result.overshoot_fraction == pytest.approx(overshoot, rel=2e-3)
     assert result.peak_time == pytest.approx(math.pi / OMEGA_D, abs=DT)
     assert result.rise_time == pytest.approx(t90 - t10, abs=TIME_TOL_S)
     assert result.settling_time == pytest.approx(exact_second_order_settling(0.02),
                                                  abs=TIME_TOL_S)
-    assert result.band == pytest.approx(0.02)
+    assert result.band == pytest.approx(0.02)  # 2 % of a unit step: round-off only
 
 
 def test_first_order_rise_and_settling_are_tau_ln9_and_tau_ln50() -> None:
@@ -70,6 +72,7 @@ def test_tilt_recovery_overshoot_is_opposite_side_peak_in_degrees() -> None:
     theta = theta0 * (1.0 - second_order(t))
     result = metrics.tilt_recovery(t, np.zeros_like(t), theta, x_ref=0.0)
     overshoot = math.exp(-math.pi * ZETA / math.sqrt(1.0 - ZETA ** 2))
+    # The 5 ms grid, as in the unit-step test above.
     assert result.overshoot_deg == pytest.approx(math.degrees(theta0 * overshoot), rel=2e-3)
     assert result.settling_time_s == pytest.approx(exact_second_order_settling(0.02),
                                                    abs=TIME_TOL_S)
@@ -99,12 +102,15 @@ def test_cart_step_with_initial_wrong_way_motion() -> None:
     x0, step = 0.05, 0.1
     theta = 0.03 * np.sin(t) * np.exp(-t)
     result = metrics.cart_step(t, x0 + step * y, theta, x_ref=x0 + step)
+    # The minimum at 2/3 s lies 1.7 ms from a sample: y'' (1.7 ms)^2 / 2 = 2e-6 of the 0.54
+    # undershoot, 4e-6 relative (measured).
     assert result.cart_undershoot_m == pytest.approx(step * (3.0 * math.exp(-2.0 / 3.0) - 1.0),
                                                      rel=1e-4)
     t10 = brentq(lambda s: 1.0 - math.exp(-s) * (1 + s) - a * s * math.exp(-s) - 0.1, 0.7, 10)
     t90 = brentq(lambda s: 1.0 - math.exp(-s) * (1 + s) - a * s * math.exp(-s) - 0.9, 0.7, 10)
     assert result.rise_time_s == pytest.approx(t90 - t10, abs=TIME_TOL_S)
     assert result.cart_overshoot_percent == 0.0
+    # The same samples and the definition itself: round-off only.
     assert result.overshoot_deg == pytest.approx(math.degrees(np.max(np.abs(theta))))
     assert result.x_band_m == pytest.approx(0.02 * step)
 
@@ -147,6 +153,7 @@ def test_control_effort_of_zero_order_held_commands() -> None:
     t = np.arange(0.0, 1.0, DT)
     voltage = np.where(t < 0.5, 2.0, -3.0)
     effort = metrics.control_effort(t, voltage, t_end=1.0)
+    # Held commands on an exact grid: the sum is the integral, to round-off.
     assert effort.peak_abs_voltage_v == 3.0
     assert effort.control_energy_v2s == pytest.approx(0.5 * 4.0 + 0.5 * 9.0)
     assert metrics.control_effort(np.array([]), np.array([]), 1.0).commands == 0
@@ -157,6 +164,7 @@ def test_final_errors_average_the_last_window() -> None:
     x = np.where(t > 3.0, 0.012, 0.5)
     theta = np.where(t > 3.0, math.radians(0.2), 0.3)
     errors = metrics.final_errors(t, x, theta, x_ref=0.01)
+    # Means of constants: round-off only.
     assert errors.final_error_x_m == pytest.approx(0.002)
     assert errors.final_error_theta_deg == pytest.approx(0.2)
 

@@ -11,8 +11,11 @@ import numpy as np
 import pytest
 
 PHYSICAL_FILE = Path(__file__).resolve().parent.parent / 'config' / 'physical.yaml'
-RELATIVE_TOLERANCE = 5e-3  # the 0.5% per entry
-PAPER_UNSTABLE_POLE = 5.10  # 1/s, of the paper's A
+# The 0.5% per entry; measured 0.035 % on A, 0.037 % on B (the paper's rounding).
+RELATIVE_TOLERANCE = 5e-3
+# 1/s, of the paper's A, printed to two decimals (rounding <= 0.005): abs 0.01 below. The
+# paper's A gives 5.1008, config/physical.yaml's 5.0997.
+PAPER_UNSTABLE_POLE = 5.10
 
 
 @pytest.fixture
@@ -41,6 +44,7 @@ def test_only_ratios_matter(params: PhysicalParams) -> None:
     scaled = params.scaled(cart_mass=factor, rod_mass=factor, motor_alpha=factor,
                            motor_beta=factor)
     for ours, theirs in zip(linearise(params), linearise(scaled)):
+        # The same ratios in floating point: equal to round-off (1e-16), hence 1e-12.
         np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-12)
 
 

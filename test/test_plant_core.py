@@ -202,6 +202,8 @@ def test_travel_limit_and_fall_are_detected_and_counted_once(robot: Robot) -> No
         core.command(12.0)
         core.advance()
     assert core.at_limit and core.counters.limit_hits == 1
+    # pybullet's joint limit holds the cart at it (to 1e-15 in test_robot.py); 1 mm only
+    # allows a stop that gives a little.
     assert core.state[0] == pytest.approx(robot.travel_limit, abs=1e-3)
     assert core.fallen and core.counters.falls == 1
     health = plant_health(core, RateWindow().take(), 'lockstep', {})

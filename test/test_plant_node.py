@@ -249,6 +249,8 @@ def test_lockstep_advances_one_period_per_command_with_that_command(start_node,
         previous = np.array(initial)
         for sample in moved:
             expected = _simulate_period(robot, motor, previous, float(PAPER_K @ previous))
+            # The same pybullet steps on this machine, from the state the plant published
+            # (float64, exact): equal to round-off of a reset against a continued run.
             assert sample.state == pytest.approx(expected, abs=1e-9)
             previous = sample.state
     assert abs(moved[-1].state[2]) < 0.1, 'the paper gain balances the simulated robot'
@@ -281,7 +283,7 @@ def test_lockstep_pairs_each_answer_with_its_state_across_a_reset(
                 continue  # held, or just reset
             expected = _simulate_period(robot, motor, before.state,
                                         float(PAPER_K @ before.state))
-            assert after.state == pytest.approx(expected, abs=1e-9)
+            assert after.state == pytest.approx(expected, abs=1e-9)  # round-off, as above
     _stop_cleanly(plant)
 
 
@@ -342,6 +344,7 @@ def test_travel_limit_and_fall_are_reported_not_fatal(start_node, ros_node) -> N
                                      timeout=STARTUP_TIMEOUT)
     assert report['limit_hits'] == '1' and report['falls'] == '1'
     assert probe.levels[-1] == 2 and 'fallen' in probe.messages[-1]
+    # Held at the 1 m joint limit (to 1e-15 in test_robot.py); 1 mm allows a stop that gives.
     assert probe.samples[-1].state[0] == pytest.approx(1.0, abs=1e-3)
     _stop_cleanly(plant)
 

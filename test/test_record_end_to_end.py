@@ -99,6 +99,9 @@ def test_settling_time_from_the_bag_matches_the_plant(tmp_path: Path, start_node
     assert own.settling_time_s is not None
     print(f'settling time: bag {m["settling_time_s"]:.4f} s, own subscriber '
           f'{own.settling_time_s:.4f} s')
+    # The two may place the start of control one 5 ms sample apart: the settling time moves
+    # by that sample, the initial tilt by the first period's change (0.74 mrad = 0.042 deg
+    # from 0.1 rad), hence 0.05 deg; the overshoot peak is the same sample in both.
     assert m['settling_time_s'] == pytest.approx(own.settling_time_s, abs=SAMPLE_S)
     assert m['initial_theta_deg'] == pytest.approx(own.initial_theta_deg, abs=0.05)
     assert m['overshoot_deg'] == pytest.approx(own.overshoot_deg, abs=0.05)

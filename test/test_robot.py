@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+import re
 from typing import Iterator
 import xml.etree.ElementTree as ElementTree
 
-from ipc_control.design.model import PAPER_A, PAPER_B
+from ipc_control.design.model import linearise, PAPER_A, PAPER_B
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import load_physical_params, PhysicalParams
 from ipc_sim.identify import (
@@ -25,9 +26,15 @@ ROOT = Path(__file__).resolve().parent.parent
 PHYSICAL = ROOT / 'config' / 'physical.yaml'
 PARAMS = load_physical_params(PHYSICAL)
 SHIPPED_URDF = ROOT / 'urdf' / 'ipc_robot.urdf'
-PAPER_POLE = 5.10
+PAPER_POLE = 5.10           # 1/s, the design notes' two decimals (the paper's A gives 5.1008)
+# identify's defaults: 2 % per entry, 5 % on the growth rate. Measured: entries 0.035 % off
+# the paper (its A printed to two decimals: 0.005 / 15.14 = 3e-4), growth 0.2 % (the fit
+# of log|theta| up to 0.1 rad sees the nonlinearity and the stable modes).
 ENTRY_TOLERANCE = 0.02
 GROWTH_TOLERANCE = 0.05
+# identify prints A to 4 decimals (half a unit: 5e-5); the finite differences give the
+# acceleration rows exactly (3.6e-11 off linearise() for A[1, 1]).
+PRINTED_ENTRY_TOLERANCE = 1e-4
 
 
 @pytest.fixture
@@ -131,6 +138,7 @@ def test_nothing_moves_without_a_force_from_upright_rest(robot: Robot) -> None:
     robot.reset([0.3, 0.0, 0.0, 0.0])
     for _ in range(1000):
         robot.step(0.0)
+    # No force at all: pybullet leaves the state exactly as it was (measured 0).
     assert robot.state() == pytest.approx([0.3, 0.0, 0.0, 0.0], abs=1e-12)
 
 
@@ -139,6 +147,8 @@ def test_the_rail_is_frictionless(robot: Robot) -> None:
     for _ in range(1000):
         robot.step(0.0)
     x, xdot, theta, thetadot = robot.state()
+    # Semi-implicit Euler keeps a constant velocity exactly and sums 1000 steps of it into x:
+    # round-off (1e-14 measured); any friction or damping would show far above these bounds.
     assert xdot == pytest.approx(0.4, abs=1e-9)
     assert x == pytest.approx(-0.1, abs=1e-6)
     assert (theta, thetadot) == pytest.approx((0.0, 0.0), abs=1e-12)
@@ -160,7 +170,8 @@ def _fall_energy_drift(physics_rate_hz: float) -> float:
 
 def test_a_free_fall_conserves_energy() -> None:
     # Semi-implicit Euler drifts in proportion to the step; damping or friction would not
-    # shrink tenfold with a ten times smaller step.
+    # shrink tenfold with a ten times smaller step. Measured -2.1e-3 at 1 kHz, -2.1e-4 at 10 kHz
+    # (pybullet is deterministic: the integrator's O(dt) error, the same on any machine).
     coarse, fine = _fall_energy_drift(1000.0), _fall_energy_drift(10000.0)
     assert abs(coarse) < 3e-3
     assert abs(fine) < abs(coarse) / 5.0
@@ -176,6 +187,8 @@ def test_wheels_turn_with_the_cart_without_changing_its_motion() -> None:
             spun.step(0.2)
             x, xdot = spun.state()[:2]
             spun.sync_wheels(x, 3.0 * xdot)  # any wheel spin at all
+        # The same steps in two pybullet clients of one process: the wheels' spin must not
+        # change the motion at all; 1e-12 allows round-off only.
         assert spun.state() == pytest.approx(plain.state(), abs=1e-12)
         assert spun.wheel_angles() == pytest.approx([spun.state()[0] / WHEEL_RADIUS] * 2)
 
@@ -190,6 +203,8 @@ def test_a_force_at_the_rod_centre_of_mass_acts_like_its_generalised_forces(
     mass = np.array([[PARAMS.cart_mass + m, m * half * math.cos(theta)],
                      [m * half * math.cos(theta), PARAMS.rod_inertia_about_pivot]])
     expected = np.linalg.solve(mass, [push, push * half * math.cos(theta)])
+    # One step from rest gives pybullet's forward dynamics exactly (identify.py): the
+    # difference of two such steps over 1 ms is round-off, 2e-10 relative measured.
     assert pushed - free == pytest.approx(expected, rel=1e-6)
 
 
@@ -198,6 +213,8 @@ def test_the_cart_stops_at_the_travel_limit(robot: Robot) -> None:
     for _ in range(1000):
         robot.step(5.0)
     x, xdot = robot.state()[:2]
+    # pybullet holds the joint at its limit (4e-16 m, 9e-14 m/s measured); 1 mm allows a
+    # stop that gives a little.
     assert x == pytest.approx(robot.travel_limit, abs=1e-3)
     assert xdot == pytest.approx(0.0, abs=1e-3)
 
@@ -229,6 +246,7 @@ def test_numerical_linearisation_gives_the_papers_a_and_b() -> None:
         errors = relative_errors(identified, paper)
         nonzero = paper != 0.0
         assert np.all(errors[nonzero] <= ENTRY_TOLERANCE), errors
+        # Position rows carry dt times an acceleration (identify.py): 1e-5 s x 37 = 4e-4.
         assert np.all(np.abs(identified[~nonzero]) < 1e-2), identified
     assert unstable_pole(model.a) == pytest.approx(PAPER_POLE, rel=0.01)
 
@@ -266,7 +284,11 @@ def test_identify_command_prints_the_comparison_and_passes() -> None:
                           timeout=120.0)
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'PASS' in done.stdout and 'unstable pole' in done.stdout
-    assert '-15.1403' in done.stdout  # the identified A[1, 1], beside the paper's -15.14
+    # The identified A[1, 1], beside the paper's -15.14: read back, not matched by its digits.
+    row = re.search(r'dxdot\s+\[\s*(\S+)\s+(\S+)', done.stdout)
+    assert row, done.stdout
+    assert float(row.group(2)) == pytest.approx(linearise(PARAMS)[0][1, 1],
+                                                abs=PRINTED_ENTRY_TOLERANCE)
 
 
 @pytest.mark.ros
