@@ -1,8 +1,12 @@
-# ROS parameters of the `gain_service` node, with their defaults (the paper's design):
+# ROS parameters of the `gain_service` node, every one with its declared default (the paper's
+# design):
 #   ros2 run ipc_lmi gain_service --ros-args --params-file config/gain_service.yaml
 # Every design parameter is live: `ros2 param set /gain_service q "[400.0, 1.0, 2000.0, 1.0]"`
 # re-solves, and only a valid, feasible design is accepted and published. Write doubles as
 # 1.0, not 1. See docs/controller.md.
+# The one declaration of each parameter is PARAMETER_TABLE in ipc_control/nodes/gain_service.py;
+# test/test_params_files.py fails when a value here differs from it, unless its line says why
+# with `# override: <reason>`.
 /**:  # any namespace, any node name (-r __ns:=/robot2, -r __node:=gs2)
   ros__parameters:
     q: [100.0, 1.0, 2000.0, 1.0]  # diagonal of Q for [x, xdot, theta, thetadot]
@@ -16,7 +20,8 @@
     robust_rod_half_length: []
     robust_motor_alpha: []
     robust_motor_beta: []
+    gain_file: ''                 # publish this gain file's K instead of the design; '' = the design
     physical_params_file: ''      # '' = share/ipc_lmi/config/physical.yaml (read-only)
     rate_hz: 200.0                # controller loop rate the design is checked at (read-only)
+    persist_file: ''              # '' = off; a path saves accepted retunes, one file per node (read-only)
     diagnostics_period: 1.0       # /diagnostics period (wall s)
-    persist_file: '$HOME/.ros/ipc_lmi/gain_service_design.yaml'  # accepted retunes survive a restart; '' = off

@@ -1,6 +1,9 @@
-# ROS parameters of the `plant` node (the simulated robot), with their defaults:
+# ROS parameters of the `plant` node (the simulated robot), every one with its declared default:
 #   ros2 run ipc_lmi plant --ros-args --params-file config/plant.yaml
 # Units: m, m/s, rad, rad/s, s (sim time unless said), Hz, V. See docs/plant.md.
+# The one declaration of each parameter is PARAMETER_TABLE in ipc_sim/plant/node.py;
+# test/test_params_files.py fails when a value here differs from it, unless its line says why
+# with `# override: <reason>`.
 /**:  # any namespace, any node name (-r __ns:=/robot2, -r __node:=plant2)
   ros__parameters:
     initial_state: [0.0, 0.0, 0.0, 0.0]  # [x, xdot, theta, thetadot]; theta > 0 tilts toward +x

@@ -40,6 +40,7 @@ from ipc_lmi.contract import (
     DIAG_X_REF, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_SIZE, GAIN_TOPIC, JOINT_STATES_TOPIC,
     LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, REARM_SERVICE)
 from ipc_lmi.errors import ConfigError, GainRejectedError
+from ipc_lmi.parameters import BOOL, DOUBLE, INTEGER, parameter_table, ParameterSpec, STRING
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
     COMMAND_QOS, CONTROL_QOS, CONTROLLER_STATE_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS,
@@ -82,6 +83,95 @@ FAULT_ZERO_COMMANDS = 5
 # third of it after the last state, in both timed modes: the loop alone would add a whole
 # period, and with use_sim_time a stopped plant stops /clock and the control timer with it.
 FAILSAFE_CHECKS_PER_TIMEOUT = 3
+
+# Every parameter of the node, declared from here (docs/controller.md's table and
+# config/controller.yaml are checked against it by test/test_params_files.py).
+PARAMETER_TABLE = parameter_table((
+    ParameterSpec(
+        'gain_file', '', STRING, '',
+        'path of the gain YAML (K: [k1, k2, k3, k4]) loaded at start-up; empty = the '
+        "package's config/gain.yaml", read_only=True),
+    ParameterSpec(
+        'physical_params_file', '', STRING, '',
+        'physical parameters YAML of the model every incoming gain is checked against; '
+        "empty = the package's config/physical.yaml", read_only=True),
+    ParameterSpec(
+        'rate_hz', 200.0, DOUBLE, 'Hz',
+        'control loop rate (Hz); also the rate of the sampled stability check of gains',
+        read_only=True, bounds=(1.0, MAX_RATE_HZ)),
+    ParameterSpec(
+        'v_max', 10.0, DOUBLE, 'V',
+        'saturation of the commanded voltage (V): |V| <= v_max', read_only=True,
+        bounds=(0.0, MAX_V_MAX)),
+    ParameterSpec(
+        'lockstep', False, BOOL, '',
+        "answer each joint_states with one motor_voltage (the plant's deterministic "
+        'mode) instead of running a timer', read_only=True),
+    ParameterSpec(
+        'theta_limit', 0.5, DOUBLE, 'rad',
+        'pendulum angle (rad) beyond which the loop commands 0 V and latches a fault',
+        read_only=True, bounds=(MIN_THETA_LIMIT, math.pi)),
+    ParameterSpec(
+        'x_limit', 1.0, DOUBLE, 'm',
+        'cart travel (m, |x|) beyond which the loop commands 0 V and latches a fault',
+        read_only=True, bounds=(MIN_X_LIMIT, MAX_X_LIMIT)),
+    # No range on x_ref: rclpy's range is inclusive, the limit is strict; the one check is
+    # x_ref_violation (at start-up and on every set).
+    ParameterSpec(
+        'x_ref', 0.0, DOUBLE, 'm',
+        'cart set-point (m), changeable at run time; |x_ref| < x_limit (strict)'),
+    # Safety: docs/controller.md and docs/reliability.md promise the first 0 V within 20 ms
+    # of the last valid state with this default, and the shipped file keeps it.
+    ParameterSpec(
+        'stale_timeout', 0.010, DOUBLE, 's',
+        'state age (s) beyond which 0 V is commanded (two periods at 200 Hz; checked every '
+        'stale_timeout / 3 as well as each cycle, so the first 0 V comes within 20 ms of '
+        'the last valid state)',
+        read_only=True, bounds=(MIN_STALE_TIMEOUT, MAX_STALE_TIMEOUT)),
+    ParameterSpec(
+        'stale_latch_timeout', 0.1, DOUBLE, 's',
+        'with use_sim_time: latched fault when the plant time advanced this much (s) without '
+        'a valid state; taken as stale_timeout when smaller',
+        read_only=True, bounds=(MIN_STALE_TIMEOUT, MAX_STALE_TIMEOUT)),
+    ParameterSpec(
+        'min_decay_rate', DEFAULT_MIN_DECAY_RATE, DOUBLE, '1/s',
+        'stability margin of every gain: its slowest closed-loop pole at most -min_decay_rate '
+        '(1/s)', read_only=True, bounds=(0.0, 100.0)),
+    ParameterSpec(
+        'max_spectral_radius', DEFAULT_MAX_SPECTRAL_RADIUS, DOUBLE, '',
+        'stability margin of every gain: spectral radius of the loop sampled at rate_hz '
+        'with one sample of delay at most this', read_only=True, bounds=(0.0, 1.0)),
+    ParameterSpec(
+        'gain_source_node', GAIN_SERVICE_NODE, STRING, '',
+        'name of the node (in this namespace) whose gains are applied; a gain while any '
+        'other node publishes on gain is refused', read_only=True),
+    ParameterSpec(
+        'state_source_node', PLANT_NODE, STRING, '',
+        'name of the node (in this namespace) expected on joint_states; any other publisher '
+        'there is a diagnostics warning naming it', read_only=True),
+    ParameterSpec(
+        'watchdog_timeout', 1.0, DOUBLE, 's (wall)',
+        'wall-clock seconds without joint_states after which a fault is latched in every '
+        'mode (catches a dead plant when sim time or lockstep stop with it)',
+        read_only=True, bounds=(MIN_WATCHDOG_TIMEOUT, MAX_WATCHDOG_TIMEOUT)),
+    ParameterSpec(
+        'diagnostics_period', 1.0, DOUBLE, 's (wall)',
+        'period (s, wall clock) of /diagnostics', read_only=True, bounds=(0.05, 60.0)),
+    ParameterSpec(
+        'stats_window', 2000, INTEGER, 'cycles',
+        'number of cycles the loop timing statistics cover', read_only=True,
+        bounds=(10, 1000000)),
+    ParameterSpec(
+        'realtime_priority', DEFAULT_REALTIME_PRIORITY, INTEGER, '',
+        'SCHED_FIFO priority of the control loop thread only (loop_thread mode; executor '
+        'and DDS threads keep normal scheduling), 0 = normal scheduling; needs root or '
+        'CAP_SYS_NICE, otherwise the loop runs normally with a warning',
+        read_only=True, bounds=(0, MAX_REALTIME_PRIORITY)),
+    ParameterSpec(
+        'publish_command_info', False, BOOL, '',
+        'also publish ~/command_info (Float64MultiArray: ' + ', '.join(COMMAND_INFO_FIELDS)
+        + ') with every command, for benchmarks and tests', read_only=True),
+))
 
 
 class ControllerNode(Node):
@@ -195,70 +285,8 @@ class ControllerNode(Node):
 
     # ---------------------------------------------------------------- parameters
     def _declare_parameters(self) -> None:
-        self.declare_parameter('gain_file', '', descriptor(
-            'path of the gain YAML (K: [k1, k2, k3, k4]) loaded at start-up; empty = the '
-            "package's config/gain.yaml", read_only=True))
-        self.declare_parameter('physical_params_file', '', descriptor(
-            'physical parameters YAML of the model every incoming gain is checked against; '
-            "empty = the package's config/physical.yaml", read_only=True))
-        self.declare_parameter('rate_hz', 200.0, descriptor(
-            'control loop rate (Hz); also the rate of the sampled stability check of gains',
-            read_only=True, float_range=(1.0, MAX_RATE_HZ)))
-        self.declare_parameter('v_max', 10.0, descriptor(
-            'saturation of the commanded voltage (V): |V| <= v_max', read_only=True,
-            float_range=(0.0, MAX_V_MAX)))
-        self.declare_parameter('lockstep', False, descriptor(
-            "answer each joint_states with one motor_voltage (the plant's deterministic "
-            'mode) instead of running a timer', read_only=True))
-        self.declare_parameter('theta_limit', 0.5, descriptor(
-            'pendulum angle (rad) beyond which the loop commands 0 V and latches a fault',
-            read_only=True, float_range=(MIN_THETA_LIMIT, math.pi)))
-        self.declare_parameter('x_limit', 1.0, descriptor(
-            'cart travel (m, |x|) beyond which the loop commands 0 V and latches a fault',
-            read_only=True, float_range=(MIN_X_LIMIT, MAX_X_LIMIT)))
-        # No float_range on x_ref: rclpy's range is inclusive, the limit is strict; the one
-        # check is x_ref_violation (at start-up and on every set).
-        self.declare_parameter('x_ref', 0.0, descriptor(
-            'cart set-point (m), changeable at run time; |x_ref| < x_limit (strict)'))
-        self.declare_parameter('stale_timeout', 0.010, descriptor(
-            'state age (s) beyond which 0 V is commanded (two periods at 200 Hz; checked every '
-            'stale_timeout / 3 as well as each cycle, so the first 0 V comes within 20 ms of '
-            'the last valid state)',
-            read_only=True, float_range=(MIN_STALE_TIMEOUT, MAX_STALE_TIMEOUT)))
-        self.declare_parameter('stale_latch_timeout', 0.1, descriptor(
-            'with use_sim_time: latched fault when the plant time advanced this much (s) without '
-            'a valid state; taken as stale_timeout when smaller',
-            read_only=True, float_range=(MIN_STALE_TIMEOUT, MAX_STALE_TIMEOUT)))
-        self.declare_parameter('min_decay_rate', DEFAULT_MIN_DECAY_RATE, descriptor(
-            'stability margin of every gain: its slowest closed-loop pole at most -min_decay_rate '
-            '(1/s)', read_only=True, float_range=(0.0, 100.0)))
-        self.declare_parameter('max_spectral_radius', DEFAULT_MAX_SPECTRAL_RADIUS, descriptor(
-            'stability margin of every gain: spectral radius of the loop sampled at rate_hz '
-            'with one sample of delay at most this', read_only=True, float_range=(0.0, 1.0)))
-        self.declare_parameter('gain_source_node', GAIN_SERVICE_NODE, descriptor(
-            'name of the node (in this namespace) whose gains are applied; a gain while any '
-            'other node publishes on gain is refused', read_only=True))
-        self.declare_parameter('state_source_node', PLANT_NODE, descriptor(
-            'name of the node (in this namespace) expected on joint_states; any other publisher '
-            'there is a diagnostics warning naming it', read_only=True))
-        self.declare_parameter('watchdog_timeout', 1.0, descriptor(
-            'wall-clock seconds without joint_states after which a fault is latched in every '
-            'mode (catches a dead plant when sim time or lockstep stop with it)',
-            read_only=True, float_range=(MIN_WATCHDOG_TIMEOUT, MAX_WATCHDOG_TIMEOUT)))
-        self.declare_parameter('diagnostics_period', 1.0, descriptor(
-            'period (s, wall clock) of /diagnostics', read_only=True,
-            float_range=(0.05, 60.0)))
-        self.declare_parameter('stats_window', 2000, descriptor(
-            'number of cycles the loop timing statistics cover', read_only=True,
-            integer_range=(10, 1000000)))
-        self.declare_parameter('realtime_priority', DEFAULT_REALTIME_PRIORITY, descriptor(
-            'SCHED_FIFO priority of the control loop thread only (loop_thread mode; executor '
-            'and DDS threads keep normal scheduling), 0 = normal scheduling; needs root or '
-            'CAP_SYS_NICE, otherwise the loop runs normally with a warning',
-            read_only=True, integer_range=(0, MAX_REALTIME_PRIORITY)))
-        self.declare_parameter('publish_command_info', False, descriptor(
-            'also publish ~/command_info (Float64MultiArray: ' + ', '.join(COMMAND_INFO_FIELDS)
-            + ') with every command, for benchmarks and tests', read_only=True))
+        for spec in PARAMETER_TABLE.values():
+            self.declare_parameter(spec.name, spec.default, descriptor(**spec.descriptor_args()))
 
     def _value(self, name: str) -> object:
         return self.get_parameter(name).value

@@ -16,14 +16,17 @@ The parameter services are rclpy's semantics (``ParameterServices``): ``set_para
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ipc_control.design.model import linearise, PAPER_Q, PAPER_R
-from ipc_control.design.persist import expand, load_design, save_design
+from ipc_control.design.persist import load_design, node_file, save_design
 from ipc_control.design.request import DESIGN_PARAMETERS, ROBUST_FIELDS, ROBUST_PREFIX
 from ipc_control.design.session import (
     DesignSession, format_gain, GAIN_FILE_PARAMETER, poles_text, summary)
 from ipc_lmi.contract import DIAG_GAIN_READERS, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC
 from ipc_lmi.errors import ConfigError, IpcLmiError
+from ipc_lmi.parameters import DOUBLE, DOUBLE_ARRAY, parameter_table, ParameterSpec, STRING
 from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
 from ipc_lmi.ros_common import (
     declare_typed, descriptor, DIAGNOSTICS_QOS, key_values, LATCHED_QOS, ParameterServices,
@@ -44,6 +47,63 @@ MAX_R = 1e9
 MAX_DECAY_RATE = 1000.0     # 1/s; far beyond any decay rate the gain check lets through
 MAX_V_MAX_BOUND = 1000.0    # V
 
+# Every parameter of the node, declared from here (docs/controller.md's table and
+# config/gain_service.yaml are checked against it by test/test_params_files.py).
+PARAMETER_TABLE = parameter_table((
+    ParameterSpec(
+        'q', PAPER_Q.diagonal().tolist(), DOUBLE_ARRAY, '1/m^2, s^2/m^2, 1/rad^2, s^2/rad^2',
+        'diagonal of Q, weights of [x (1/m^2), xdot (s^2/m^2), theta (1/rad^2), '
+        'thetadot (s^2/rad^2)]; 4 doubles >= 0, not all zero'),
+    ParameterSpec(
+        'q_full', [], DOUBLE_ARRAY, '',
+        'full Q as 16 doubles (row-major, symmetric PSD); replaces q when not empty; '
+        '[] = unused'),
+    ParameterSpec(
+        'r', float(PAPER_R[0, 0]), DOUBLE, '1/V^2',
+        'R, weight of the voltage (1/V^2); > 0', bounds=(MIN_R, MAX_R)),
+    ParameterSpec(
+        'x0', DEFAULT_X0, DOUBLE_ARRAY, 'm, m/s, rad, rad/s',
+        'initial state [x (m), xdot (m/s), theta (rad), thetadot (rad/s)] of the bound '
+        'gamma >= x0^T P x0 (and of the input bound); not all zero'),
+    ParameterSpec(
+        'decay_rate', 0.0, DOUBLE, '1/s',
+        'every closed-loop pole has Re < -decay_rate (1/s); >= 0, 0 = no constraint',
+        bounds=(0.0, MAX_DECAY_RATE)),
+    ParameterSpec(
+        'v_max_bound', 0.0, DOUBLE, 'V',
+        'input bound (V): |V| <= v_max_bound for every start inside the ellipsoid '
+        'through x0; 0 = no input bound', bounds=(0.0, MAX_V_MAX_BOUND)),
+    *(ParameterSpec(
+        ROBUST_PREFIX + name, [], DOUBLE_ARRAY, '',
+        f'robust design: [low, high] factors on {name} of the physical parameters, '
+        '0 < low <= 1 <= high (one LMI per corner of the box); [] = nominal only')
+      for name in ROBUST_FIELDS),
+    ParameterSpec(
+        GAIN_FILE_PARAMETER, '', STRING, '',
+        'publish the gain of this gain file (e.g. config/gain_spec.yaml written by `design '
+        '--config config/design_spec.yaml`) instead of the LMI design, checked like a '
+        "design; '' = the design of q, r, x0, ... (design parameters are refused while a "
+        'gain file is in force)'),
+    ParameterSpec(
+        'physical_params_file', '', STRING, '',
+        "physical parameters YAML of the model; empty = the package's config/physical.yaml",
+        read_only=True),
+    ParameterSpec(
+        'rate_hz', 200.0, DOUBLE, 'Hz',
+        "the controller's loop rate (Hz): designs are checked sampled at this rate",
+        read_only=True, bounds=(1.0, MAX_RATE_HZ)),
+    # Off by default: a file shared by every node would hand one robot's retune to another.
+    ParameterSpec(
+        'persist_file', '', STRING, '',
+        'YAML file the accepted design is saved to and restored from at start-up (~ and '
+        "$VARS expanded), so a retune survives a restart; the node's fully qualified name "
+        'is put into the file name (design.yaml -> design.robot1.gain_service.yaml), so two '
+        'nodes never share one; empty = off', read_only=True),
+    ParameterSpec(
+        'diagnostics_period', 1.0, DOUBLE, 's (wall)',
+        'period (s, wall clock) of /diagnostics', read_only=True, bounds=(0.05, 60.0)),
+))
+
 
 class GainServiceNode(Node):
     """Own the LMI designer; turn parameter sets into checked, published gains."""
@@ -56,14 +116,10 @@ class GainServiceNode(Node):
         physical_path = self.get_parameter('physical_params_file').value or str(
             default_config_dir() / PHYSICAL_FILE_NAME)
         params = load_physical_params(physical_path)
-        persist = self.get_parameter('persist_file').value
-        self._persist = expand(persist) if persist else None
+        self._persist = self._persist_file()
         self._session = self._restore(params) or DesignSession(
             *linearise(params), params, self._rate_hz,
             {name: self.get_parameter(name).value for name in DESIGN_PARAMETERS})
-        if self._persist is None:
-            self.get_logger().info('persist_file is empty: retunes are not saved, and '
-                                   'a restart publishes the design of the parameters')
         self.get_logger().info(
             f'initial design ({self._session.design.request.describe()}; model '
             f'{physical_path}): {summary(self._session.design.result)}')
@@ -81,50 +137,35 @@ class GainServiceNode(Node):
 
     # ---------------------------------------------------------------- parameters
     def _declare_parameters(self) -> None:
-        self.declare_parameter('q', PAPER_Q.diagonal().tolist(), descriptor(
-            'diagonal of Q, weights of [x (1/m^2), xdot (s^2/m^2), theta (1/rad^2), '
-            'thetadot (s^2/rad^2)]; 4 doubles >= 0, not all zero'))
-        declare_typed(self, 'q_full', Parameter.Type.DOUBLE_ARRAY, [], descriptor(
-            'full Q as 16 doubles (row-major, symmetric PSD); replaces q when not empty; '
-            '[] = unused'))
-        self.declare_parameter('r', float(PAPER_R[0, 0]), descriptor(
-            'R, weight of the voltage (1/V^2); > 0', float_range=(MIN_R, MAX_R)))
-        self.declare_parameter('x0', DEFAULT_X0, descriptor(
-            'initial state [x (m), xdot (m/s), theta (rad), thetadot (rad/s)] of the bound '
-            'gamma >= x0^T P x0 (and of the input bound); not all zero'))
-        self.declare_parameter('decay_rate', 0.0, descriptor(
-            'every closed-loop pole has Re < -decay_rate (1/s); >= 0, 0 = no constraint',
-            float_range=(0.0, MAX_DECAY_RATE)))
-        self.declare_parameter('v_max_bound', 0.0, descriptor(
-            'input bound (V): |V| <= v_max_bound for every start inside the ellipsoid '
-            'through x0; 0 = no input bound', float_range=(0.0, MAX_V_MAX_BOUND)))
-        for name in ROBUST_FIELDS:
-            declare_typed(self, ROBUST_PREFIX + name, Parameter.Type.DOUBLE_ARRAY, [], descriptor(
-                f'robust design: [low, high] factors on {name} of the physical parameters, '
-                '0 < low <= 1 <= high (one LMI per corner of the box); [] = nominal only'))
-        self.declare_parameter(GAIN_FILE_PARAMETER, '', descriptor(
-            'publish the gain of this gain file (e.g. config/gain_spec.yaml written by `design '
-            '--config config/design_spec.yaml`) instead of the LMI design, checked like a '
-            "design; '' = the design of q, r, x0, ... (design parameters are refused while a "
-            'gain file is in force)'))
-        self.declare_parameter('physical_params_file', '', descriptor(
-            "physical parameters YAML of the model; empty = the package's config/physical.yaml",
-            read_only=True))
-        self.declare_parameter('rate_hz', 200.0, descriptor(
-            "the controller's loop rate (Hz): designs are checked sampled at this rate",
-            read_only=True, float_range=(1.0, MAX_RATE_HZ)))
-        self.declare_parameter('persist_file', '', descriptor(
-            'YAML file the accepted design is saved to and restored from at start-up (~ and '
-            '$VARS expanded), so a retune survives a restart; empty = off', read_only=True))
-        self.declare_parameter('diagnostics_period', 1.0, descriptor(
-            'period (s, wall clock) of /diagnostics', read_only=True, float_range=(0.05, 60.0)))
+        for spec in PARAMETER_TABLE.values():
+            desc = descriptor(**spec.descriptor_args())
+            if spec.kind == DOUBLE_ARRAY and not spec.default:
+                # [] has no element type: fix the type first (ros_common.declare_typed).
+                declare_typed(self, spec.name, Parameter.Type.DOUBLE_ARRAY, [], desc)
+            else:
+                self.declare_parameter(spec.name, spec.default, desc)
+
+    def _persist_file(self) -> Path | None:
+        """Return this node's own persist file (None: off), and say which in the log."""
+        setting = self.get_parameter('persist_file').value
+        if not setting:
+            self.get_logger().info('persistence off (persist_file is empty): retunes are not '
+                                   'saved, and a restart publishes the design of the parameters')
+            return None
+        node = self.get_fully_qualified_name()
+        path = node_file(setting, node)
+        self.get_logger().info(
+            f'persistence on: the accepted design of {node} is saved to {path} and restored '
+            f'from it at start-up (persist_file {setting!r}, one file per node)')
+        return path
 
     def _restore(self, params: PhysicalParams) -> DesignSession | None:
         """Start from the saved design and take its parameters; None (logged) if none."""
         if self._persist is None:
             return None
         try:
-            loaded = load_design(self._persist, DESIGN_PARAMETERS)
+            loaded = load_design(self._persist, DESIGN_PARAMETERS,
+                                 node=self.get_fully_qualified_name())
             if loaded is None:
                 self.get_logger().info(f'no saved design at {self._persist} yet')
                 return None
@@ -161,7 +202,8 @@ class GainServiceNode(Node):
         if self._persist is None or self._session.file_gain is not None:
             return  # a gain file is in force: the saved design stays the last designed one
         try:
-            save_design(self._persist, self._session.values, self._session.design.result.K)
+            save_design(self._persist, self._session.values, self._session.design.result.K,
+                        node=self.get_fully_qualified_name())
         except IpcLmiError as err:
             self.get_logger().warning(f'{err}; the design is applied but not saved')
 

@@ -111,7 +111,7 @@ def _agreement(summary: dict[str, Any]) -> list[str]:
         f' (the paper prints K rounded); closed-loop poles {_poles(a["poles"])}; '
         f'gamma = x0^T P x0 = {a["gamma"]:.5f} for x0 = {a["x0"]}. On the nonlinear robot the '
         f'three tilt recoveries differ by at most {a["max_theta_difference_rad"]:.1e} rad.', '',
-        '**Why they coincide** (design notes erratum 5, [maths.md](maths.md) section 3): the '
+        "**Why they coincide** (the paper's erratum 5, [maths.md](maths.md) section 3): the "
         'corrected (15) says (A+BK)^T P + P(A+BK) + Q + K^T R K <= 0; completing the square '
         'shows every feasible P is >= the Riccati solution P_are in the matrix order, so '
         'minimising gamma >= x0^T P x0 is solved by P = P_are, K = -R^-1 B^T P_are for every '

@@ -34,6 +34,8 @@ from ipc_lmi.contract import (
     CLOCK_TOPIC, DIAG_PAUSED, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC,
     JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE)
 from ipc_lmi.errors import ConfigError
+from ipc_lmi.parameters import (
+    BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, parameter_table, ParameterSpec, STRING)
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
     DIAGNOSTICS_QOS, ParameterServices, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS,
@@ -106,66 +108,102 @@ TYPE_HINTS = {
     _BOOL: 'write true or false',
     ParameterType.PARAMETER_STRING: 'write a string; quote one that looks like a number',
 }
-PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
-    'initial_state': ([0.0, 0.0, 0.0, 0.0], _descriptor(
-        ParameterType.PARAMETER_DOUBLE_ARRAY,
+# Every parameter of the node, declared from here (docs/plant.md's table and config/plant.yaml
+# are checked against it by test/test_params_files.py).
+PARAMETER_TABLE = parameter_table((
+    ParameterSpec(
+        'initial_state', [0.0, 0.0, 0.0, 0.0], DOUBLE_ARRAY, 'm, m/s, rad, rad/s',
         '[x, xdot, theta, thetadot] (m, m/s, rad, rad/s) at start and after reset; '
         'theta > 0 tilts the top toward +x. Live: used at the next reset (at once while '
-        'holding).')),
-    'real_time_factor': (1.0, _descriptor(
-        _DOUBLE, 'sim seconds per wall second: 1.0 = wall clock, larger = faster, '
+        'holding).'),
+    ParameterSpec(
+        'real_time_factor', 1.0, DOUBLE, '',
+        'sim seconds per wall second: 1.0 = wall clock, larger = faster, '
         f'0 or negative = as fast as possible; from -{MAX_REAL_TIME_FACTOR:g} to '
         f'{MAX_REAL_TIME_FACTOR:g}. Ignored in lockstep. Live.',
-        -MAX_REAL_TIME_FACTOR, MAX_REAL_TIME_FACTOR)),
-    'wait_for_command': (True, _descriptor(
-        _BOOL, 'hold the robot at initial_state (still publishing, sim time running) until '
-        'the first motor_voltage, and again after reset. Live: false ends a hold.')),
-    'hold_until_subscribers': (0, _descriptor(
-        ParameterType.PARAMETER_INTEGER, 'with wait_for_command: keep holding, ignoring '
+        bounds=(-MAX_REAL_TIME_FACTOR, MAX_REAL_TIME_FACTOR)),
+    ParameterSpec(
+        'wait_for_command', True, BOOL, '',
+        'hold the robot at initial_state (still publishing, sim time running) until '
+        'the first motor_voltage, and again after reset. Live: false ends a hold.'),
+    ParameterSpec(
+        'hold_until_subscribers', 0, INTEGER, '',
+        'with wait_for_command: keep holding, ignoring '
         'commands, until joint_states has at least this many subscribers (e.g. controller + '
         'recorder), so a recording misses nothing of the run. 0 = no such wait.',
-        read_only=True, integer_range=(0, MAX_HOLD_SUBSCRIBERS))),
-    'lockstep': (False, _descriptor(
-        _BOOL, 'deterministic mode: after each published state wait for a motor_voltage '
-        'received after it before advancing one publish period. Live.')),
-    'pause_at': (-1.0, _descriptor(
-        _DOUBLE, 'lockstep only: plant time (s) at which the plant stops, before publishing the '
+        read_only=True, bounds=(0, MAX_HOLD_SUBSCRIBERS)),
+    ParameterSpec(
+        'lockstep', False, BOOL, '',
+        'deterministic mode: after each published state wait for a motor_voltage '
+        'received after it before advancing one publish period. Live.'),
+    ParameterSpec(
+        'pause_at', -1.0, DOUBLE, 'plant s',
+        'lockstep only: plant time (s) at which the plant stops, before publishing the '
         'state of that time, until pause_at is set later than it (or negative); meanwhile it '
         'takes parameters, pushes and resets and reports the pause on /diagnostics every '
         f'{PAUSE_REPORT_PERIOD:g} s. Lets a script act at an exact plant time (the demo). '
-        'Negative = never. Live.', -1.0, 1.0e9)),
-    'lockstep_timeout': (1.0, _descriptor(
-        _DOUBLE, 'wall seconds lockstep waits for a command; then it keeps the last '
-        'command, counts a miss and advances. Live.', 0.001, 60.0)),
-    'publish_rate_hz': (200.0, _descriptor(
-        _DOUBLE, 'joint_states and /clock per sim second (Hz); must divide physics_rate_hz '
-        'into a whole number of steps. Live.', 1.0, 10000.0)),
-    'physics_rate_hz': (1000.0, _descriptor(
-        _DOUBLE, 'physics steps per sim second (Hz).', MIN_PHYSICS_RATE_HZ,
-        MAX_PHYSICS_RATE_HZ, read_only=True)),
-    'supply_voltage': (12.0, _descriptor(
-        _DOUBLE, 'supply limit (V): commands beyond +-supply_voltage are clipped and '
-        'counted. Live.', 0.1, 100.0)),
-    'command_timeout': (0.05, _descriptor(
-        _DOUBLE, 'sim seconds without a good motor_voltage after which 0 V is applied '
-        '(counted) until commands return. Live.', 0.001, 10.0)),
-    'disturbance_duration': (0.1, _descriptor(
-        _DOUBLE, 'sim seconds a disturbance force (topic disturbance, force.x N at the '
-        "rod's centre of mass) acts. Live.", 0.001, 10.0)),
-    'travel_limit': (DEFAULT_TRAVEL_LIMIT, _descriptor(
-        _DOUBLE, 'cart stops at +-travel_limit (m); reaching one is reported on '
-        '/diagnostics.', 0.1, 100.0, read_only=True)),
-    'physical_params_file': ('', _descriptor(
-        ParameterType.PARAMETER_STRING, 'YAML file of the physical parameters (masses, rod '
+        'Negative = never. Live.', bounds=(-1.0, 1.0e9)),
+    ParameterSpec(
+        'lockstep_timeout', 1.0, DOUBLE, 'wall s',
+        'wall seconds lockstep waits for a command; then it keeps the last '
+        'command, counts a miss and advances. Live.', bounds=(0.001, 60.0)),
+    ParameterSpec(
+        'publish_rate_hz', 200.0, DOUBLE, 'Hz',
+        'joint_states and /clock per sim second (Hz); must divide physics_rate_hz '
+        'into a whole number of steps. Live.', bounds=(1.0, 10000.0)),
+    ParameterSpec(
+        'physics_rate_hz', 1000.0, DOUBLE, 'Hz',
+        'physics steps per sim second (Hz).', read_only=True,
+        bounds=(MIN_PHYSICS_RATE_HZ, MAX_PHYSICS_RATE_HZ)),
+    ParameterSpec(
+        'supply_voltage', 12.0, DOUBLE, 'V',
+        'supply limit (V): commands beyond +-supply_voltage are clipped and '
+        'counted. Live.', bounds=(0.1, 100.0)),
+    # Safety: the plant's own 0 V after a silent controller (docs/plant.md, reliability.md).
+    ParameterSpec(
+        'command_timeout', 0.05, DOUBLE, 'sim s',
+        'sim seconds without a good motor_voltage after which 0 V is applied '
+        '(counted) until commands return. Live.', bounds=(0.001, 10.0)),
+    ParameterSpec(
+        'disturbance_duration', 0.1, DOUBLE, 'sim s',
+        'sim seconds a disturbance force (topic disturbance, force.x N at the '
+        "rod's centre of mass) acts. Live.", bounds=(0.001, 10.0)),
+    ParameterSpec(
+        'travel_limit', DEFAULT_TRAVEL_LIMIT, DOUBLE, 'm',
+        'cart stops at +-travel_limit (m); reaching one is reported on '
+        '/diagnostics.', read_only=True, bounds=(0.1, 100.0)),
+    ParameterSpec(
+        'physical_params_file', '', STRING, '',
+        'YAML file of the physical parameters (masses, rod '
         'half-length, motor alpha/beta, gravity); empty = share/ipc_lmi/config/'
-        'physical.yaml. The URDF is built from it.', read_only=True)),
-    'publish_clock': (True, _descriptor(
-        _BOOL, 'publish the sim time on /clock (for nodes with use_sim_time:=true). One '
+        'physical.yaml. The URDF is built from it.', read_only=True),
+    ParameterSpec(
+        'publish_clock', True, BOOL, '',
+        'publish the sim time on /clock (for nodes with use_sim_time:=true). One '
         'plant per ROS domain should: set false on the others (e.g. a second robot in its own '
-        'namespace), so /clock has one publisher.', read_only=True)),
-    'gui': (False, _descriptor(_BOOL, 'open the pybullet GUI (needs a display).',
-                               read_only=True)),
-}
+        'namespace), so /clock has one publisher.', read_only=True),
+    ParameterSpec(
+        'gui', False, BOOL, '', 'open the pybullet GUI (needs a display).', read_only=True),
+))
+_ROS_TYPES = {BOOL: _BOOL, INTEGER: ParameterType.PARAMETER_INTEGER, DOUBLE: _DOUBLE,
+              STRING: ParameterType.PARAMETER_STRING,
+              DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY}
+
+
+def _spec_descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    """Return the ROS descriptor of a table entry (its type set, for the start-up hints)."""
+    low = high = integer_range = None
+    if spec.bounds is not None and spec.kind == DOUBLE:
+        low, high = (float(bound) for bound in spec.bounds)
+    elif spec.bounds is not None:
+        integer_range = (int(spec.bounds[0]), int(spec.bounds[1]))
+    return _descriptor(_ROS_TYPES[spec.kind], spec.description, low, high, spec.read_only,
+                       integer_range)
+
+
+# Name -> (default, descriptor), what the node declares: derived from the table.
+PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
+    name: (spec.default, _spec_descriptor(spec)) for name, spec in PARAMETER_TABLE.items()}
 
 
 class PlantNode(Node):

@@ -1,0 +1,144 @@
+"""
+One source of truth per node: its PARAMETER_TABLE, the shipped params file and the docs agree.
+
+For the controller, the gain service and the plant: every key of ``config/<node>.yaml`` is a
+declared parameter of the declared type whose value is the declared default, unless its line
+is marked ``# override: <reason>``; every declared parameter is in the file; and the parameter
+table of the node's docs page names every declared parameter with its default, type, unit and
+read-only flag. The checkers (``ipc_lmi/parameters.py``) are also run on small files that break
+each rule, so a checker that finds nothing fails here instead of passing silently.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping
+
+from ipc_control.nodes import controller, gain_service
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.parameters import (
+    docs_table_problems, DOUBLE, parameter_table, ParameterSpec, params_file_problems, STRING)
+from ipc_sim.plant import node as plant
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+# node -> (its table, shipped params file, docs page, rows of rclpy's own parameters there)
+NODES: dict[str, tuple[Mapping[str, ParameterSpec], str, str, tuple[str, ...]]] = {
+    'controller': (controller.PARAMETER_TABLE, 'config/controller.yaml', 'docs/controller.md',
+                   ('use_sim_time',)),
+    'gain_service': (gain_service.PARAMETER_TABLE, 'config/gain_service.yaml',
+                     'docs/controller.md', ()),
+    'plant': (plant.PARAMETER_TABLE, 'config/plant.yaml', 'docs/plant.md', ()),
+}
+
+
+@pytest.mark.parametrize('name', sorted(NODES))
+def test_shipped_params_file_sets_the_declared_defaults(name: str) -> None:
+    table, shipped, _, _ = NODES[name]
+    problems = params_file_problems((ROOT / shipped).read_text(), table)
+    assert not problems, f'{shipped}:\n' + '\n'.join(problems)
+
+
+@pytest.mark.parametrize('name', sorted(NODES))
+def test_docs_table_names_every_parameter_with_its_default(name: str) -> None:
+    table, _, page, others = NODES[name]
+    problems = docs_table_problems((ROOT / page).read_text(), table, others)
+    assert not problems, f'{page}, parameters of {name}:\n' + '\n'.join(problems)
+
+
+def test_the_safety_defaults_are_what_the_docs_promise() -> None:
+    """0 V within 20 ms of the last state: stale_timeout 10 ms, checked every third of it."""
+    stale = controller.PARAMETER_TABLE['stale_timeout'].default
+    assert stale == 0.010
+    assert stale + stale / controller.FAILSAFE_CHECKS_PER_TIMEOUT < 0.020
+    # Persistence is off unless asked for.
+    assert gain_service.PARAMETER_TABLE['persist_file'].default == ''
+
+
+def test_plant_parameters_are_declared_from_its_table() -> None:
+    assert list(plant.PARAMETERS) == list(plant.PARAMETER_TABLE)
+    for name, (default, descriptor) in plant.PARAMETERS.items():
+        spec = plant.PARAMETER_TABLE[name]
+        assert default == spec.default and descriptor.read_only == spec.read_only, name
+        assert descriptor.description == spec.description, name
+
+
+# -- the checkers break on what they must find ---------------------------------------------
+TABLE = parameter_table((
+    ParameterSpec('rate_hz', 200.0, DOUBLE, 'Hz', 'loop rate (Hz)', read_only=True,
+                  bounds=(1.0, 1000.0)),
+    ParameterSpec('stale_timeout', 0.01, DOUBLE, 's', 'state age (s)', read_only=True),
+    ParameterSpec('node', 'plant', STRING, '', 'a name'),
+))
+GOOD_FILE = """/**:
+  ros__parameters:
+    rate_hz: 200.0
+    stale_timeout: 0.01   # a comment
+    node: plant
+"""
+
+
+def _file(**lines: str) -> str:
+    text = GOOD_FILE
+    for key, line in lines.items():
+        text = '\n'.join(line if row.strip().startswith(f'{key}:') else row
+                         for row in text.splitlines()) + '\n'
+    return text
+
+
+@pytest.mark.parametrize('lines, expected', [
+    ({}, None),
+    ({'stale_timeout': '    stale_timeout: 0.1'}, 'differs from the declared default 0.01'),
+    ({'stale_timeout': '    stale_timeout: 0.1  # override: a slower test rig'}, None),
+    ({'stale_timeout': '    stale_timeout: 0.1  # override:'}, 'override without a reason'),
+    ({'stale_timeout': '    stale_timeout: 0.01  # override: why'}, 'equals the default'),
+    ({'rate_hz': '    rate_hz: 200'}, 'is not a double'),
+    ({'node': '    nodes: plant'}, 'nodes: not a declared parameter'),
+    ({'node': ''}, 'node: declared but not in the file'),
+])
+def test_params_file_checker_finds_each_kind_of_drift(lines: dict[str, str],
+                                                      expected: str | None) -> None:
+    problems = params_file_problems(_file(**lines), TABLE)
+    if expected is None:
+        assert problems == []
+    else:
+        assert any(expected in problem for problem in problems), problems
+
+
+def test_params_file_checker_wants_one_any_node_mapping() -> None:
+    assert params_file_problems('/controller:\n  ros__parameters: {}\n', TABLE)
+
+
+GOOD_DOCS = """Some text.
+
+| name | type, unit | default | |
+|---|---|---|---|
+| `rate_hz` | double, Hz | 200.0 | read-only, 1..1000 |
+| `stale_timeout` | double, s | 0.010 | read-only |
+| `node` | string | `plant` | live |
+"""
+
+
+@pytest.mark.parametrize('old, new, expected', [
+    ('', '', None),
+    ('| 0.010 |', '| 0.1 |', "stale_timeout: documented default '0.1'"),
+    ('| `node` | string | `plant` | live |\n', '', 'node: declared but not documented'),
+    ('double, Hz', 'double', 'does not give the unit Hz'),
+    ('double, Hz', 'int, Hz', "rate_hz: type 'int, Hz'"),
+    ('| live |', '| read-only |', 'node: the row must say "read-only"'),
+    ('| `node` |', '| `node`, `extra` |', 'extra: documented but not declared'),
+])
+def test_docs_checker_finds_each_kind_of_drift(old: str, new: str, expected: str | None) -> None:
+    problems = docs_table_problems(GOOD_DOCS.replace(old, new) if old else GOOD_DOCS, TABLE)
+    if expected is None:
+        assert problems == []
+    else:
+        assert any(expected in problem for problem in problems), problems
+
+
+def test_a_table_refuses_a_default_that_does_not_fit() -> None:
+    with pytest.raises(ConfigError, match='not a double'):
+        ParameterSpec('rate_hz', 200, DOUBLE, 'Hz', 'loop rate')
+    with pytest.raises(ConfigError, match='outside'):
+        ParameterSpec('rate_hz', 0.5, DOUBLE, 'Hz', 'loop rate', bounds=(1.0, 2.0))
+    with pytest.raises(ConfigError, match='twice'):
+        parameter_table([TABLE['node'], TABLE['node']])
