@@ -29,6 +29,7 @@ import platform
 import random
 import tempfile
 import time
+from typing import Callable
 
 from bench.common import BENCH_DOMAINS, RESULTS, save_json
 from ipc_control.demo.processes import claim_domain, NodeProcess
@@ -37,7 +38,7 @@ from ipc_lmi.arguments import positive_int
 from ipc_lmi.contract import (
     COMMAND_INFO_INDEX, COMMAND_INFO_RESOLVED, GAIN_SERVICE_NODE, GAIN_TOPIC)
 from ipc_lmi.errors import ProcessError
-from ipc_lmi.ros_common import INFO_QOS, init_ros, LATCHED_QOS
+from ipc_lmi.ros_common import INFO_QOS, init_ros, LATCHED_QOS, spin_until
 import numpy as np
 import rclpy
 from rclpy.node import Node
@@ -51,6 +52,9 @@ START_TIMEOUT_S = 60.0
 CHANGE_TIMEOUT_S = 5.0
 V_MAX = 10.0
 VOLTAGE_TOLERANCE = 1e-9
+# The longest one wait for callbacks blocks before a predicate is read: short, so a wait ends
+# within 1 ms of what it waits for (the latencies themselves are stamped in the callbacks).
+SPIN_STEP_S = 0.001
 TARGET_P95_MS = 50.0
 VERSION, VOLTAGE, X_REF, X, THETADOT = (
     COMMAND_INFO_INDEX[name] for name in ('gain_version', 'voltage', 'x_ref', 'x', 'thetadot'))
@@ -74,13 +78,8 @@ class Observer(Node):
     def _on_gain(self, msg: Float64MultiArray) -> None:
         self.gains.append((time.monotonic(), np.array(msg.data)))
 
-    def spin_until(self, predicate, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if predicate():
-                return True
-            rclpy.spin_once(self, timeout_sec=0.001)
-        return predicate()
+    def spin_until(self, predicate: Callable[[], object], timeout: float) -> bool:
+        return spin_until(self, predicate, timeout, step=SPIN_STEP_S)
 
     def version(self) -> int:
         return int(self.records[-1][1][VERSION]) if self.records else -1

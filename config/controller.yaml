@@ -1,5 +1,8 @@
-# ROS parameters of the `controller` node, every one with its declared default:
-#   ros2 run ipc_lmi controller --ros-args --params-file config/controller.yaml
+# ROS parameters of the `controller` node, every one with its declared default, but for the
+# gain policy (min_decay_rate, max_spectral_radius), which it shares with the gain service and
+# which is in config/gain_policy.yaml only:
+#   ros2 run ipc_lmi controller --ros-args --params-file config/gain_policy.yaml \
+#       --params-file config/controller.yaml
 # Units: m, rad, s, Hz, V. Read-only parameters take effect at start-up only; x_ref is live
 # (ros2 param set /controller x_ref 0.1). See docs/controller.md.
 # The one declaration of each parameter is PARAMETER_TABLE in ipc_control/nodes/controller.py;
@@ -17,8 +20,6 @@
     x_ref: 0.0                  # cart set-point (live), |x_ref| < x_limit
     stale_timeout: 0.01         # newest state older than this -> 0 V (first 0 V within 20 ms)
     stale_latch_timeout: 0.1    # use_sim_time: plant time this long without a state -> latched fault
-    min_decay_rate: 0.1         # gain margin: slowest closed-loop pole at most -min_decay_rate (1/s)
-    max_spectral_radius: 0.9999 # gain margin: spectral radius of the loop sampled at rate_hz
     gain_source_node: gain_service  # the only node (in this namespace) whose gains are applied
     state_source_node: plant    # any other joint_states publisher is a diagnostics warning
     watchdog_timeout: 1.0       # wall s without joint_states -> latched fault (>= 0.01)

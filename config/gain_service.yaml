@@ -1,6 +1,8 @@
 # ROS parameters of the `gain_service` node, every one with its declared default (the paper's
-# design):
-#   ros2 run ipc_lmi gain_service --ros-args --params-file config/gain_service.yaml
+# design), but for the gain policy (min_decay_rate, max_spectral_radius), which it shares with
+# the controller and which is in config/gain_policy.yaml only:
+#   ros2 run ipc_lmi gain_service --ros-args --params-file config/gain_policy.yaml \
+#       --params-file config/gain_service.yaml
 # Every design parameter is live: `ros2 param set /gain_service q "[400.0, 1.0, 2000.0, 1.0]"`
 # re-solves, and only a valid, feasible design is accepted and published. Write doubles as
 # 1.0, not 1. See docs/controller.md.

@@ -10,7 +10,7 @@ is written as a literal anywhere else in the package.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Sequence
 
 # -- state layout: x = [x, xdot, theta, thetadot] (m, m/s, rad, rad/s) everywhere -------------
 STATE_NAMES = ('x', 'xdot', 'theta', 'thetadot')
@@ -43,6 +43,8 @@ CLOCK_TOPIC = '/clock'
 # Private to their node (/controller/rearm, /plant/reset), so two robots never share one.
 REARM_SERVICE = '~/rearm'   # on the controller: clear a latched safety fault
 RESET_SERVICE = '~/reset'   # on the plant: back to initial_state
+TRIGGER_TYPE = 'std_srvs/srv/Trigger'
+SERVICE_TYPES = {REARM_SERVICE: TRIGGER_TYPE, RESET_SERVICE: TRIGGER_TYPE}
 
 # -- message types of the topics ('package/msg/Type', as rosbag2 stores them) -------------------
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
@@ -51,6 +53,10 @@ FLOAT64_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
 WRENCH_TYPE = 'geometry_msgs/msg/Wrench'
+# Topic -> its message type: the one pairing of the two. Every create_publisher and
+# create_subscription of the nodes, tools and benchmarks uses the class of its topic's entry
+# (test/test_contract.py reads each call), the recorder subscribes by it and the bag reader
+# requires it; ipc_lmi.ros_common.message_class turns a name into the class.
 TOPIC_TYPES = {
     JOINT_STATES_TOPIC: JOINT_STATE_TYPE,
     MOTOR_VOLTAGE_TOPIC: FLOAT64_TYPE,
@@ -60,6 +66,28 @@ TOPIC_TYPES = {
     DIAGNOSTICS_TOPIC: DIAGNOSTICS_TYPE,
     CLOCK_TOPIC: CLOCK_TYPE,
 }
+
+# -- the gain message on gain (Float64MultiArray): K as a 1 x GAIN_SIZE row --------------------
+# Its layout, as (label, size, stride) per dimension of MultiArrayLayout.dim (data_offset 0):
+# one dimension 'K' of GAIN_SIZE entries. The gain service writes it; the controller accepts
+# it or an empty layout (data alone, e.g. from `ros2 topic pub`) and refuses anything else.
+GAIN_LABEL = 'K'
+GAIN_LAYOUT: tuple[tuple[str, int, int], ...] = ((GAIN_LABEL, GAIN_SIZE, GAIN_SIZE),)
+GAIN_DATA_OFFSET = 0
+
+
+def gain_layout_problem(dims: Sequence[tuple[str, int, int]], data_offset: int) -> str | None:
+    """
+    Return why a gain message's layout breaks the contract; None if it is GAIN_LAYOUT or empty.
+
+    ``dims`` are the message's (label, size, stride) per dimension.
+    """
+    dims = [tuple(dim) for dim in dims]
+    if dims in ([], list(GAIN_LAYOUT)) and data_offset == GAIN_DATA_OFFSET:
+        return None
+    return (f'layout must be empty or one dimension {GAIN_LABEL} of size {GAIN_SIZE}, got '
+            f'{dims} (data_offset {data_offset})')
+
 
 # -- the controller's ~/command_info (Float64MultiArray, one per command) -----------------------
 COMMAND_INFO_FIELDS = ('gain_version', 'voltage', 'x_ref', *STATE_NAMES, 'state_stamp')

@@ -1,17 +1,20 @@
 """
 Small ROS helpers shared by the nodes: QoS, parameter descriptors, diagnostics, signals.
 
-Nodes stay thin: this module holds the few lines of rclpy boiler-plate they would repeat.
+Nodes stay thin: this module holds the few lines of rclpy boiler-plate they would repeat. It
+also turns the contract's plain data into ROS objects (QoS profiles, message classes from type
+names, the gain message), and holds the one ``spin_until`` of the tests, tools and benchmarks.
 """
 from __future__ import annotations
 
 import contextlib
 import faulthandler
+import importlib
 import math
 import signal
 import threading
 import time
-from typing import Callable, Iterator, Mapping, Sequence, TypeVar
+from typing import Any, Callable, Iterator, Mapping, Sequence, TypeVar
 
 from diagnostic_msgs.msg import KeyValue
 from ipc_lmi import contract
@@ -33,6 +36,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy, HistoryPolicy, qos_profile_parameters, QoSProfile, ReliabilityPolicy)
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 
 def qos_profile(spec: contract.QosSpec) -> QoSProfile:
@@ -57,6 +61,48 @@ PLANT_CLOCK_QOS = qos_profile(contract.PLANT_CLOCK_QOS)
 PLANT_INPUT_QOS = qos_profile(contract.PLANT_INPUT_QOS)
 RECORD_STREAM_QOS = qos_profile(contract.RECORD_STREAM_QOS)
 RECORD_BEST_EFFORT_QOS = qos_profile(contract.RECORD_BEST_EFFORT_QOS)
+
+
+def message_class(type_name: str) -> Any:
+    """
+    Return the Python class of a message type named like the contract: 'pkg/msg/Type'.
+
+    Raise ValueError, naming the type, when the name is malformed or no such class is
+    installed.
+    """
+    parts = type_name.split('/')
+    if len(parts) != 3 or parts[1] != 'msg' or not all(parts):
+        raise ValueError(f'message type must be like sensor_msgs/msg/JointState, got '
+                         f'{type_name!r}')
+    package, kind, name = parts
+    try:
+        cls = getattr(importlib.import_module(f'{package}.{kind}'), name)
+    except (ImportError, AttributeError) as err:
+        raise ValueError(f'no message type {type_name} is installed ({err})') from err
+    if not isinstance(cls, type):
+        raise ValueError(f'{type_name} is not a message class')
+    return cls
+
+
+def topic_message_class(topic: str) -> Any:
+    """Return the message class of a contract topic (``contract.TOPIC_TYPES``)."""
+    return message_class(contract.TOPIC_TYPES[topic])
+
+
+def gain_message(gain: Sequence[float]) -> Float64MultiArray:
+    """Return the message of a gain on ``gain``: its data with the contract's layout."""
+    layout = MultiArrayLayout(
+        dim=[MultiArrayDimension(label=label, size=size, stride=stride)
+             for label, size, stride in contract.GAIN_LAYOUT],
+        data_offset=contract.GAIN_DATA_OFFSET)
+    return Float64MultiArray(layout=layout, data=[float(k) for k in gain])
+
+
+def gain_layout_problem(msg: Float64MultiArray) -> str | None:
+    """Return why a gain message's layout breaks the contract; None if it is fine."""
+    return contract.gain_layout_problem(
+        [(dim.label, dim.size, dim.stride) for dim in msg.layout.dim], msg.layout.data_offset)
+
 
 # The longest an executor waits in C before Python's signal handlers get to run (s).
 SIGNAL_POLL_S = 0.1
@@ -180,6 +226,27 @@ def spin_node(node: Node, start: Callable[[], None] | None = None) -> None:
     if start is not None:
         start()
     spin_until_signal(executor)
+
+
+# The longest one wait for callbacks in ``spin_until`` blocks before the predicate is read (s).
+SPIN_STEP_S = 0.01
+
+
+def spin_until(node: Node, predicate: Callable[[], object], timeout: float,
+               step: float = SPIN_STEP_S) -> bool:
+    """
+    Spin ``node`` until ``predicate()`` holds or ``timeout`` wall seconds pass; return it.
+
+    Each round waits at most ``step`` seconds for one callback, then reads the predicate (at
+    least one round, also when it holds already). ``spin_until(node, lambda: False, t)``
+    spins for ``t`` seconds. For tests, tools and benchmarks; a node spins with ``spin_node``.
+    """
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=step)
+        if predicate():
+            return True
+    return bool(predicate())
 
 
 def init_ros(args: Sequence[str] | None = None, **kwargs: object) -> None:

@@ -1,12 +1,18 @@
 """
 Closed-loop runs of the nonlinear pybullet robot under a sampled state-feedback gain, no ROS.
 
-The loop is the one the nodes run in lockstep with their shipped parameters: every control
-period the state is sampled, the voltage ``V = K (x - x_ref)`` is saturated to the controller's
-``v_max`` and then to the supply, and held (zero-order hold) while the physics advances one
-period, the motor force ``F = alpha V - beta xdot`` being recomputed at every physics step. Like
-the controller, a tilt beyond ``theta_limit`` or a cart beyond ``x_limit`` latches 0 V. Used by
-the reproduction report to compare designs on the nonlinear plant.
+The loop is the one the nodes run in lockstep with their shipped parameters, and its decision
+is the controller's own code: every control period the state is sampled and
+``ipc_lmi.loop_law.cycle`` (the law, the saturation to ``v_max`` and the theta/x fault latch
+that the controller node runs; ``ipc_sim`` may not import ``ipc_control``, so it lives in the
+base) gives the voltage. The plant's side is modelled here, as ``ipc_sim.plant.core`` does it:
+the command is clipped to the supply and held (zero-order hold) while the physics advances one
+period, the motor force ``F = alpha V - beta xdot`` being recomputed at every physics step.
+With ``delay_samples = 0`` the command from the state at t_k acts over [t_k, t_k+1], which is
+what the lockstep plant does with the controller's answer to that state (the plant holds its
+initial state until the first answer); ``test/test_one_loop.py`` checks that the nodes in
+lockstep and this loop command the same voltages. Used by the reproduction report, the spec
+check and the study's figures to judge designs on the nonlinear plant.
 """
 from __future__ import annotations
 
@@ -14,6 +20,7 @@ from dataclasses import dataclass
 import math
 from typing import Sequence
 
+from ipc_lmi.loop_law import cycle
 from ipc_lmi.physical import PhysicalParams
 from ipc_sim.motor import Motor
 from ipc_sim.plant.core import FALLEN_ANGLE, LIMIT_TOLERANCE, steps_per_publish
@@ -88,21 +95,21 @@ class ClosedLoopSimulator:
     def run(self, gain: Sequence[float], initial_state: Sequence[float], duration: float,
             x_ref: float = 0.0) -> Trajectory:
         """Simulate ``duration`` seconds from ``initial_state`` with ``V = K (x - x_ref)``."""
-        k = np.asarray(gain, dtype=float).reshape(4)
-        reference = np.array([x_ref, 0.0, 0.0, 0.0])
-        n = int(round(duration * self.settings.control_rate_hz)) + 1
+        k = tuple(float(entry) for entry in np.asarray(gain, dtype=float).reshape(4))
+        loop = self.settings
+        n = int(round(duration * loop.control_rate_hz)) + 1
         states = np.empty((n, 4))
         voltage = np.empty(n)
         self._robot.reset(initial_state)
         fell = faulted = False
-        pending = [0.0] * self.settings.delay_samples  # commands computed, not yet applied
+        pending = [0.0] * loop.delay_samples  # commands computed, not yet applied
         for i in range(n):
             state = self._robot.state()
             states[i] = state
-            faulted = faulted or (abs(state[2]) > self.settings.theta_limit
-                                  or abs(state[0]) > self.settings.x_limit)
-            command = 0.0 if faulted else float(np.clip(
-                k @ (state - reference), -self.settings.v_max, self.settings.v_max))
+            # The controller's cycle, as floats like the ones it reads from joint_states.
+            decision = cycle(k, state.tolist(), x_ref, loop.v_max, loop.theta_limit,
+                             loop.x_limit, faulted)
+            faulted, command = decision.latched, decision.voltage
             if pending:
                 pending.append(command)
                 command = pending.pop(0)

@@ -1,6 +1,9 @@
 """
 The layer rules of docs/architecture.md, enforced by scanning every import with ``ast``.
 
+Also the one control loop: the controller's loop layer and the offline simulator import the law
+and latch of ``ipc_lmi.loop_law`` (test_one_loop.py checks that they command the same).
+
 Each rule is also run on a small synthetic tree that breaks it, so a scanner that finds
 nothing fails here instead of passing silently.
 """
@@ -25,6 +28,11 @@ CORE_LAYERS = ('ipc_control.design', 'ipc_control.loop', 'ipc_control.bag',
                'ipc_control.analysis')
 CORE_FORBIDDEN = ('ipc_sim', 'ipc_control.nodes', 'ipc_control.cli', 'ipc_control.demo',
                   'ipc_control.study')
+# One control loop: the law and the latch live in the base, and both the controller's loop
+# layer and the offline simulator import them (neither keeps a copy).
+LOOP_LAW = 'ipc_lmi.loop_law'
+LOOP_LAW_USERS = ('ipc_control.loop.control_law', 'ipc_control.loop.safety',
+                  'ipc_sim.closed_loop')
 
 
 @dataclass(frozen=True)
@@ -94,6 +102,13 @@ def layer_violations(imports: list[Import]) -> list[str]:
     return bad
 
 
+def loop_law_violations(imports: list[Import]) -> list[str]:
+    """Return one line per module that must run the one loop law and does not import it."""
+    users = {imp.module for imp in imports if _within(imp.target, (LOOP_LAW,))}
+    return [f'{module} does not import {LOOP_LAW}: the loop would be a copy'
+            for module in LOOP_LAW_USERS if module not in users]
+
+
 def cycles(modules: set[str], imports: list[Import]) -> list[list[str]]:
     """Return the strongly connected components with more than one module (Tarjan)."""
     graph: dict[str, set[str]] = {m: set() for m in modules}
@@ -161,6 +176,14 @@ def test_no_import_cycle(project: tuple[set[str], list[Import]]) -> None:
     assert not cycles(modules, imports)
 
 
+def test_controller_and_simulator_import_the_one_loop_law(
+        project: tuple[set[str], list[Import]]) -> None:
+    modules, imports = project
+    assert LOOP_LAW in modules
+    bad = loop_law_violations(imports)
+    assert not bad, 'one control loop (docs/architecture.md) broken:\n' + '\n'.join(bad)
+
+
 def _write(root: Path, files: dict[str, str]) -> None:
     for name, text in files.items():
         path = root / name
@@ -202,6 +225,16 @@ def test_the_scanner_finds_each_broken_rule(tmp_path: Path) -> None:
     assert sorted(cycles(modules, imports)) == [
         ['ipc_control.design.model', 'ipc_sim.robot'],
         ['ipc_control.loop.helper', 'ipc_control.loop.law']]
+
+
+def test_the_scanner_finds_a_loop_that_does_not_import_the_law(tmp_path: Path) -> None:
+    _write(tmp_path, {**BAD_TREE, 'ipc_lmi/loop_law.py': '',
+                      'ipc_control/loop/control_law.py': 'from ipc_lmi.loop_law import cycle\n',
+                      'ipc_control/loop/safety.py': 'from ipc_lmi import loop_law\n',
+                      'ipc_sim/closed_loop.py': 'import numpy as np\n'})
+    _, imports = scan(tmp_path, PACKAGES)
+    assert loop_law_violations(imports) == [
+        'ipc_sim.closed_loop does not import ipc_lmi.loop_law: the loop would be a copy']
 
 
 def test_relative_imports_resolve(tmp_path: Path) -> None:

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from ipc_control.design.gain_check import (
-    as_gain_row, check_gain, discretise_zoh, sampled_loop_with_delay)
+    as_gain_row, check_gain, discretise_zoh, GainPolicy, sampled_loop_with_delay)
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_K
 from ipc_lmi.errors import GainRejectedError
 import numpy as np
@@ -86,17 +86,17 @@ def test_a_gain_without_margin_is_refused() -> None:
     with pytest.raises(GainRejectedError, match='min_decay_rate'):
         check_gain(slow, PAPER_A, PAPER_B, RATE_HZ)
     with pytest.raises(GainRejectedError, match='max_spectral_radius'):
-        check_gain(slow, PAPER_A, PAPER_B, RATE_HZ, min_decay_rate=0.0)
-    check = check_gain(slow, PAPER_A, PAPER_B, RATE_HZ, min_decay_rate=0.0,
-                       max_spectral_radius=1.0)
+        check_gain(slow, PAPER_A, PAPER_B, RATE_HZ, GainPolicy(min_decay_rate=0.0))
+    check = check_gain(slow, PAPER_A, PAPER_B, RATE_HZ,
+                       GainPolicy(min_decay_rate=0.0, max_spectral_radius=1.0))
     # The slow pole is at -3e-5 1/s: 1e-3 tells it from the paper gain's -1.17, not its digits.
     assert -1e-3 < np.max(check.continuous_eigenvalues.real) < 0.0
 
 
 def test_the_papers_gain_has_the_margins() -> None:
     """Slowest pole -1.17 1/s and radius exp(-1.17 / 200) = 0.9942, inside both defaults."""
-    check = check_gain(PAPER_K, PAPER_A, PAPER_B, RATE_HZ, min_decay_rate=1.0,
-                       max_spectral_radius=0.995)
+    check = check_gain(PAPER_K, PAPER_A, PAPER_B, RATE_HZ,
+                       GainPolicy(min_decay_rate=1.0, max_spectral_radius=0.995))
     # exp(-1.17 / 200) ignores the delay, which moves the slow mode by 3.7e-5 (0.994130
     # against 0.994167); rounding -1.1698 to -1.17 adds 1.2e-6.
     assert check.sampled_spectral_radius == pytest.approx(np.exp(-1.17 / RATE_HZ), abs=1e-4)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-import time
 from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -22,7 +21,7 @@ from ipc_lmi.ros_common import RECORD_STREAM_QOS
 from ipc_sim.motor import Motor
 from ipc_sim.plant.node import PARAMETERS
 from ipc_sim.robot import Robot
-from node_process import NodeProcess, run_executable
+from node_process import NodeProcess, run_executable, spin_until
 import numpy as np
 import pytest
 import rclpy
@@ -94,12 +93,7 @@ class Probe:
         self.messages.append(status.message)
 
     def spin_until(self, done: Callable[[], bool], timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            rclpy.spin_once(self.node, timeout_sec=0.01)
-            if done():
-                return True
-        return done()
+        return spin_until(self.node, done, timeout)
 
     def spin_for(self, seconds: float) -> None:
         self.spin_until(lambda: False, seconds)

@@ -23,11 +23,10 @@ from ipc_control.bag.cdr import (
     decode_float64, decode_joint_states, deserialize_checked, JointStates, NS_PER_S,
     READ_ERRORS)
 from ipc_lmi.contract import (
-    basename, COMMAND_INFO_FIELDS, COMMAND_INFO_RESOLVED, COMMAND_INFO_STAMP,
-    COMMAND_INFO_TOPIC, COMMAND_INFO_X_REF, DIAG_LAST_PUSH_FORCE, DIAG_LAST_PUSH_STAMP, DIAG_MODE,
-    DIAG_X_REF, DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, DISTURBANCE_TOPIC, FLOAT64_ARRAY_TYPE,
-    FLOAT64_TYPE, GAIN_SIZE, GAIN_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC, LOCKSTEP_MODE,
-    MOTOR_VOLTAGE_TOPIC, resolved_name, WRENCH_TYPE)
+    basename, COMMAND_INFO_FIELDS, COMMAND_INFO_STAMP, COMMAND_INFO_TOPIC, COMMAND_INFO_X_REF,
+    CONTROLLER_NODE, DIAG_LAST_PUSH_FORCE, DIAG_LAST_PUSH_STAMP, DIAG_MODE, DIAG_X_REF,
+    DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_SIZE, GAIN_TOPIC, JOINT_STATES_TOPIC,
+    LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC, resolved_name, TOPIC_TYPES)
 from ipc_lmi.errors import BagError
 import numpy as np
 from rosbags.highlevel import AnyReader
@@ -64,14 +63,21 @@ class TopicSpec:
     msgtype: str
     required: bool
 
+    @classmethod
+    def of(cls, topic: str, required: bool) -> TopicSpec:
+        """Return the spec of a contract topic: its name in a root-namespace bag, its type."""
+        return cls(basename(topic), resolved_name(topic, CONTROLLER_NODE), TOPIC_TYPES[topic],
+                   required)
 
+
+# The types are the contract's (TOPIC_TYPES): a bag whose topic has another type is refused.
 DEFAULT_TOPICS = (
-    TopicSpec(JOINT_STATES, resolved_name(JOINT_STATES_TOPIC), JOINT_STATE_TYPE, True),
-    TopicSpec(MOTOR_VOLTAGE, resolved_name(MOTOR_VOLTAGE_TOPIC), FLOAT64_TYPE, True),
-    TopicSpec(GAIN, resolved_name(GAIN_TOPIC), FLOAT64_ARRAY_TYPE, False),
-    TopicSpec(DIAGNOSTICS, DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, False),
-    TopicSpec(COMMAND_INFO, COMMAND_INFO_RESOLVED, FLOAT64_ARRAY_TYPE, False),
-    TopicSpec(DISTURBANCE, resolved_name(DISTURBANCE_TOPIC), WRENCH_TYPE, False),
+    TopicSpec.of(JOINT_STATES_TOPIC, True),
+    TopicSpec.of(MOTOR_VOLTAGE_TOPIC, True),
+    TopicSpec.of(GAIN_TOPIC, False),
+    TopicSpec.of(DIAGNOSTICS_TOPIC, False),
+    TopicSpec.of(COMMAND_INFO_TOPIC, False),
+    TopicSpec.of(DISTURBANCE_TOPIC, False),
 )
 
 
@@ -271,7 +277,8 @@ def _diagnostics(t_recv: np.ndarray, raws: Sequence[bytes],
     pushes: dict[float, float] = {}
     events: dict[tuple[str, int, str], DiagnosticEvent] = {}
     for t, raw in zip(t_recv, raws):
-        msg = deserialize_checked(deserialize, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
+        msg = deserialize_checked(
+            deserialize, raw, TOPIC_TYPES[DIAGNOSTICS_TOPIC], DIAGNOSTICS_TOPIC)
         for status in msg.status:
             level = int.from_bytes(bytes(status.level), 'little') if isinstance(
                 status.level, (bytes, bytearray)) else int(status.level)
@@ -301,7 +308,8 @@ def _command_info_rows(raws: Sequence[bytes],
     """Every command_info record as a row (receive order); records of another size dropped."""
     rows = []
     for raw in raws:
-        data = deserialize_checked(deserialize, raw, FLOAT64_ARRAY_TYPE, COMMAND_INFO).data
+        data = deserialize_checked(
+            deserialize, raw, TOPIC_TYPES[COMMAND_INFO_TOPIC], COMMAND_INFO).data
         if len(data) == COMMAND_INFO_SIZE:
             rows.append(np.asarray(data, dtype=float))
     return np.vstack(rows) if rows else np.zeros((0, COMMAND_INFO_SIZE))
@@ -311,7 +319,8 @@ def _loop_mode(raws: Sequence[bytes], deserialize: Callable[[bytes, str], Any]) 
     """Whether a /diagnostics status reported the lockstep mode (None: no mode reported)."""
     modes = set()
     for raw in raws:
-        msg = deserialize_checked(deserialize, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
+        msg = deserialize_checked(
+            deserialize, raw, TOPIC_TYPES[DIAGNOSTICS_TOPIC], DIAGNOSTICS_TOPIC)
         for status in msg.status:
             modes.update(item.value for item in status.values if item.key == DIAG_MODE)
     return (LOCKSTEP_MODE in modes) if modes else None
@@ -321,7 +330,8 @@ def _command_info_x_ref(t_recv: np.ndarray, raws: Sequence[bytes],
                         deserialize: Callable[[bytes, str], Any]) -> Series | None:
     keep_t, keep_v = [], []
     for t, raw in zip(t_recv, raws):
-        data = deserialize_checked(deserialize, raw, FLOAT64_ARRAY_TYPE, COMMAND_INFO).data
+        data = deserialize_checked(
+            deserialize, raw, TOPIC_TYPES[COMMAND_INFO_TOPIC], COMMAND_INFO).data
         if len(data) > COMMAND_INFO_X_REF and math.isfinite(data[COMMAND_INFO_X_REF]):
             keep_t.append(t)
             keep_v.append(float(data[COMMAND_INFO_X_REF]))
@@ -332,7 +342,8 @@ def _gains(t_recv: np.ndarray, raws: Sequence[bytes],
            deserialize: Callable[[bytes, str], Any]) -> tuple[Series | None, int]:
     keep_t, keep_k, dropped = [], [], 0
     for t, raw in zip(t_recv, raws):
-        data = np.asarray(deserialize_checked(deserialize, raw, FLOAT64_ARRAY_TYPE, GAIN).data)
+        data = np.asarray(deserialize_checked(
+            deserialize, raw, TOPIC_TYPES[GAIN_TOPIC], GAIN).data)
         if data.shape == (GAIN_SIZE,) and np.all(np.isfinite(data)):
             keep_t.append(t)
             keep_k.append(data)
@@ -348,7 +359,8 @@ def _disturbances(t_recv: np.ndarray, raws: Sequence[bytes],
     """Extract force.x (N) of each push; a non-finite force is dropped and counted."""
     keep_t, keep_f, dropped = [], [], 0
     for t, raw in zip(t_recv, raws):
-        force = float(deserialize_checked(deserialize, raw, WRENCH_TYPE, DISTURBANCE).force.x)
+        force = float(deserialize_checked(
+            deserialize, raw, TOPIC_TYPES[DISTURBANCE_TOPIC], DISTURBANCE).force.x)
         if math.isfinite(force):
             keep_t.append(t)
             keep_f.append(force)

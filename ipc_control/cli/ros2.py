@@ -20,7 +20,6 @@ import importlib
 import os
 from pathlib import Path
 import sys
-import time
 from typing import Any, Sequence
 
 from ipc_lmi.arguments import positive_float
@@ -34,6 +33,7 @@ AVAILABLE = ('ros2 stand-in (env.sh; the ros2 CLI is not installed): available a
 TRIGGER_TYPES = ('std_srvs/srv/Trigger', 'std_srvs/Trigger')
 WAIT_S = 10.0            # wall s to wait for a service, a topic or a subscriber
 PUB_KEEP_ALIVE_S = 0.1   # ros2 topic pub's default --keep-alive
+SPIN_STEP_S = 0.05       # the longest one wait for callbacks blocks before a check
 
 
 class StandInError(RuntimeError):
@@ -125,13 +125,8 @@ def _shutdown(node: Any) -> None:
 
 
 def _spin_until(node: Any, predicate: Any, timeout: float) -> bool:
-    import rclpy
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        rclpy.spin_once(node, timeout_sec=0.05)
-    return predicate()
+    from ipc_lmi.ros_common import spin_until
+    return spin_until(node, predicate, timeout, step=SPIN_STEP_S)
 
 
 def service_call(argv: Sequence[str]) -> int:

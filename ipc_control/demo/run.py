@@ -177,10 +177,12 @@ def start_support(run_dir: Path, config: Path) -> list[NodeProcess]:
     record = NodeProcess('record', ['--output', str(run_dir / 'bag')], logs)
     # Persistence off: a scripted run must not restore a user's (or its last run's) retune.
     gain = NodeProcess('gain_service', [
-        '--ros-args', '--params-file', str(config / 'gain_service.yaml'),
+        '--ros-args', '--params-file', str(config / 'gain_policy.yaml'),
+        '--params-file', str(config / 'gain_service.yaml'),
         '-p', "persist_file:=''"], logs)
     controller = NodeProcess('controller', [
-        '--ros-args', '--params-file', str(config / 'controller.yaml'),
+        '--ros-args', '--params-file', str(config / 'gain_policy.yaml'),
+        '--params-file', str(config / 'controller.yaml'),
         '-p', 'lockstep:=true', '-p', 'use_sim_time:=true',
         '-p', 'publish_command_info:=true', '-p', f'watchdog_timeout:={PAUSE_WATCHDOG}',
         '-p', f'diagnostics_period:={CONTROLLER_DIAGNOSTICS_PERIOD}'], logs)

@@ -5,8 +5,9 @@ Minimise gamma subject to the corrected (17) and (18); ``K = W S^-1`` with ``u =
 problem is built once per plant and options (``LmiDesigner``) and re-solved with new ``Q``,
 ``R`` and ``x0`` through cvxpy Parameters (DPP). Options beyond the paper: a decay rate, an
 input bound on the ellipsoid through ``x0``, and a polytope of plants. Every gain is checked
-(finite, ``A + B K`` Hurwitz at every plant, the loop sampled at the control rate with one
-sample of delay stable, and each option's promise) before it is returned; anything else raises
+against the designer's ``GainPolicy`` (the controller's: finite, bounded, ``A + B K`` Hurwitz
+with margin at every plant, the loop sampled at the control rate with one sample of delay
+stable with margin) and for each option's promise before it is returned; anything else raises
 one of the project's errors. See ``docs/maths.md`` for the formulation.
 """
 from __future__ import annotations
@@ -22,7 +23,8 @@ import cvxpy as cp
 from ipc_control.design.certificate import (
     CertificateCheck, continuous_residuals, kleinman_polish, relative_distance,
     RESIDUAL_TOLERANCE, SOLVER_ACCURACY_WARNING)
-from ipc_control.design.gain_check import check_gain, GainCheck
+from ipc_control.design.gain_check import (
+    check_gain, DEFAULT_GAIN_POLICY, GainCheck, GainPolicy)
 from ipc_control.design.lmi_inputs import (
     check_plausible_params, check_stabilisable, check_weighted_on_axis, cost_matrices,
     initial_state, plant_matrices)
@@ -168,11 +170,13 @@ class LmiDesigner:
     """
 
     def __init__(self, a: np.ndarray, b: np.ndarray, options: DesignOptions = DesignOptions(),
-                 rate_hz: float = DEFAULT_RATE_HZ) -> None:
+                 rate_hz: float = DEFAULT_RATE_HZ,
+                 policy: GainPolicy = DEFAULT_GAIN_POLICY) -> None:
         a, b = plant_matrices(a, b, 'nominal plant')
         self._n = a.shape[0]
         self._options = _checked_options(options, self._n)
         self._rate_hz = _checked_rate(rate_hz)
+        self._policy = policy
         self._plants = ((a, b),) + self._options.vertices
         for index, (a_i, b_i) in enumerate(self._plants):
             check_stabilisable(a_i, b_i, self._plant_name(index))
@@ -197,6 +201,11 @@ class LmiDesigner:
     def rate_hz(self) -> float:
         """Return the control rate (Hz) of the sampled-loop check."""
         return self._rate_hz
+
+    @property
+    def policy(self) -> GainPolicy:
+        """Return the gain policy every returned gain meets (the controller's)."""
+        return self._policy
 
     def _plant_name(self, index: int) -> str:
         return 'nominal plant' if index == 0 else f'vertex {index - 1}'
@@ -372,7 +381,7 @@ class LmiDesigner:
         checks = []
         for index, (a_i, b_i) in enumerate(self._plants):
             try:
-                check = check_gain(gain, a_i, b_i, self._rate_hz)
+                check = check_gain(gain, a_i, b_i, self._rate_hz, self._policy)
             except GainRejectedError as err:
                 raise GainRejectedError(f'{self._plant_name(index)}: {err}') from err
             checks.append(check)
@@ -396,9 +405,10 @@ class LmiDesigner:
 
 def design_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray | float,
                 x0: np.ndarray, options: DesignOptions = DesignOptions(),
-                rate_hz: float = DEFAULT_RATE_HZ) -> DesignResult:
+                rate_hz: float = DEFAULT_RATE_HZ,
+                policy: GainPolicy = DEFAULT_GAIN_POLICY) -> DesignResult:
     """Build a designer and solve once (a convenience for one-off designs)."""
-    return LmiDesigner(a, b, options, rate_hz).solve(q, r, x0)
+    return LmiDesigner(a, b, options, rate_hz, policy).solve(q, r, x0)
 
 
 def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray | float) -> np.ndarray:

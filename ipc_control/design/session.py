@@ -8,9 +8,11 @@ keeps the result as the pending candidate. ``commit`` makes the candidate the ac
 refused proposal changes nothing. Values equal to the accepted ones are accepted without a solve.
 ``gain_file`` switches the published gain to a gain file (e.g. the spec-designed
 ``config/gain_spec.yaml`` of ``design --config config/design_spec.yaml``), checked like a design;
-``''`` switches back to the design of the parameters. The LMI designer checks every gain it returns
-(``lmi.LmiDesigner._checked``: the controller's own test at every plant of the polytope), so no
-check is repeated here.
+``''`` switches back to the design of the parameters. Every gain is checked with the session's
+``GainPolicy``, the controller's (the node builds both from the same parameters): the LMI
+designer checks every gain it returns (``lmi.LmiDesigner._checked``: ``check_gain`` with that
+policy at every plant of the polytope), a gain file is checked here with it; so the service
+publishes no gain the controller would refuse for a margin.
 """
 from __future__ import annotations
 
@@ -19,7 +21,8 @@ import os
 from pathlib import Path
 from typing import Any, Mapping
 
-from ipc_control.design.gain_check import check_gain, GainCheck
+from ipc_control.design.gain_check import (
+    check_gain, DEFAULT_GAIN_POLICY, GainCheck, GainPolicy)
 from ipc_control.design.gain_file import read_gain_file
 from ipc_control.design.lmi import DesignResult, LmiDesigner
 from ipc_control.design.request import DESIGN_PARAMETERS, DesignRequest
@@ -117,11 +120,16 @@ class DesignSession:
     """Own the accepted design of a live gain service and the candidate of one set request."""
 
     def __init__(self, a: np.ndarray, b: np.ndarray, params: PhysicalParams, rate_hz: float,
-                 values: Mapping[str, Any]) -> None:
-        """Solve the start-up design from ``values``; raise IpcLmiError if it is refused."""
+                 values: Mapping[str, Any], policy: GainPolicy = DEFAULT_GAIN_POLICY) -> None:
+        """
+        Solve the start-up design from ``values``; raise IpcLmiError if it is refused.
+
+        ``policy`` is what every published gain must meet: the controller's gain policy.
+        """
         self._a, self._b = a, b
         self._params = params
         self._rate_hz = rate_hz
+        self._policy = policy
         missing = [name for name in DESIGN_PARAMETERS if name not in values]
         if missing:
             raise DesignInputError(f'design parameters missing: {", ".join(missing)}')
@@ -159,6 +167,11 @@ class DesignSession:
         return f'LMI design ({self._design.request.describe()})'
 
     @property
+    def policy(self) -> GainPolicy:
+        """Return the gain policy every design and gain file is checked with."""
+        return self._policy
+
+    @property
     def values(self) -> dict[str, Any]:
         """Return the accepted parameter values of the design, as plain Python."""
         return dict(self._values)
@@ -169,7 +182,7 @@ class DesignSession:
             designer = current.designer
         else:
             designer = LmiDesigner(self._a, self._b, request.options(self._params),
-                                   self._rate_hz)
+                                   self._rate_hz, self._policy)
         return Design(request, designer, designer.solve(request.q_matrix, request.r,
                                                         request.x0))
 
@@ -234,7 +247,7 @@ class DesignSession:
         try:
             path = resolve_gain_file(name)
             gain = read_gain_file(path).K
-            check = check_gain(gain, self._a, self._b, self._rate_hz)
+            check = check_gain(gain, self._a, self._b, self._rate_hz, self._policy)
         except IpcLmiError as err:
             return self._refuse(asked, str(err), [])
         self._pending_file = FileGain(path, gain, check)

@@ -1,19 +1,23 @@
 """
 The state-feedback law ``u = K (x - x_ref)``, voltage saturation, and the live gain holder.
 
-The controller's loop reads one immutable :class:`GainSnapshot` (gain and version) per cycle
-from a :class:`GainHolder`; a new gain replaces the snapshot reference in one assignment, so a
-cycle computes with either the old gain or the new one, never a mix of both.
+The law and the saturation themselves are ``ipc_lmi.loop_law`` (``control_voltage``,
+``saturate``), the one copy the offline simulator (``ipc_sim.closed_loop``) runs too; this
+module adds the gain's version to each command. The controller's loop reads one immutable
+:class:`GainSnapshot` (gain and version) per cycle from a :class:`GainHolder`; a new gain
+replaces the snapshot reference in one assignment, so a cycle computes with either the old gain
+or the new one, never a mix of both.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-import math
 import threading
 from typing import Sequence
 
 from ipc_control.design.gain_check import as_gain_row
 from ipc_lmi.contract import N_STATES
+# saturate is this module's name too (bench/, tests): re-exported from the one law.
+from ipc_lmi.loop_law import control_voltage, saturate  # noqa: F401
 
 
 @dataclass(frozen=True)
@@ -67,11 +71,6 @@ class GainHolder:
         return new
 
 
-def saturate(voltage: float, v_max: float) -> float:
-    """Clip ``voltage`` to ``[-v_max, v_max]``."""
-    return min(max(voltage, -v_max), v_max)
-
-
 def compute_command(snapshot: GainSnapshot, state: Sequence[float], x_ref: float,
                     v_max: float) -> Command:
     """
@@ -79,11 +78,8 @@ def compute_command(snapshot: GainSnapshot, state: Sequence[float], x_ref: float
 
     ``x_ref`` is the cart set-point; it shifts only the cart position (the set-points of the
     velocities and of the angle are zero). A non-finite result (impossible for a checked gain
-    and a validated state) gives 0 V, never a NaN on the wire.
+    and a validated state) gives 0 V, never a NaN on the wire. The law is
+    ``ipc_lmi.loop_law.control_voltage``, the offline simulator's too.
     """
-    k0, k1, k2, k3 = snapshot.gain
-    unsaturated = (k0 * (state[0] - x_ref) + k1 * state[1] + k2 * state[2] + k3 * state[3])
-    if not math.isfinite(unsaturated):
-        return Command(0.0, unsaturated, True, snapshot.version)
-    voltage = saturate(unsaturated, v_max)
-    return Command(voltage, unsaturated, voltage != unsaturated, snapshot.version)
+    law = control_voltage(snapshot.gain, state, x_ref, v_max)
+    return Command(law.voltage, law.unsaturated, law.saturated, snapshot.version)

@@ -21,12 +21,12 @@ from typing import Sequence
 
 from ipc_lmi.contract import CART_JOINT, PENDULUM_JOINT
 from ipc_lmi.errors import ConfigError
+# The limit latch (theta_limit, x_limit) is the one the offline simulator runs too.
+from ipc_lmi.loop_law import FAULT_THETA, FAULT_X, gate, limit_violation  # noqa: F401
 from ipc_lmi.physical import PhysicalParams
 
-# Fault kinds, as reported in logs and diagnostics.
+# Fault kinds, as reported in logs and diagnostics (FAULT_THETA and FAULT_X: ipc_lmi.loop_law).
 FAULT_STALE = 'stale_state'
-FAULT_THETA = 'theta_limit'
-FAULT_X = 'x_limit'
 FAULT_WATCHDOG = 'watchdog'
 
 State = tuple[float, float, float, float]
@@ -314,28 +314,28 @@ class SafetyMonitor:
 
     def limit_violation(self, state: State) -> tuple[str, str] | None:
         """Return (kind, message) of the first limit the state breaks, None if it is inside."""
-        limits = self.limits
-        if abs(state[2]) > limits.theta_limit:
-            return FAULT_THETA, (f'pendulum angle {state[2]:+.3f} rad beyond theta_limit '
-                                 f'{limits.theta_limit:.3f} rad')
-        if abs(state[0]) > limits.x_limit:
-            return FAULT_X, (f'cart position {state[0]:+.3f} m beyond x_limit '
-                             f'{limits.x_limit:.3f} m')
-        return None
+        return limit_violation(state, self.limits.theta_limit, self.limits.x_limit)
 
     def _stale_message(self, state_age: float) -> str:
         return (f'stale state: last joint_states {state_age * 1e3:.0f} ms ago, limit '
                 f'{self.limits.stale_latch_timeout * 1e3:.0f} ms')
 
     def check(self, state: State, state_age: float, now: float) -> bool:
-        """Return True if the loop may command from ``state``; False means 0 V this cycle."""
-        if self._fault is not None:
-            return False
-        found = self.limit_violation(state)
-        if found is None and state_age <= self.limits.stale_timeout:
+        """
+        Return True if the loop may command from ``state``; False means 0 V this cycle.
+
+        The limit latch is ``ipc_lmi.loop_law.gate`` (the offline simulator's too); the
+        staleness rules come after it and never act on a state of age 0 (lockstep).
+        """
+        limits = self.limits
+        passed = gate(state, limits.theta_limit, limits.x_limit, self._fault is not None)
+        found = passed.fault
+        if passed.commands and state_age <= limits.stale_timeout:
             return True
+        if not passed.commands and found is None:
+            return False  # latched before this cycle
         if found is None:
-            if not self.latch_stale or state_age <= self.limits.stale_latch_timeout:
+            if not self.latch_stale or state_age <= limits.stale_latch_timeout:
                 self.stale_holds += 1
                 return False
             found = FAULT_STALE, self._stale_message(state_age)

@@ -24,7 +24,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ipc_control.design.gain_check import (
-    check_gain, DEFAULT_MAX_SPECTRAL_RADIUS, DEFAULT_MIN_DECAY_RATE, GainCheck)
+    check_gain, gain_policy_from, GAIN_POLICY_PARAMETERS, GainCheck)
 from ipc_control.design.gain_file import read_gain_file
 from ipc_control.design.model import linearise
 from ipc_control.loop.control_law import compute_command, GainHolder
@@ -37,14 +37,15 @@ from ipc_control.loop.stats import DeadlineGrid, LoopStats
 from ipc_lmi.contract import (
     COMMAND_INFO_FIELDS, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_COMMAND_READERS,
     DIAG_GAIN_VERSION, DIAG_INFO_READERS, DIAG_MODE,
-    DIAG_X_REF, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_SIZE, GAIN_TOPIC, JOINT_STATES_TOPIC,
+    DIAG_X_REF, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC, JOINT_STATES_TOPIC,
     LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, REARM_SERVICE)
 from ipc_lmi.errors import ConfigError, GainRejectedError
 from ipc_lmi.parameters import BOOL, DOUBLE, INTEGER, parameter_table, ParameterSpec, STRING
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
-    COMMAND_QOS, CONTROL_QOS, CONTROLLER_STATE_QOS, descriptor, DIAGNOSTICS_QOS, INFO_QOS,
-    key_values, LATCHED_QOS, ParameterServices, run_node, signals_deferred, spin_node)
+    COMMAND_QOS, CONTROL_QOS, CONTROLLER_STATE_QOS, descriptor, DIAGNOSTICS_QOS,
+    gain_layout_problem, INFO_QOS, key_values, LATCHED_QOS, ParameterServices, run_node,
+    signals_deferred, spin_node)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -133,14 +134,8 @@ PARAMETER_TABLE = parameter_table((
         'with use_sim_time: latched fault when the plant time advanced this much (s) without '
         'a valid state; taken as stale_timeout when smaller',
         read_only=True, bounds=(MIN_STALE_TIMEOUT, MAX_STALE_TIMEOUT)),
-    ParameterSpec(
-        'min_decay_rate', DEFAULT_MIN_DECAY_RATE, DOUBLE, '1/s',
-        'stability margin of every gain: its slowest closed-loop pole at most -min_decay_rate '
-        '(1/s)', read_only=True, bounds=(0.0, 100.0)),
-    ParameterSpec(
-        'max_spectral_radius', DEFAULT_MAX_SPECTRAL_RADIUS, DOUBLE, '',
-        'stability margin of every gain: spectral radius of the loop sampled at rate_hz '
-        'with one sample of delay at most this', read_only=True, bounds=(0.0, 1.0)),
+    # The gain policy: the very entries the gain service declares (config/gain_policy.yaml).
+    *GAIN_POLICY_PARAMETERS,
     ParameterSpec(
         'gain_source_node', GAIN_SERVICE_NODE, STRING, '',
         'name of the node (in this namespace) whose gains are applied; a gain while any '
@@ -196,8 +191,9 @@ class ControllerNode(Node):
         problem = x_ref_violation(self._x_ref, limits.x_limit)
         if problem is not None:
             raise ConfigError(problem)
-        self._margins = {'min_decay_rate': value('min_decay_rate'),
-                         'max_spectral_radius': value('max_spectral_radius')}
+        # The gain service checks every design with the same policy (ipc_control/design/
+        # gain_check.py): a gain it publishes is not refused here for a margin.
+        self._policy = gain_policy_from(value)
         self._gain_source = value('gain_source_node')
         self._state_source = value('state_source_node')
 
@@ -301,7 +297,7 @@ class ControllerNode(Node):
         return SetParametersResult(successful=True)
 
     def _check_gain(self, gain: object) -> GainCheck:
-        return check_gain(gain, self._a, self._b, self._rate_hz, **self._margins)
+        return check_gain(gain, self._a, self._b, self._rate_hz, self._policy)
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         for param in parameters:
@@ -458,11 +454,9 @@ class ControllerNode(Node):
 
         Return False when it cannot be judged yet: a publisher on gain has no node name.
         """
-        dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
-        if dims not in ([], [('K', GAIN_SIZE, GAIN_SIZE)]) or msg.layout.data_offset != 0:
-            raise GainRejectedError(
-                f'layout must be empty or one dimension K of size {GAIN_SIZE}, got {dims} '
-                f'(data_offset {msg.layout.data_offset})')
+        problem = gain_layout_problem(msg)   # the contract's GAIN_LAYOUT, or empty
+        if problem is not None:
+            raise GainRejectedError(problem)
         verdict = self._source_verdict(GAIN_TOPIC)
         foreign = verdict.foreign
         if verdict.undecided and not foreign:

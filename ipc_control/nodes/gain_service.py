@@ -5,7 +5,11 @@ At start-up it solves once and publishes ``K`` on ``gain`` (latched). The design
 in :class:`~ipc_control.design.session.DesignSession` (no ROS); this node only maps parameters
 to it: the on-set callback proposes the changed design parameters (checked and solved there,
 so a set succeeds only if the new design is valid, feasible and its gain passes the
-controller's check), the post-set callback commits and publishes. A refused set changes
+controller's check), the post-set callback commits and publishes. The check is the
+controller's own: both nodes declare the gain policy's parameters (``min_decay_rate``,
+``max_spectral_radius``) from the same entries (``gain_check.GAIN_POLICY_PARAMETERS``) and
+take their values from the same file (``config/gain_policy.yaml``), so a gain this node
+publishes is not refused by the controller for a margin. A refused set changes
 nothing: parameters, the published gain and the controller stay as they were, and the reason
 says what was wrong and what was kept.
 
@@ -19,6 +23,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from ipc_control.design.gain_check import gain_policy_from, GAIN_POLICY_PARAMETERS
 from ipc_control.design.model import linearise, PAPER_Q, PAPER_R
 from ipc_control.design.persist import load_design, node_file, save_design
 from ipc_control.design.request import DESIGN_PARAMETERS, ROBUST_FIELDS, ROBUST_PREFIX
@@ -29,13 +34,13 @@ from ipc_lmi.errors import ConfigError, IpcLmiError
 from ipc_lmi.parameters import DOUBLE, DOUBLE_ARRAY, parameter_table, ParameterSpec, STRING
 from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
 from ipc_lmi.ros_common import (
-    declare_typed, descriptor, DIAGNOSTICS_QOS, key_values, LATCHED_QOS, ParameterServices,
-    run_node)
+    declare_typed, descriptor, DIAGNOSTICS_QOS, gain_message, key_values, LATCHED_QOS,
+    ParameterServices, run_node)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout
+from std_msgs.msg import Float64MultiArray, Header
 
 NODE_NAME = GAIN_SERVICE_NODE
 PHYSICAL_FILE_NAME = 'physical.yaml'
@@ -92,6 +97,9 @@ PARAMETER_TABLE = parameter_table((
         'rate_hz', 200.0, DOUBLE, 'Hz',
         "the controller's loop rate (Hz): designs are checked sampled at this rate",
         read_only=True, bounds=(1.0, MAX_RATE_HZ)),
+    # The controller's gain policy, the very entries it declares (config/gain_policy.yaml):
+    # every design and gain file is checked with it.
+    *GAIN_POLICY_PARAMETERS,
     # Off by default: a file shared by every node would hand one robot's retune to another.
     ParameterSpec(
         'persist_file', '', STRING, '',
@@ -113,16 +121,18 @@ class GainServiceNode(Node):
         self._declare_parameters()
         self._parameter_services = ParameterServices(self)
         self._rate_hz = self.get_parameter('rate_hz').value
+        self._policy = gain_policy_from(lambda name: self.get_parameter(name).value)
         physical_path = self.get_parameter('physical_params_file').value or str(
             default_config_dir() / PHYSICAL_FILE_NAME)
         params = load_physical_params(physical_path)
         self._persist = self._persist_file()
         self._session = self._restore(params) or DesignSession(
             *linearise(params), params, self._rate_hz,
-            {name: self.get_parameter(name).value for name in DESIGN_PARAMETERS})
+            {name: self.get_parameter(name).value for name in DESIGN_PARAMETERS}, self._policy)
         self.get_logger().info(
             f'initial design ({self._session.design.request.describe()}; model '
-            f'{physical_path}): {summary(self._session.design.result)}')
+            f'{physical_path}; {self._policy.describe()} at {self._rate_hz:g} Hz): '
+            f'{summary(self._session.design.result)}')
         self._start_on_gain_file()
 
         self._gain_pub = self.create_publisher(Float64MultiArray, GAIN_TOPIC, LATCHED_QOS)
@@ -172,7 +182,7 @@ class GainServiceNode(Node):
             saved_values, saved = loaded
             values = {name: self.get_parameter(name).value for name in DESIGN_PARAMETERS}
             session = DesignSession(*linearise(params), params, self._rate_hz,
-                                    {**values, **saved_values})
+                                    {**values, **saved_values}, self._policy)
         except IpcLmiError as err:
             self.get_logger().warning(f'saved design {self._persist} not used: {err}; '
                                       'starting from the parameters')
@@ -223,9 +233,7 @@ class GainServiceNode(Node):
 
     # ---------------------------------------------------------------- output
     def _publish_gain(self) -> None:
-        layout = MultiArrayLayout(dim=[MultiArrayDimension(label='K', size=4, stride=4)])
-        self._gain_pub.publish(Float64MultiArray(
-            layout=layout, data=[float(k) for k in self._session.published_gain]))
+        self._gain_pub.publish(gain_message(self._session.published_gain))
 
     def _publish_diagnostics(self) -> None:
         design = self._session.design

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 from datetime import datetime
 import functools
-import importlib
 import sys
 from typing import Any, Sequence
 
@@ -30,7 +29,8 @@ from ipc_lmi.contract import (
     RECORD_NODE, TOPIC_TYPES)
 from ipc_lmi.errors import BagError
 from ipc_lmi.ros_common import (
-    LATCHED_QOS, ParameterServices, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS, run_node)
+    LATCHED_QOS, message_class, ParameterServices, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS,
+    run_node)
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -58,12 +58,6 @@ DISCOVERY_PERIOD_S = 0.5
 def default_output() -> str:
     """Name a new bag like ros2 bag does: rosbag2_YYYY_MM_DD-HH_MM_SS."""
     return datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
-
-
-def message_class(msgtype: str) -> Any:
-    """Import the Python class of 'pkg/msg/Type'."""
-    package, kind, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
 class RecordNode(Node):
@@ -115,7 +109,7 @@ class RecordNode(Node):
         try:
             self._recorder.type_hash(msgtype)
             cls = message_class(msgtype)
-        except (BagError, ImportError, AttributeError, ValueError) as err:
+        except (BagError, ValueError) as err:
             self.get_logger().error(f'cannot record {topic} ({msgtype}): {err}')
             return
         qos = self._qos_for(topic)

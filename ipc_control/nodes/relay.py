@@ -14,7 +14,6 @@ A sender thread sleeps until the next message is due, so a delay costs no pollin
 """
 from __future__ import annotations
 
-import importlib
 import threading
 import time
 from typing import Any
@@ -24,7 +23,8 @@ from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_T
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.link import LinkEmulator, LinkFaults
 from ipc_lmi.ros_common import (
-    descriptor, DIAGNOSTICS_QOS, key_values, ParameterServices, run_node, spin_node)
+    descriptor, DIAGNOSTICS_QOS, key_values, message_class, ParameterServices, run_node,
+    spin_node)
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -38,11 +38,9 @@ IDLE_WAIT_S = 0.1
 
 def _message_class(msgtype: str) -> Any:
     try:
-        package, kind, name = msgtype.split('/')
-        return getattr(importlib.import_module(f'{package}.{kind}'), name)
-    except (ValueError, ImportError, AttributeError) as err:
-        raise ConfigError(f'msg_type must be like sensor_msgs/msg/JointState, got {msgtype!r}'
-                          ) from err
+        return message_class(msgtype)
+    except ValueError as err:
+        raise ConfigError(f'msg_type: {err}') from err
 
 
 class RelayNode(Node):

@@ -339,6 +339,17 @@ class PlantNode(Node):
     # -- simulation loop (main thread) ------------------------------------------------------
     def run(self) -> None:
         """Run the simulation loop until the context shuts down."""
+        try:
+            self._loop()
+        except RuntimeError:
+            # SIGINT shuts the context down at any moment, also between the loop's check and
+            # a publish or a reader count (rclpy then raises its RCLError, a RuntimeError):
+            # that is the normal end (seen right after a SIGCONT, whose backlog of work the
+            # signal interrupts).
+            if self.context.ok():
+                raise
+
+    def _loop(self) -> None:
         self._rates.restart(self._core.sim_time)
         while self.context.ok():
             mark = self._inbox.commands_received
