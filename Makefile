@@ -82,7 +82,7 @@ gains: $(BUILD_STAMP)
 	    --output config/gain_spec.yaml --quiet
 
 lint: $(BUILD_STAMP)
-	$(ENV) python -m pytest test/test_flake8.py test/test_pep257.py
+	$(ENV) python -m pytest test/test_flake8.py test/test_pep257.py test/test_mypy.py
 
 clean:
 	rm -rf build install log

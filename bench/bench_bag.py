@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any
 
 from bench.common import RESULTS, save_json
 from ipc_control.bag.writer import BagRecorder, FLUSH_PERIOD_S
@@ -90,7 +91,7 @@ def diagnostics(stamp_ns: int) -> bytes:
     return bytes(TS.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
 
 
-def write_bag(path: Path, storage: str, minutes: int) -> dict[str, float]:
+def write_bag(path: Path, storage: str, minutes: int) -> dict[str, Any]:
     """Write the synthetic run; return messages, write time (only the recorder's calls), size."""
     recorder = BagRecorder(path, storage, {'recorder': 'bench.bench_bag'})
     recorder.create()

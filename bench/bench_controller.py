@@ -41,6 +41,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any
 
 from bench.common import BENCH_DOMAINS, RESULTS, save_json
 from diagnostic_msgs.msg import DiagnosticArray
@@ -104,7 +105,7 @@ class Observer(Node):
             rclpy.spin_once(self, timeout_sec=0.05)
 
 
-def machine_floor(seconds: float) -> dict[str, float]:
+def machine_floor(seconds: float) -> dict[str, Any]:
     """Time an empty 200 Hz PeriodicLoop at the controller's priority (no ROS)."""
     stats = LoopStats(1.0 / RATE_HZ, window=int(seconds * RATE_HZ))
     loop = PeriodicLoop(1.0 / RATE_HZ, lambda now: None, stats,
@@ -185,7 +186,7 @@ def measure(seconds: float, controller_args: list[str], busy_loops: int,
     cycles = min(window, int(diag['cycles']))
     missed = int(diag['missed_cycles_window'])
     intervals_ms = np.diff(times) * 1e3
-    result = {
+    result: dict[str, Any] = {
         'command': f'python -m bench.bench_controller --seconds {seconds:g}' + (
             f' --busy-loops {busy_loops}' if busy_loops else '') + (
             f' --controller-args "{shlex.join(controller_args)}"' if controller_args else ''),

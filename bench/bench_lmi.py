@@ -18,6 +18,7 @@ from pathlib import Path
 import platform
 import statistics
 import time
+from typing import Any
 
 from bench.common import RESULTS, save_json
 import clarabel
@@ -47,13 +48,13 @@ def _q_samples(count: int) -> list[np.ndarray]:
             for _ in range(count)]
 
 
-def _timed(function, *args) -> tuple[float, object]:
+def _timed(function, *args) -> tuple[float, Any]:
     start = time.perf_counter()
     value = function(*args)
     return time.perf_counter() - start, value
 
 
-def measure(solves: int) -> dict[str, object]:
+def measure(solves: int) -> dict[str, Any]:
     """Run every measurement and return the figures (seconds) and accuracy."""
     first_s, designer = _timed(lambda: LmiDesigner(PAPER_A, PAPER_B))
     first_solve_s, _ = _timed(designer.solve, PAPER_Q, PAPER_R, X0)
@@ -114,7 +115,7 @@ def _environment() -> dict[str, object]:
     }
 
 
-def _table(figures: dict[str, object]) -> str:
+def _table(figures: dict[str, Any]) -> str:
     ms = 1e3
     riccati = figures['riccati_median_s']
     rows = [

@@ -34,6 +34,7 @@ import platform
 import statistics
 import tempfile
 import time
+from typing import Any, Callable
 
 from bench.common import BENCH_DOMAINS, RESULTS, save_json
 from diagnostic_msgs.msg import DiagnosticArray
@@ -99,7 +100,7 @@ class Bench(Node):
             if status.name.startswith('plant'):
                 self.reports.append({kv.key: kv.value for kv in status.values})
 
-    def spin_for(self, seconds: float, until: object = None) -> bool:
+    def spin_for(self, seconds: float, until: Callable[[], bool] | None = None) -> bool:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             rclpy.spin_once(self, timeout_sec=0.01)
@@ -108,7 +109,7 @@ class Bench(Node):
         return until is None
 
 
-def run_case(name: str, seconds: float, log_dir: Path) -> dict[str, object]:
+def run_case(name: str, seconds: float, log_dir: Path) -> dict[str, Any]:
     """Start a plant for one case, measure, stop it; return the figures."""
     params, subscribe, answer, controller_args = CASES[name]
     args = ['--ros-args', '-p', f'physical_params_file:={PHYSICAL}']

@@ -64,11 +64,11 @@ def main() -> int:
             os.environ[PROFILE_VARIABLE] = str(empty)
         init_ros()
         try:
-            advances, recording = run_stops(logs, args.stops, args.stop_seconds)
+            advances_s, recording = run_stops(logs, args.stops, args.stop_seconds)
         finally:
             rclpy.try_shutdown()
             claim.release()
-    advances = np.asarray(advances)
+    advances = np.asarray(advances_s)
     freezes = int(np.sum(advances < FREEZE_BELOW_S))
     summary = {
         'benchmark': 'stall',

@@ -75,19 +75,21 @@ class ProbeRow:
     notes: list[str] = field(default_factory=list)
 
 
-def _tally(name: str, cases: list[Any], attempt: Callable[[Any], None]) -> ProbeRow:
+def _tally(name: str, cases: list[Any], attempt: Callable[[Any], object]) -> ProbeRow:
     row = ProbeRow(name, len(cases))
+    accepted_bad = crashes = 0
     for case in cases:
         try:
             attempt(case)
         except IpcLmiError:
             continue
         except Exception as err:  # noqa: B902 - a crash is what this probe counts
-            row.crashes += 1
+            crashes += 1
             row.notes.append(f'{case!r}: {type(err).__name__}: {err}')
             continue
-        row.accepted_bad += 1
+        accepted_bad += 1
         row.notes.append(f'accepted {case!r}')
+    row.accepted_bad, row.crashes = accepted_bad, crashes
     return row
 
 

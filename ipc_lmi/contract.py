@@ -82,11 +82,11 @@ def gain_layout_problem(dims: Sequence[tuple[str, int, int]], data_offset: int) 
 
     ``dims`` are the message's (label, size, stride) per dimension.
     """
-    dims = [tuple(dim) for dim in dims]
-    if dims in ([], list(GAIN_LAYOUT)) and data_offset == GAIN_DATA_OFFSET:
+    layout = [tuple(dim) for dim in dims]
+    if layout in ([], list(GAIN_LAYOUT)) and data_offset == GAIN_DATA_OFFSET:
         return None
     return (f'layout must be empty or one dimension {GAIN_LABEL} of size {GAIN_SIZE}, got '
-            f'{dims} (data_offset {data_offset})')
+            f'{layout} (data_offset {data_offset})')
 
 
 # -- the controller's ~/command_info (Float64MultiArray, one per command) -----------------------

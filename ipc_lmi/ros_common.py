@@ -14,7 +14,7 @@ import math
 import signal
 import threading
 import time
-from typing import Any, Callable, Iterator, Mapping, Sequence, TypeVar
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence, TypeVar
 
 from diagnostic_msgs.msg import KeyValue
 from ipc_lmi import contract
@@ -89,7 +89,7 @@ def topic_message_class(topic: str) -> Any:
     return message_class(contract.TOPIC_TYPES[topic])
 
 
-def gain_message(gain: Sequence[float]) -> Float64MultiArray:
+def gain_message(gain: Iterable[float]) -> Float64MultiArray:
     """Return the message of a gain on ``gain``: its data with the contract's layout."""
     layout = MultiArrayLayout(
         dim=[MultiArrayDimension(label=label, size=size, stride=stride)
@@ -249,10 +249,10 @@ def spin_until(node: Node, predicate: Callable[[], object], timeout: float,
     return bool(predicate())
 
 
-def init_ros(args: Sequence[str] | None = None, **kwargs: object) -> None:
+def init_ros(args: Sequence[str] | None = None, **kwargs: Any) -> None:
     """``rclpy.init`` with the project's DDS profile in force (``ipc_lmi/dds.py``)."""
     use_project_profile()
-    rclpy.init(args=args, **kwargs)
+    rclpy.init(args=None if args is None else list(args), **kwargs)
 
 
 def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], NodeT], *,

@@ -92,7 +92,8 @@ class ClosedLoopSimulator:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def run(self, gain: Sequence[float], initial_state: Sequence[float], duration: float,
+    def run(self, gain: Sequence[float] | np.ndarray,
+            initial_state: Sequence[float] | np.ndarray, duration: float,
             x_ref: float = 0.0) -> Trajectory:
         """Simulate ``duration`` seconds from ``initial_state`` with ``V = K (x - x_ref)``."""
         k = tuple(float(entry) for entry in np.asarray(gain, dtype=float).reshape(4))
@@ -126,8 +127,9 @@ class ClosedLoopSimulator:
         t = np.arange(len(voltage)) / self.settings.control_rate_hz
         return Trajectory(t, states, voltage, fell, faulted)
 
-    def largest_recoverable_tilt(self, gain: Sequence[float], duration: float = 10.0,
-                                 upper: float = 1.4, tolerance: float = 1e-3) -> float:
+    def largest_recoverable_tilt(self, gain: Sequence[float] | np.ndarray,
+                                 duration: float = 10.0, upper: float = 1.4,
+                                 tolerance: float = 1e-3) -> float:
         """Bisect the largest initial tilt (rad, from rest) after which the robot recovers."""
         def recovers(tilt: float) -> bool:
             return self.run(gain, [0.0, 0.0, tilt, 0.0], duration).recovered()

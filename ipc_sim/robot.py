@@ -150,7 +150,7 @@ class Robot:
             self._body, self._both, physicsClientId=self._client)
         return np.array([x, xdot, theta, thetadot])
 
-    def reset(self, state: Sequence[float]) -> None:
+    def reset(self, state: Sequence[float] | np.ndarray) -> None:
         """Put the robot in ``[x, xdot, theta, thetadot]`` at once (no dynamics)."""
         values = np.asarray(state, dtype=float).reshape(-1)
         if values.shape != (STATE_SIZE,) or not np.all(np.isfinite(values)):

@@ -19,6 +19,7 @@ from ipc_control.analysis.segments import (
     CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_X_REF, command_states, find_segments, Segment,
     SegmentReport)
 from ipc_control.bag.reader import BagData
+from ipc_lmi.errors import IpcLmiError
 from matplotlib.figure import Figure
 import numpy as np
 
@@ -57,6 +58,8 @@ def envelope(t: np.ndarray, y: np.ndarray,
 
 def _segment_label(seg: Segment) -> str:
     if seg.cause == CAUSE_GAIN:
+        if seg.gain is None:  # a gain segment starts at a gain
+            raise IpcLmiError('a gain segment without its gain')
         return 'K=[' + ', '.join(f'{k:.3g}' for k in seg.gain) + ']'
     if seg.cause == CAUSE_X_REF:
         return f'x_ref -> {seg.x_ref:g} m'

@@ -37,7 +37,7 @@ class BagSummary:
 
     path: str
     storage: str
-    ros_distro: str
+    ros_distro: str | None
     custom_data: dict[str, str]
     topics: dict[str, dict[str, Any]]
     topic_names: dict[str, str]

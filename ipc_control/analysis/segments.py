@@ -45,6 +45,7 @@ from ipc_control.analysis import gaps as gap_check, metrics
 from ipc_control.bag.reader import (
     BagData, COMMAND_INFO, JOINT_STATES, MOTOR_VOLTAGE, Series, X_REF_EVERY_COMMAND)
 from ipc_lmi.contract import COMMAND_INFO_GAIN_VERSION, COMMAND_INFO_STAMP, COMMAND_INFO_X_REF
+from ipc_lmi.errors import BagError
 import numpy as np
 
 CAUSE_START = 'control start'
@@ -255,6 +256,8 @@ def _exact_x_ref(bag: BagData) -> bool:
 def _x_ref_events(bag: BagData, i_start: int) -> list[_Event]:
     """Set-point changes at the state answered by the first command carrying the new value."""
     rows = bag.command_records
+    if rows is None:  # _exact_x_ref: the set-point comes with every command record
+        raise BagError('no command_info records to take the set-point from')
     stamps, x_ref = rows[:, COMMAND_INFO_STAMP], rows[:, COMMAND_INFO_X_REF]
     idx = np.maximum(np.searchsorted(bag.joint_states.t_stamp, stamps + STAMP_MATCH_S,
                                      side='right') - 1, 0)

@@ -15,6 +15,7 @@ import math
 from pathlib import Path
 
 from ipc_control.bag.reader import BagData
+from ipc_lmi.errors import IpcLmiError
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
@@ -84,7 +85,9 @@ class RunAnimation:
             ax.set_ylabel(label)
             self.cursors.append(ax.axvline(0.0, color=COLORS['cursor'], linewidth=1.0))
         ax = self.figure.add_subplot(grid[2, 1])
-        answered = np.clip(bag.command_info_stamps if _paired(bag) else np.array([]), 0, None)
+        stamps = bag.command_info_stamps  # not None where _paired: command_info is there
+        answered = np.clip(stamps if _paired(bag) and stamps is not None else np.array([]),
+                           0, None)
         t_v = (answered - js.t_stamp[0]) if answered.size else np.linspace(
             self._t[0], self._t[-1], bag.voltage.values.size)
         ax.step(t_v, bag.voltage.values, where='post', color=COLORS['cart'], linewidth=1.0)
@@ -106,6 +109,8 @@ class RunAnimation:
         self.show(k)
         self.canvas.restore_region(self._background)
         for artist in self._moving:
+            if artist.axes is None:  # every moving artist was drawn on an axes
+                raise IpcLmiError('a moving artist is on no axes')
             artist.axes.draw_artist(artist)
         return np.asarray(self.canvas.buffer_rgba())[:, :, :3].copy()
 

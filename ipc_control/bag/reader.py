@@ -140,9 +140,10 @@ class BagData:
     @property
     def command_records(self) -> np.ndarray | None:
         """Return the command_info rows ordered by the stamp of the state they answered."""
-        if self.command_info is None:
+        info = self.command_info
+        if info is None:
             return None
-        return self.command_info[np.argsort(self.command_info_stamps, kind='stable')]
+        return info[np.argsort(info[:, COMMAND_INFO_STAMP], kind='stable')]
 
 
 def _check_path(path: Path) -> None:
@@ -317,7 +318,7 @@ def _command_info_rows(raws: Sequence[bytes],
 
 def _loop_mode(raws: Sequence[bytes], deserialize: Callable[[bytes, str], Any]) -> bool | None:
     """Whether a /diagnostics status reported the lockstep mode (None: no mode reported)."""
-    modes = set()
+    modes: set[str] = set()
     for raw in raws:
         msg = deserialize_checked(
             deserialize, raw, TOPIC_TYPES[DIAGNOSTICS_TOPIC], DIAGNOSTICS_TOPIC)

@@ -22,6 +22,7 @@ from backports.zstd import decompress as zstd_decompress, ZstdError
 from ipc_control.bag.writer import METADATA_VERSION, ROS_DISTRO, SUFFIX
 from ipc_lmi.errors import BagError
 from lz4.frame import decompress as lz4_decompress
+from rosbags.interfaces import ConnectionExtRosbag2
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores, TypesysError
@@ -287,11 +288,14 @@ def _rebuild_metadata(path: Path, storage: str, files: Sequence[Path]) -> dict[s
     for file in files:
         with Reader(file) as reader:
             for conn in reader.connections:
+                ext = conn.ext
+                if not isinstance(ext, ConnectionExtRosbag2):  # a rosbag2 reader's always are
+                    raise BagError(f'{file}: topic {conn.topic} is not a rosbag2 connection')
                 entry = topics.setdefault((conn.topic, conn.msgtype), {
                     'topic_metadata': {
                         'name': conn.topic, 'type': conn.msgtype,
-                        'serialization_format': conn.ext.serialization_format,
-                        'offered_qos_profiles': dump_qos_v9(conn.ext.offered_qos_profiles),
+                        'serialization_format': ext.serialization_format,
+                        'offered_qos_profiles': dump_qos_v9(ext.offered_qos_profiles),
                         'type_description_hash': conn.digest or _hash_from_msgdef(conn),
                     },
                     'message_count': 0,

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 import sqlite3
-from typing import Any, Sequence
+from typing import Any, Literal, Sequence
 
 from ipc_lmi.errors import BagError
 from rosbags.interfaces import (
@@ -24,7 +24,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import get_typestore, Stores, TypesysError
 import yaml
 
-METADATA_VERSION = 9
+METADATA_VERSION: Literal[9] = 9
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 SUFFIX = {'mcap': '.mcap', 'sqlite3': '.db3'}
 FLUSH_PERIOD_S = 0.5
@@ -135,7 +135,8 @@ class BagRecorder:
         """
         if not self._open:
             return
-        storage = self._writer.storage
+        # The plugins' own attributes (above), which the StorageWriter protocol does not name.
+        storage: Any = self._writer.storage
         if self.storage == 'mcap':
             if storage.chunk.msgs:
                 storage.close_chunk()

@@ -174,8 +174,11 @@ def run(config_path: Path, output: Path, config_label: str | None = None,
             options = replace(config.options, v_max=bound)
             return LmiDesigner(config.a, config.b, options, config.rate_hz).solve(
                 config.q, config.r, config.x0).K
+        v_max = config.options.v_max
+        if v_max is None:  # load_design_config refuses a sampled loop without v_max
+            raise ConfigError(f'design config {config.source}: sampled: give v_max')
         _, bound_used = design_sampled_input_bound(
-            config.a, config.b, config.q, config.r, config.x0, config.options.v_max,
+            config.a, config.b, config.q, config.r, config.x0, v_max,
             config.rate_hz, continuous)
         designer = LmiDesigner(config.a, config.b, replace(config.options, v_max=bound_used),
                                config.rate_hz)

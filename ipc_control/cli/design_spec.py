@@ -17,11 +17,12 @@ from ipc_control.design.config import DesignConfig
 from ipc_control.design.gain_check import check_gain
 from ipc_control.design.gain_file import FIGURE_DIGITS, write_gain_file
 from ipc_control.design.lmi import DesignOptions, DesignResult
-from ipc_control.design.regional import GAIN_DIGITS, SOLVER
+from ipc_control.design.regional import GAIN_DIGITS, RegionalResult, SOLVER
 from ipc_control.design.spec import (
-    parse_spec, spec_search, spec_with_overrides, Specification, SpecOutcome)
+    Candidate, parse_spec, spec_search, spec_with_overrides, Specification, SpecOutcome)
 from ipc_control.study.spec_verify import describe_loop, robot_verifier, spec_loop
 from ipc_lmi.contract import STATE_NAMES
+from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 import numpy as np
 from tqdm import tqdm
@@ -40,10 +41,18 @@ ACCURACY_NOTE = (
 CONTINUOUS = 'continuous linear loop (no sampling, no delay)'
 
 
+def _chosen(outcome: SpecOutcome) -> tuple[Candidate, RegionalResult]:
+    """Return the chosen candidate and its gain; only called once a certified one is chosen."""
+    chosen = outcome.chosen
+    if chosen is None or chosen.result is None:
+        raise IpcLmiError('no certified candidate was chosen')
+    return chosen, chosen.result
+
+
 def certificates(outcome: SpecOutcome, rate_hz: float, loop_text: str) -> list[dict[str, str]]:
     """Return what is certified or verified for the chosen gain, and for which loop."""
-    spec, chosen = outcome.spec, outcome.chosen
-    result = chosen.result
+    spec = outcome.spec
+    chosen, result = _chosen(outcome)
     name = result.worst_residual[0]
     return [
         {'what': f'poles in the region {chosen.region.label()}; J <= gamma = '
@@ -59,7 +68,7 @@ def certificates(outcome: SpecOutcome, rate_hz: float, loop_text: str) -> list[d
 
 def _table(outcome: SpecOutcome) -> list[str]:
     lines = [f'{"case":<28}{"line":<15}{"required":>12}{"achieved":>16}  met']
-    for line in outcome.chosen.lines:
+    for line in _chosen(outcome)[0].lines:
         achieved = '—' if line.value is None else f'{line.value:.3f} {line.unit}'
         lines.append(f'{line.case:<28}{line.metric:<15}{line.required():>12}{achieved:>16}  '
                      f'{"yes" if line.met else "NO"}')
@@ -86,11 +95,11 @@ def run_spec(config: DesignConfig, overrides: Sequence[str], output: Path,
             f'{sum(c.dropped is None for c in outcome.candidates)} certified and verified']
     if outcome.chosen is None:
         return False, '\n'.join(text + [f'NOT MET: {outcome.explanation}'])
-    chosen = outcome.chosen
+    chosen, result = _chosen(outcome)
     text += ['', ('every line met' if outcome.met else 'NOT every line met') +
              f': region {chosen.region.label()}', *_table(outcome), '',
              f'{"":<6}' + ''.join(f'{name:>11}' for name in STATE_NAMES),
-             'K     ' + ''.join(f'{k:>11.4f}' for k in chosen.result.K)]
+             'K     ' + ''.join(f'{k:>11.4f}' for k in result.K)]
     certs = certificates(outcome, config.rate_hz, loop_text)
     text += ['certificates (which loop each covers):'] + [
         f'  - {c["what"]} [{c["loop"]}]' for c in certs]
@@ -108,13 +117,16 @@ def _resolved(line: dict[str, Any]) -> dict[str, Any]:
 
 
 def _peak(outcome: SpecOutcome) -> float:
-    return max(line.value for line in outcome.chosen.lines if line.unit == 'V')
+    # Written only when every line is met, and a met line is measured (never None).
+    values = [line.value for line in _chosen(outcome)[0].lines if line.unit == 'V']
+    if any(value is None for value in values):
+        raise IpcLmiError('a voltage line of the chosen gain was not measured')
+    return max(value for value in values if value is not None)
 
 
 def _write(output: Path, config: DesignConfig, spec: Specification, outcome: SpecOutcome,
            certs: list[dict[str, str]], config_label: str | None, loop_text: str) -> None:
-    chosen = outcome.chosen
-    result = chosen.result
+    chosen, result = _chosen(outcome)
     check = check_gain(result.K, config.a, config.b, config.rate_hz)
     design = DesignResult(
         K=result.K, P=result.P, gamma=result.gamma, eigenvalues=result.eigenvalues,

@@ -323,8 +323,11 @@ def stop_system(processes: list[NodeProcess], log: ScenarioLog) -> None:
 
 def code_roots() -> list[Path]:
     """Return the packages and the configuration whose code makes a run (its fingerprint)."""
-    roots = [Path(package.__file__).resolve().parent
-             for package in (ipc_control, ipc_lmi, ipc_sim)]
+    roots = []
+    for package in (ipc_control, ipc_lmi, ipc_sim):
+        if package.__file__ is None:  # a regular package always has its __init__.py
+            raise IpcLmiError(f'package {package.__name__} has no file')
+        roots.append(Path(package.__file__).resolve().parent)
     return roots + [default_config_dir()]
 
 

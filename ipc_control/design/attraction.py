@@ -24,7 +24,7 @@ import math
 
 import cvxpy as cp
 from ipc_control.design.gain_check import discretise_zoh
-from ipc_control.design.lmi_problem import solve_checked
+from ipc_control.design.lmi_problem import solve_checked, solved
 from ipc_lmi.errors import SolverFailureError
 import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
@@ -105,10 +105,12 @@ def _solve_in(to_xi: np.ndarray, f: np.ndarray, g: np.ndarray, kbar: np.ndarray,
     ]
     problem = cp.Problem(cp.Maximize(beta), constraints)
     solve_checked(problem, 'region of attraction')
-    if s.value is None:
+    s_value = s.value
+    if s_value is None:
         raise SolverFailureError(f'region of attraction: solver status {problem.status!r}')
-    tilt = _checked(f_z, g_z, kbar_z, s.value, y.value, float(beta.value), rho, u_max, d_z)
-    s_z = (s.value + s.value.T) / 2.0
+    tilt = _checked(f_z, g_z, kbar_z, s_value, solved(y, 'region of attraction'),
+                    float(solved(beta, 'region of attraction')), rho, u_max, d_z)
+    s_z = (s_value + s_value.T) / 2.0
     return tilt, to_xi @ s_z @ to_xi.T
 
 

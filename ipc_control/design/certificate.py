@@ -46,7 +46,7 @@ class CertificateCheck:
 
     def worst(self) -> tuple[str, float]:
         """Return the LMI with the smallest relative eigenvalue and that value."""
-        name = min(self.residuals, key=self.residuals.get)
+        name = min(self.residuals, key=lambda key: self.residuals[key])
         return name, self.residuals[name]
 
     def holds(self, tolerance: float = RESIDUAL_TOLERANCE) -> bool:

@@ -175,7 +175,7 @@ def _options(fields_: _Fields, params: PhysicalParams | None) -> tuple[
             raise ranges_field.error(name, f'need factors 0 < low <= 1 <= high (the nominal '
                                      f'plant inside the box), got [{low}, {high}]')
         ranges[name] = (low, high)
-    vertices = ()
+    vertices: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
     if ranges:
         if params is None:
             raise options.error('robust_ranges', 'scales physical parameters: give '

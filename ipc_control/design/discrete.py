@@ -33,7 +33,7 @@ import cvxpy as cp
 from ipc_control.design.certificate import RESIDUAL_TOLERANCE
 from ipc_control.design.gain_check import check_gain, sampled_loop_with_delay
 from ipc_control.design.lmi_inputs import cost_matrices, initial_state, plant_matrices
-from ipc_control.design.lmi_problem import solve_checked
+from ipc_control.design.lmi_problem import solve_checked, solved
 from ipc_lmi.errors import DesignInfeasibleError, IpcLmiError, SolverFailureError
 import numpy as np
 
@@ -109,7 +109,8 @@ def certify_sampled(a: np.ndarray, b: np.ndarray, gain: np.ndarray, q: np.ndarra
                       [s @ kbar_row.T, s]])) >> 0,
     ])
     solve_checked(problem, 'sampled-loop input-bound certificate')
-    ellipsoid = to_z @ ((s.value + s.value.T) / 2.0) @ to_z.T
+    s_value = solved(s, 'sampled-loop input-bound certificate')
+    ellipsoid = to_z @ ((s_value + s_value.T) / 2.0) @ to_z.T
     ellipsoid = (ellipsoid + ellipsoid.T) / 2.0
     residuals = _residuals(closed, cost, p, gamma, xi0, radius, ellipsoid, kbar)
     worst = min(residuals.items(), key=lambda item: item[1])

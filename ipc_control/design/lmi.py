@@ -35,6 +35,7 @@ from ipc_lmi.errors import (
     DesignInfeasibleError, DesignInputError, GainRejectedError, SolverFailureError)
 from ipc_lmi.physical import PhysicalParams
 import numpy as np
+import numpy.typing as npt
 from scipy.linalg import solve_continuous_are
 
 DEFAULT_RATE_HZ = 200.0
@@ -228,8 +229,11 @@ class LmiDesigner:
         x0_z = from_z @ x0
         scale = float(np.linalg.norm(x0_z))
         lmi.x0.value = (x0_z / scale).reshape(-1, 1)
+        v_max = self._options.v_max
         if lmi.input_bound_squared is not None:
-            bound = self._options.v_max * (1.0 - INPUT_BOUND_MARGIN_RELATIVE) / scale
+            if v_max is None:  # the problem has an input bound only when v_max is given
+                raise DesignInputError('an input-bound problem without v_max')
+            bound = v_max * (1.0 - INPUT_BOUND_MARGIN_RELATIVE) / scale
             lmi.input_bound_squared.value = np.array([[bound ** 2]])
         return scale
 
@@ -283,7 +287,7 @@ class LmiDesigner:
         return (self._options.decay_rate > 0.0 or self._options.v_max is not None
                 or len(self._plants) > 1)
 
-    def solve(self, q: np.ndarray, r: np.ndarray | float, x0: np.ndarray) -> DesignResult:
+    def solve(self, q: npt.ArrayLike, r: np.ndarray | float, x0: npt.ArrayLike) -> DesignResult:
         """Solve for Q (diagonal (n,) or (n, n) PSD), R (> 0) and x0; return a checked gain."""
         start = time.perf_counter()
         q, r = cost_matrices(q, r, self._n)
@@ -330,7 +334,7 @@ class LmiDesigner:
                          "problem's exact optimum)")
             if care_gain is not None:
                 care_distance = relative_distance(gain, care_gain)
-                if solver_distance > SOLVER_ACCURACY_WARNING:
+                if solver_distance is not None and solver_distance > SOLVER_ACCURACY_WARNING:
                     notes.append(f"the solver's own K was {solver_distance:.1e} (relative) "
                                  'from the optimum: inaccurate, replaced by the polished K')
                 if care_distance > CARE_AGREEMENT:

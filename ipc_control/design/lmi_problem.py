@@ -52,6 +52,14 @@ def solve_checked(problem: cp.Problem, what: str) -> None:
         raise SolverFailureError(f'{what}: solver status {problem.status!r}')
 
 
+def solved(variable: cp.Expression, what: str) -> np.ndarray:
+    """Return a variable's value after a checked solve; raise ``SolverFailureError`` if none."""
+    value = variable.value
+    if value is None:
+        raise SolverFailureError(f'{what}: the solver returned no value')
+    return value
+
+
 @dataclass(frozen=True)
 class LmiProblem:
     """The problem, its Parameters (set before each solve) and its Variables (read after)."""

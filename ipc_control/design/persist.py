@@ -18,7 +18,7 @@ from datetime import datetime, timezone
 import os
 from pathlib import Path
 import tempfile
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import read_yaml_file
@@ -59,7 +59,7 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def save_design(path: Path, values: Mapping[str, Any], gain: Sequence[float], *,
+def save_design(path: Path, values: Mapping[str, Any], gain: Iterable[float], *,
                 node: str) -> None:
     """Write the design parameters ``values`` of ``node`` and their gain to ``path`` atomically."""
     document = {

@@ -30,7 +30,7 @@ import cvxpy as cp
 from ipc_control.design.certificate import continuous_residuals, RESIDUAL_TOLERANCE
 from ipc_control.design.lmi_inputs import cost_matrices, plant_matrices
 from ipc_control.design.lmi_problem import (
-    CHECKED, SOLVER, SOLVER_TOLERANCES, TOLERANCE_SETTINGS)
+    CHECKED, solved, SOLVER, SOLVER_TOLERANCES, TOLERANCE_SETTINGS)
 from ipc_lmi.errors import DesignInfeasibleError, SolverFailureError
 import numpy as np
 from scipy.linalg import solve_continuous_are
@@ -222,12 +222,13 @@ class RegionalDesigner:
         return self._certified(built, region, status)
 
     def _certified(self, built: _Problem, region: Region, status: str) -> RegionalResult:
-        s_z = (built.s.value + built.s.value.T) / 2.0
-        gamma = float(built.gamma.value)
+        s_value = solved(built.s, region.label())
+        s_z = (s_value + s_value.T) / 2.0
+        gamma = float(solved(built.gamma, region.label()))
         if not np.all(np.linalg.eigvalsh(s_z) > 0.0) or not gamma > 0.0:
             raise SolverFailureError(f'{region.label()}: singular certificate')
         gain = built.fixed_gain if built.fixed_gain is not None else \
-            (np.linalg.solve(s_z, built.w.value.T).T @ built.from_z).ravel()
+            (np.linalg.solve(s_z, solved(built.w, region.label()).T).T @ built.from_z).ravel()
         p = built.from_z.T @ (gamma * np.linalg.inv(s_z)) @ built.from_z
         p = (p + p.T) / 2.0
         residuals = continuous_residuals(

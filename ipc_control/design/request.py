@@ -152,7 +152,7 @@ class DesignRequest:
 
     def options(self, params: PhysicalParams) -> DesignOptions:
         """Return the LMI design options, the polytope built around ``params``."""
-        vertices = ()
+        vertices: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
         if self.robust:
             ranges = {name: (low, high) for name, low, high in self.robust}
             vertices = tuple(vertices_from_ranges(params, ranges))

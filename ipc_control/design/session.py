@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import os
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Literal, Mapping
 
 from ipc_control.design.gain_check import (
     check_gain, DEFAULT_GAIN_POLICY, GainCheck, GainPolicy)
@@ -84,7 +84,7 @@ def plain(value: Any) -> Any:
     return value
 
 
-def format_gain(gain: object) -> str:
+def format_gain(gain: Iterable[Any]) -> str:
     """Format a gain row with four decimals."""
     return '[' + ', '.join(f'{float(k):.4f}' for k in gain) + ']'
 
@@ -139,7 +139,7 @@ class DesignSession:
         self._file: FileGain | None = None
         # The gain file a proposal switches to: a FileGain, None (back to the design) or
         # False (no change asked).
-        self._pending_file: FileGain | None | bool = False
+        self._pending_file: FileGain | None | Literal[False] = False
         self.accepted = 0
         self.rejected = 0
         self.last_rejection = ''

@@ -229,7 +229,7 @@ def choose(spec: Specification, candidates: tuple[Candidate, ...]) -> SpecOutcom
     """Pick the candidate meeting every line with the largest smallest margin, or explain."""
     measured = [c for c in candidates if c.dropped is None]
     if not measured:
-        reasons = '; '.join(sorted({c.dropped for c in candidates}))[:400]
+        reasons = '; '.join(sorted({c.dropped for c in candidates if c.dropped is not None}))[:400]
         return SpecOutcome(spec, None, candidates,
                            f'no region gave a certified gain that passes the gain checks '
                            f'({reasons})')

@@ -53,9 +53,16 @@ class SafetyLimits:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
                 raise ConfigError(f'safety limit {name} must be finite and > 0, got {value!r}')
-        if self.stale_latch_timeout < self.stale_timeout:
+        if self.latch_timeout < self.stale_timeout:
             raise ConfigError(f'stale_latch_timeout {self.stale_latch_timeout} s must be >= '
                               f'stale_timeout {self.stale_timeout} s')
+
+    @property
+    def latch_timeout(self) -> float:
+        """Return ``stale_latch_timeout``, which ``__post_init__`` always sets (s)."""
+        if self.stale_latch_timeout is None:
+            raise ConfigError('stale_latch_timeout is not set')  # __post_init__ sets it
+        return self.stale_latch_timeout
 
 
 def x_ref_violation(x_ref: object, x_limit: float) -> str | None:
@@ -318,7 +325,7 @@ class SafetyMonitor:
 
     def _stale_message(self, state_age: float) -> str:
         return (f'stale state: last joint_states {state_age * 1e3:.0f} ms ago, limit '
-                f'{self.limits.stale_latch_timeout * 1e3:.0f} ms')
+                f'{self.limits.latch_timeout * 1e3:.0f} ms')
 
     def check(self, state: State, state_age: float, now: float) -> bool:
         """
@@ -335,7 +342,7 @@ class SafetyMonitor:
         if not passed.commands and found is None:
             return False  # latched before this cycle
         if found is None:
-            if not self.latch_stale or state_age <= limits.stale_latch_timeout:
+            if not self.latch_stale or state_age <= limits.latch_timeout:
                 self.stale_holds += 1
                 return False
             found = FAULT_STALE, self._stale_message(state_age)
@@ -378,7 +385,7 @@ class SafetyMonitor:
             found = self.limit_violation(state)
             # Fresh enough to re-arm: the latch's limit, not the 0 V one (a busy machine
             # delays a service call's view of the newest state by a few periods).
-            if found is None and state_age > self.limits.stale_latch_timeout:
+            if found is None and state_age > self.limits.latch_timeout:
                 found = FAULT_STALE, self._stale_message(state_age)
             if found is not None:
                 return False, f'cannot re-arm: {found[1]}; fault kept ({self._fault.message})'

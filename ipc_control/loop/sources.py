@@ -49,11 +49,11 @@ class SourceCheck:
                 unnamed = True
                 continue
             foreign.append(namespace.rstrip('/') + '/' + name)
-        if not unnamed:
-            self._unnamed_since = None
-        elif self._unnamed_since is None:
-            self._unnamed_since = now
-        undecided = unnamed and now - self._unnamed_since < self.grace_s
+        since = None
+        if unnamed:
+            since = now if self._unnamed_since is None else self._unnamed_since
+        self._unnamed_since = since
+        undecided = since is not None and now - since < self.grace_s
         if unnamed and not undecided:
             foreign.append(f'an unnamed node (no node name for {self.grace_s:g} s)')
         return SourceVerdict(tuple(sorted(foreign)), undecided)

@@ -20,7 +20,7 @@ import math
 from pathlib import Path
 import sys
 import time
-from typing import Any
+from typing import Any, Callable, cast
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ipc_control.design.gain_check import (
@@ -39,7 +39,7 @@ from ipc_lmi.contract import (
     DIAG_GAIN_VERSION, DIAG_INFO_READERS, DIAG_MODE,
     DIAG_X_REF, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC, JOINT_STATES_TOPIC,
     LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, REARM_SERVICE)
-from ipc_lmi.errors import ConfigError, GainRejectedError
+from ipc_lmi.errors import ConfigError, GainRejectedError, IpcLmiError
 from ipc_lmi.parameters import BOOL, DOUBLE, INTEGER, parameter_table, ParameterSpec, STRING
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros_common import (
@@ -257,7 +257,10 @@ class ControllerNode(Node):
         # Best effort with a few samples for the timed loops: a lost state is not resent late,
         # and a burst of bad messages cannot push the last good one out of a depth-1 queue
         # before it is taken. Lockstep answers every state, so it stays reliable.
-        self.create_subscription(JointState, JOINT_STATES_TOPIC, state_callback,
+        # rclpy annotates the callback as message-only, but a callback of (msg, info) is taken
+        # too (rclpy/subscription.py binds the signature and passes the MessageInfo).
+        self.create_subscription(JointState, JOINT_STATES_TOPIC,
+                                 cast(Callable[[JointState], None], state_callback),
                                  CONTROL_QOS if self._lockstep else CONTROLLER_STATE_QOS)
         self._gain_sub = self.create_subscription(
             Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
@@ -284,7 +287,7 @@ class ControllerNode(Node):
         for spec in PARAMETER_TABLE.values():
             self.declare_parameter(spec.name, spec.default, descriptor(**spec.descriptor_args()))
 
-    def _value(self, name: str) -> object:
+    def _value(self, name: str) -> Any:
         return self.get_parameter(name).value
 
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
@@ -363,7 +366,10 @@ class ControllerNode(Node):
 
     def _send_zero_between_cycles(self) -> None:
         """Send 0 V outside a cycle; its record names the newest state, the one gone stale."""
-        state, _, stamp = self._latest
+        latest = self._latest
+        if latest is None:  # its callers run only once a state was stored (_last_state_wall)
+            raise IpcLmiError('no state was stored: nothing to send 0 V between cycles for')
+        state, _, stamp = latest
         self._send(0.0, self._holder.snapshot().version, state, stamp)
 
     def _report_fault(self) -> None:

@@ -113,10 +113,13 @@ class RecordNode(Node):
             self.get_logger().error(f'cannot record {topic} ({msgtype}): {err}')
             return
         qos = self._qos_for(topic)
-        events = SubscriptionEventCallbacks(
-            incompatible_qos=lambda info, t=topic: self.get_logger().warn(
+
+        def incompatible_qos(info: Any, t: str = topic) -> None:
+            self.get_logger().warn(
                 f'{t}: a publisher offers QoS incompatible with {qos} (policy '
-                f'{info.last_policy_kind}); its messages are not recorded'))
+                f'{info.last_policy_kind}); its messages are not recorded')
+
+        events = SubscriptionEventCallbacks(incompatible_qos=incompatible_qos)
         self._subscriptions_by_topic[topic] = self.create_subscription(
             cls, topic, functools.partial(self._on_message, topic, msgtype), qos,
             event_callbacks=events, raw=True)

@@ -48,9 +48,11 @@ def spec_gain(params: PhysicalParams) -> tuple[np.ndarray, dict[str, Any]]:
                               config.rate_hz)
     if outcome.chosen is None:
         raise IpcLmiError(f'spec design: {outcome.explanation}')
-    region = outcome.chosen.region
-    return outcome.chosen.result.K, {'met': outcome.met, 'region': region.label(),
-                                     'explanation': outcome.explanation}
+    region, result = outcome.chosen.region, outcome.chosen.result
+    if result is None:  # a chosen candidate is a certified one
+        raise IpcLmiError(f'spec design: region {region.label()} has no certified gain')
+    return result.K, {'met': outcome.met, 'region': region.label(),
+                      'explanation': outcome.explanation}
 
 
 def lifted_loop(loop: LoopSettings) -> LoopSettings:

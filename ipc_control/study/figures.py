@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ipc_control.analysis import metrics
-from ipc_control.study.reproduction import Reproduction
+from ipc_control.study.reproduction import input_bound, Reproduction
 from matplotlib.figure import Figure
 import numpy as np
 
@@ -122,7 +122,7 @@ def bound_figure(reproduction: Reproduction, path: Path) -> Path:
         design = reproduction.designs[name]
         if design.promise_kind == 'input_bound':
             for sign in (-1.0, 1.0):
-                axes.axhline(sign * design.result.options.v_max, color=colors[name],
+                axes.axhline(sign * input_bound(design), color=colors[name],
                              linestyle='--', linewidth=1.0)
     supply = settings.loop.supply_voltage
     for sign in (-1.0, 1.0):

@@ -22,6 +22,7 @@ from ipc_control.design.lmi import (
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_K, PAPER_Q, PAPER_R
 from ipc_control.design.robustness import DEFAULT_SPREAD, robustness_sweep
 from ipc_control.study.beyond import beyond, spec_gain
+from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import PhysicalParams
 from ipc_sim.closed_loop import (
     ClosedLoopSimulator, FALLEN_ANGLE, LoopSettings, RECOVERED_THETA, RECOVERED_X, Trajectory)
@@ -106,6 +107,21 @@ class Design:
     K: np.ndarray
     result: DesignResult | None = None
     sdp: bool = False      # K from a constrained SDP: reproduces to the solver's accuracy
+
+
+def _result(design: Design) -> DesignResult:
+    """Return the LMI result of a design that has one (every design promising a bound)."""
+    if design.result is None:
+        raise IpcLmiError(f'design {design.name!r} has no LMI result')
+    return design.result
+
+
+def input_bound(design: Design) -> float:
+    """Return the |V| bound (V) an input-bound design was made with."""
+    v_max = _result(design).options.v_max
+    if v_max is None:  # an input-bound design is made with its bound
+        raise IpcLmiError(f'design {design.name!r} promises an input bound but has none')
+    return v_max
 
 
 @dataclass(frozen=True)
@@ -231,7 +247,7 @@ def _ranges_text(ranges: Mapping[str, tuple[float, float]]) -> str:
 def _corner_params(params: PhysicalParams,
                    ranges: Mapping[str, tuple[float, float]]) -> dict[str, PhysicalParams]:
     """Return the physical parameters at each corner of the robust design's box."""
-    corners = {'': {}}
+    corners: dict[str, dict[str, float]] = {'': {}}
     for name, bounds in ranges.items():
         corners = {f'{key} {name} x{factor:g}'.strip(): {**value, name: factor}
                    for key, value in corners.items() for factor in bounds}
@@ -247,6 +263,8 @@ def quadratic_cost(run: Trajectory, q: np.ndarray, r: float) -> float:
     """Return J = integral(x^T Q x + r V^2) dt: trapezoid on x, held V (metrics' energy)."""
     state_cost = np.trapezoid(np.einsum('ij,jk,ik->i', run.states, q, run.states), run.t)
     energy = metrics.control_effort(run.t, run.voltage, float(run.t[-1])).control_energy_v2s
+    if energy is None:  # only for a run without commands, and run.t[-1] has failed then
+        raise IpcLmiError('a run without commands has no control energy')
     return float(state_cost + r * energy)
 
 
@@ -281,17 +299,19 @@ def _promise_check(design: Design, tilt: Trajectory, bound_tilt: Trajectory,
                    corners: Mapping[str, bool], settings: ReproductionSettings
                    ) -> dict[str, Any]:
     """Check, on the nonlinear runs, what the design promises for the linear loop."""
-    kind, result = design.promise_kind, design.result
+    kind = design.promise_kind
     if kind == 'cost':
-        ratio = quadratic_cost(tilt, PAPER_Q, float(PAPER_R[0, 0])) / result.gamma
+        ratio = quadratic_cost(tilt, PAPER_Q, float(PAPER_R[0, 0])) / _result(design).gamma
         return {'check': f'J on the nonlinear run from {settings.tilt_rad:g} rad / gamma',
                 'value': ratio, 'kept': bool(ratio <= 1.0)}
     if kind == 'input_bound':
         peak = float(np.max(np.abs(bound_tilt.voltage)))
+        v_max = input_bound(design)
         return {'check': f'peak |V| (V) from the {settings.bound_tilt_rad:g} rad tilt, '
-                f'bound {result.options.v_max:g} V', 'value': peak,
-                'kept': bool(peak <= result.options.v_max)}
+                f'bound {v_max:g} V', 'value': peak,
+                'kept': bool(peak <= v_max)}
     if kind == 'decay':
+        result = _result(design)
         ratio = decay_ratio(tilt, result.P, result.options.decay_rate)
         return {'check': f'slowest decay rate of x^T P x from {settings.tilt_rad:g} rad (1/s), '
                 f'promised >= {result.options.decay_rate:g}',
@@ -430,9 +450,9 @@ def _agreement(designs: Mapping[str, Design],
             'paper_vs_lmi': relative_difference(paper, lmi)},
         'max_theta_difference_rad': float(max(
             np.max(np.abs(other[:, 2] - trajectories[2][:, 2])) for other in trajectories[:2])),
-        'gamma': designs['lmi'].result.gamma,
-        'x0': designs['lmi'].result.x0.tolist(),
-        'poles': _poles(designs['lmi'].result.eigenvalues),
+        'gamma': _result(designs['lmi']).gamma,
+        'x0': _result(designs['lmi']).x0.tolist(),
+        'poles': _poles(_result(designs['lmi']).eigenvalues),
     }
 
 

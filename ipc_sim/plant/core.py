@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 import enum
 import math
-from typing import Sequence
+from typing import Any, Sequence
 
 from ipc_lmi.errors import ConfigError
 from ipc_sim.motor import Motor
@@ -272,7 +272,7 @@ class PlantCore:
         self.counters.deadline_misses += 1
 
     # -- settings changes -------------------------------------------------------------------
-    def update(self, **changes: object) -> None:
+    def update(self, **changes: Any) -> None:
         """
         Change settings (PlantSettings field names); raise ConfigError and keep all if bad.
 
