@@ -421,3 +421,26 @@ def test_hold_lasts_until_enough_subscribers_listen(start_node, ros_node) -> Non
     finally:
         second.destroy_node()
     _stop_cleanly(plant)
+
+
+def test_a_held_state_is_sent_again_when_a_command_publisher_appears(start_node,
+                                                                     ros_node) -> None:
+    """
+    A controller that answered before it matched the plant lost that answer (motor_voltage is
+    volatile): the held state goes out again when a new motor_voltage publisher matches, not
+    only after lockstep_timeout (here 60 s, far beyond the wait below).
+    """
+    plant = _start_plant(start_node, 'lockstep:=true', 'lockstep_timeout:=60.0')
+    probe = Probe(ros_node)  # listens, never answers
+    assert probe.spin_until(lambda: len(probe.samples) >= 1, STARTUP_TIMEOUT), plant.output()
+    probe.spin_for(1.0)  # a re-send for the probe's own late match, if any, comes now
+    sent = len(probe.samples)
+    late = rclpy.create_node('late_controller')
+    try:
+        late.create_publisher(Float64, 'motor_voltage', QUEUE)
+        assert probe.spin_until(lambda: len(probe.samples) > sent, STARTUP_TIMEOUT), (
+            'the held state was not sent again for a new motor_voltage publisher')
+    finally:
+        late.destroy_node()
+    assert all(np.array_equal(s.state, probe.samples[0].state) for s in probe.samples)
+    _stop_cleanly(plant)

@@ -253,8 +253,8 @@ class PlantNode(Node):
                                                     event_callbacks=quiet)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                       DIAGNOSTICS_QOS, event_callbacks=quiet)
-        self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_voltage,
-                                 PLANT_INPUT_QOS)
+        self._command_sub = self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC,
+                                                     self._on_voltage, PLANT_INPUT_QOS)
         self.create_subscription(Wrench, DISTURBANCE_TOPIC, self._on_disturbance,
                                  PLANT_INPUT_QOS)
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
@@ -355,13 +355,14 @@ class PlantNode(Node):
             mark = self._inbox.commands_received
             holding_in_lockstep = self._lockstep and self._core.holding
             readers = self._state_pub.get_subscription_count() if holding_in_lockstep else 0
+            writers = self._command_sub.get_publisher_count() if holding_in_lockstep else 0
             if self._lockstep and self._pause_due():
                 self._wait_paused()
                 continue  # the pause may have changed the mode, the state or the hold
             self._publish_state()
             if self._lockstep:
                 self._paced_at = None
-                self._wait_lockstep(mark, readers)
+                self._wait_lockstep(mark, readers, writers)
             else:
                 self._wait_paced(mark)
             self._take_inbox()
@@ -408,7 +409,7 @@ class PlantNode(Node):
                 self._take_inbox()
         self._answered_last = self._inbox.commands_received > mark
 
-    def _wait_lockstep(self, mark: int, readers: int) -> None:
+    def _wait_lockstep(self, mark: int, readers: int, writers: int) -> None:
         """
         Wait for the answer to the state just published (a command counted after ``mark``).
 
@@ -416,7 +417,11 @@ class PlantNode(Node):
         answer in flight would be taken for the answer to the next state, and every later
         command would lag one period): the held state goes out again only after
         ``lockstep_timeout`` or when a new ``joint_states`` subscriber (``readers`` was the
-        count at the publish) has appeared, which never saw it. Resets wait for the answer too.
+        count at the publish) has appeared, which never saw it, or a new ``motor_voltage``
+        publisher (``writers``): an answer it sent before it matched this plant was lost (a
+        volatile topic delivers nothing sent before the match), so the state is asked again
+        rather than after ``lockstep_timeout``, by when the controller's watchdog (1 s) has
+        latched. Resets wait for the answer too.
         """
         start = time.monotonic()
         while self.context.ok() and self._lockstep:
@@ -430,7 +435,8 @@ class PlantNode(Node):
                 return
             slice_ = WAIT_SLICE
             if self._core.holding:
-                if self._state_pub.get_subscription_count() > readers:
+                if (self._state_pub.get_subscription_count() > readers
+                        or self._command_sub.get_publisher_count() > writers):
                     return
                 slice_ = HOLD_READER_POLL
             if self._inbox.wait(min(remaining, slice_)):
