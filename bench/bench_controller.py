@@ -51,7 +51,7 @@ from ipc_control.loop.stats import LoopStats
 from ipc_lmi.arguments import positive_float
 from ipc_lmi.contract import DIAGNOSTICS_TOPIC, MOTOR_VOLTAGE_TOPIC
 from ipc_lmi.errors import ProcessError
-from ipc_lmi.ros_common import init_ros
+from ipc_lmi.ros.runner import init_ros
 import numpy as np
 import rclpy
 from rclpy.node import Node

@@ -38,7 +38,8 @@ from ipc_lmi.arguments import positive_int
 from ipc_lmi.contract import (
     COMMAND_INFO_INDEX, COMMAND_INFO_RESOLVED, GAIN_SERVICE_NODE, GAIN_TOPIC)
 from ipc_lmi.errors import ProcessError
-from ipc_lmi.ros_common import INFO_QOS, init_ros, LATCHED_QOS, spin_until
+from ipc_lmi.ros.runner import init_ros, spin_until
+from ipc_lmi.ros.wire import INFO_QOS, LATCHED_QOS
 import numpy as np
 import rclpy
 from rclpy.node import Node

@@ -42,7 +42,7 @@ from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_lmi.arguments import positive_float
 from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC
 from ipc_lmi.errors import ProcessError
-from ipc_lmi.ros_common import init_ros
+from ipc_lmi.ros.runner import init_ros
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy

@@ -30,7 +30,8 @@ from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_lmi.arguments import positive_float, positive_int
 from ipc_lmi.contract import JOINT_STATES_TOPIC
 from ipc_lmi.dds import PROFILE_VARIABLE
-from ipc_lmi.ros_common import init_ros, RECORD_STREAM_QOS
+from ipc_lmi.ros.runner import init_ros
+from ipc_lmi.ros.wire import RECORD_STREAM_QOS
 import numpy as np
 import rclpy
 from sensor_msgs.msg import JointState

@@ -3,7 +3,7 @@ The wire contract of ipc_lmi: every name and layout that crosses a process bound
 
 Topic and service names, joint names, the state layout, the ``command_info`` fields, the
 diagnostics keys and the QoS of each stream live here and only here. It imports no ROS, so
-the bag reader and the analysis use it as well as the nodes (``ipc_lmi.ros_common`` turns the
+the bag reader and the analysis use it as well as the nodes (``ipc_lmi.ros.wire`` turns the
 QoS descriptions into rclpy profiles). ``test/test_contract.py`` fails when one of these names
 is written as a literal anywhere else in the package.
 """
@@ -56,7 +56,7 @@ WRENCH_TYPE = 'geometry_msgs/msg/Wrench'
 # Topic -> its message type: the one pairing of the two. Every create_publisher and
 # create_subscription of the nodes, tools and benchmarks uses the class of its topic's entry
 # (test/test_contract.py reads each call), the recorder subscribes by it and the bag reader
-# requires it; ipc_lmi.ros_common.message_class turns a name into the class.
+# requires it; ipc_lmi.ros.wire.message_class turns a name into the class.
 TOPIC_TYPES = {
     JOINT_STATES_TOPIC: JOINT_STATE_TYPE,
     MOTOR_VOLTAGE_TOPIC: FLOAT64_TYPE,
@@ -137,7 +137,7 @@ def basename(topic: str) -> str:
 COMMAND_INFO_RESOLVED = resolved_name(COMMAND_INFO_TOPIC, CONTROLLER_NODE)
 
 
-# -- QoS as plain data; ipc_lmi.ros_common builds the rclpy QoSProfile of each once ---------------
+# -- QoS as plain data; ipc_lmi.ros.wire builds the rclpy QoSProfile of each once --------------
 @dataclass(frozen=True)
 class QosSpec:
     """A keep-last QoS profile without ROS: reliability, durability and history depth."""

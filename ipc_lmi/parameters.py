@@ -71,7 +71,7 @@ class ParameterSpec:
                 raise ConfigError(f'{self.name}: default {self.default!r} outside [{low}, {high}]')
 
     def descriptor_args(self) -> dict[str, Any]:
-        """Return the keyword arguments of ``ros_common.descriptor`` for this parameter."""
+        """Return the keyword arguments of ``parameter_services.descriptor`` for this entry."""
         args: dict[str, Any] = {'description': self.description, 'read_only': self.read_only}
         if self.bounds is not None:
             key = 'float_range' if self.kind == DOUBLE else 'integer_range'

@@ -10,6 +10,7 @@ from ipc_control.analysis import metrics
 from ipc_control.bag.writer import BagRecorder
 from ipc_control.cli import analyze as analyze_cli
 from ipc_control.design.model import PAPER_K
+from ipc_lmi.exit_status import EXIT_FAILED, EXIT_USAGE
 from node_process import run_executable
 import numpy as np
 import pytest
@@ -135,21 +136,21 @@ def bad_bags(tmp: Path) -> dict[str, Path]:
 
 
 @pytest.mark.ros
-def test_bad_inputs_get_one_line_and_exit_1(tmp_path: Path) -> None:
+def test_bad_inputs_get_one_line_and_exit_2(tmp_path: Path) -> None:
     for name, bag in bad_bags(tmp_path).items():
         result = run_executable('analyze', [str(bag), '--out', str(tmp_path / f'out_{name}')],
                                 timeout=120)
-        assert result.returncode == 1, name
+        assert result.returncode == EXIT_USAGE, name  # bad input (ipc_lmi.exit_status)
         assert 'Traceback' not in result.stderr + result.stdout, name
         lines = result.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith('analyze: error: '), (name, lines)
+        assert len(lines) == 1 and lines[0].startswith('analyze: bad input: '), (name, lines)
 
 
 def test_unwritable_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bag = SimulatedRun(duration_s=2.0).write(tmp_path / 'run')
     blocker = tmp_path / 'file'
     blocker.write_text('not a folder')
-    assert analyze_cli.main([str(bag), '--out', str(blocker)]) == 1
+    assert analyze_cli.main([str(bag), '--out', str(blocker)]) == EXIT_USAGE
     assert 'cannot write the report' in capsys.readouterr().err
 
 
@@ -167,7 +168,8 @@ def test_recover_option_reads_a_killed_recording(tmp_path: Path) -> None:
     # What a SIGKILL leaves: the flushed file, no footer, no metadata.yaml.
     shutil.copytree(tmp_path / 'live', tmp_path / 'killed')
     recorder.close()
-    assert analyze_cli.main([str(tmp_path / 'killed'), '--out', str(tmp_path / 'o1')]) == 1
+    killed = [str(tmp_path / 'killed'), '--out', str(tmp_path / 'o1')]
+    assert analyze_cli.main(killed) == EXIT_USAGE
     report = analyse(tmp_path / 'killed', tmp_path / 'o2', '--recover')
     assert report['bag']['topics']['/joint_states']['count'] == n
 
@@ -369,7 +371,7 @@ def test_a_second_of_joint_states_cut_out_is_reported_as_a_one_second_gap(
     assert 'recording: 1 GAPS, 1.000 s of plant time missing' in printed
     assert '200 missing, 1.000 s' in printed
     assert '**Gaps**' in (out / 'report.md').read_text()
-    assert analyze_cli.main([str(bag), '--out', str(out), '--strict']) == analyze_cli.EXIT_GAPS
+    assert analyze_cli.main([str(bag), '--out', str(out), '--strict']) == EXIT_FAILED
 
 
 def test_a_complete_recording_has_no_gap_and_passes_strict(tmp_path: Path) -> None:

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ('ipc_lmi', 'ipc_sim', 'ipc_control')
 # The only modules that may talk to ROS (rclpy, message and service packages).
 ROS_ALLOWED = ('ipc_control.nodes', 'ipc_control.cli', 'ipc_control.demo', 'ipc_sim.plant.node',
-               'ipc_lmi.ros_common')
+               'ipc_lmi.ros')
 ROS_TOP_LEVEL = ('rclpy', 'rcl_interfaces', 'rosgraph_msgs', 'builtin_interfaces',
                  'rosidl_runtime_py')
 ROS_SUFFIXES = ('_msgs', '_srvs', '_interfaces')
@@ -80,10 +80,15 @@ def scan(root: Path, packages: tuple[str, ...]) -> tuple[set[str], list[Import]]
     return set(modules), imports
 
 
+# The base layer's ROS helpers: importing them imports rclpy, so they count as ROS.
+ROS_HELPERS = 'ipc_lmi.ros'
+
+
 def is_ros(target: str) -> bool:
-    """Tell whether an imported module belongs to ROS (rclpy or an interface package)."""
+    """Tell whether an imported module is ROS (rclpy, an interface package, ipc_lmi.ros)."""
     top = target.split('.')[0]
-    return top in ROS_TOP_LEVEL or top.endswith(ROS_SUFFIXES)
+    return (top in ROS_TOP_LEVEL or top.endswith(ROS_SUFFIXES)
+            or _within(target, (ROS_HELPERS,)))
 
 
 def layer_violations(imports: list[Import]) -> list[str]:
@@ -92,7 +97,7 @@ def layer_violations(imports: list[Import]) -> list[str]:
     for imp in imports:
         where = f'{imp.module}:{imp.line} imports {imp.target}'
         if is_ros(imp.target) and not _within(imp.module, ROS_ALLOWED):
-            bad.append(f'{where}: ROS outside nodes/cli/demo/plant node/ros_common')
+            bad.append(f'{where}: ROS outside nodes/cli/demo/plant node/ipc_lmi.ros')
         if _within(imp.module, ('ipc_sim',)) and _within(imp.target, ('ipc_control',)):
             bad.append(f'{where}: ipc_sim must not depend on ipc_control')
         if _within(imp.module, ('ipc_lmi',)) and _within(imp.target, ('ipc_sim', 'ipc_control')):
@@ -194,6 +199,11 @@ def _write(root: Path, files: dict[str, str]) -> None:
 BAD_TREE = {
     'ipc_lmi/__init__.py': '',
     'ipc_lmi/base.py': 'from ipc_control.loop import law\n',
+    'ipc_lmi/contract.py': 'from std_msgs.msg import Float64\n',
+    'ipc_lmi/ros/__init__.py': '',
+    'ipc_lmi/ros/wire.py': 'import rclpy\n',
+    'ipc_control/analysis/__init__.py': '',
+    'ipc_control/analysis/metrics.py': 'from ipc_lmi.ros.wire import qos_profile\n',
     'ipc_sim/__init__.py': '',
     'ipc_sim/robot.py': 'import ipc_control.design.model\n',
     'ipc_control/__init__.py': '',
@@ -218,10 +228,12 @@ def test_the_scanner_finds_each_broken_rule(tmp_path: Path) -> None:
         'ipc_control.loop.law:2 imports rclpy: ROS outside',
         'ipc_control.design.model:1 imports sensor_msgs.msg: ROS outside',
         'ipc_control.design.model:2 imports ipc_sim.robot: design/loop/bag/analysis',
+        'ipc_lmi.contract:1 imports std_msgs.msg: ROS outside',
+        'ipc_control.analysis.metrics:1 imports ipc_lmi.ros.wire: ROS outside',
     ]
     for start in expected:
         assert any(line.startswith(start) for line in bad), (start, bad)
-    assert len(bad) == len(expected), bad  # nodes/ok.py may import ROS
+    assert len(bad) == len(expected), bad  # nodes/ok.py and ipc_lmi/ros/ may import ROS
     assert sorted(cycles(modules, imports)) == [
         ['ipc_control.design.model', 'ipc_sim.robot'],
         ['ipc_control.loop.helper', 'ipc_control.loop.law']]

@@ -21,7 +21,7 @@ from ipc_control.design.gain_check import discretise_zoh
 from ipc_control.design.gain_file import read_gain_file
 from ipc_control.design.model import linearise
 from ipc_lmi.physical import default_config_dir, load_physical_params
-from ipc_lmi.ros_common import LATCHED_QOS, RECORD_STREAM_QOS
+from ipc_lmi.ros.wire import LATCHED_QOS, RECORD_STREAM_QOS
 from node_process import NodeProcess, run_executable, spin_until
 import numpy as np
 import pytest

@@ -320,7 +320,7 @@ def test_the_type_scan_fails_on_a_broken_copy_of_the_controller() -> None:
 
 @pytest.mark.parametrize('msgtype', sorted(set(contract.TOPIC_TYPES.values())))
 def test_each_contract_message_type_is_a_message_class(msgtype: str) -> None:
-    from ipc_lmi.ros_common import message_class
+    from ipc_lmi.ros.wire import message_class
     cls = message_class(msgtype)
     package, _, name = msgtype.split('/')
     assert cls.__name__ == name and cls.__module__.split('.')[0] == package
@@ -337,13 +337,13 @@ def test_each_contract_service_type_is_a_service_class(srvtype: str) -> None:
 @pytest.mark.parametrize('name', ['sensor_msgs/JointState', 'no_such_msgs/msg/X',
                                   'std_msgs/msg/NoSuchType', 'std_srvs/srv/Trigger'])
 def test_a_type_name_that_is_no_message_is_refused(name: str) -> None:
-    from ipc_lmi.ros_common import message_class
+    from ipc_lmi.ros.wire import message_class
     with pytest.raises(ValueError, match='message type'):
         message_class(name)
 
 
 def test_the_gain_layout_is_the_contracts() -> None:
-    from ipc_lmi.ros_common import gain_layout_problem, gain_message
+    from ipc_lmi.ros.wire import gain_layout_problem, gain_message
     msg = gain_message([1.0, 2.0, 3.0, 4.0])
     assert [(d.label, d.size, d.stride) for d in msg.layout.dim] == list(contract.GAIN_LAYOUT)
     assert gain_layout_problem(msg) is None and list(msg.data) == [1.0, 2.0, 3.0, 4.0]

@@ -44,7 +44,7 @@ def test_reliable_writers_beat_often_enough_to_repair_a_stall_quickly() -> None:
 
 PROBE = """
 import os
-from ipc_lmi.ros_common import init_ros
+from ipc_lmi.ros.runner import init_ros
 import rclpy
 init_ros()
 node = rclpy.create_node('dds_profile_probe')

@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 import subprocess
 
+from ipc_lmi.exit_status import EXIT_FAILED, EXIT_USAGE
 from node_process import run_executable
 import numpy as np
 import pytest
@@ -13,8 +14,8 @@ pytestmark = pytest.mark.ros
 
 PAPER_K = [9.9998, 16.5573, 64.5656, 9.2759]
 CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
-EXIT_DESIGN_FAILED = 1
-EXIT_BAD_CONFIG = 2
+EXIT_DESIGN_FAILED = EXIT_FAILED
+EXIT_BAD_CONFIG = EXIT_USAGE
 TIMEOUT = 60.0
 
 

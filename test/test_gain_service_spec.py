@@ -6,7 +6,7 @@ from typing import Callable
 from ipc_control.design.gain_file import read_gain_file
 from ipc_lmi.contract import GAIN_TOPIC
 from ipc_lmi.physical import default_config_dir
-from ipc_lmi.ros_common import LATCHED_QOS
+from ipc_lmi.ros.wire import LATCHED_QOS
 from node_process import NodeProcess, spin_until
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The one main() shape of every node (ipc_lmi.ros_common.run_node), run in this process."""
+"""The one main() shape of every node (ipc_lmi.ros.runner.run_node), run in this process."""
 from __future__ import annotations
 
 import ast
@@ -6,11 +6,11 @@ from pathlib import Path
 import signal
 from typing import Iterator
 
-from ipc_lmi import ros_common
 from ipc_lmi.errors import BagError, ConfigError
-from ipc_lmi.ros_common import (
-    EXIT_FAILURE, EXIT_OK, install_shutdown_signals, run_node, signals_deferred,
-    spin_until_signal)
+from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED
+from ipc_lmi.ros import runner
+from ipc_lmi.ros.runner import (
+    install_shutdown_signals, run_node, signals_deferred, spin_until_signal)
 import pytest
 import rclpy
 from rclpy.node import Node
@@ -23,7 +23,7 @@ def keep_signal_handlers() -> Iterator[None]:
     yield
     for sig, handler in saved.items():
         signal.signal(sig, handler)
-    ros_common._SignalDeferral.received = None  # this process goes on: no signal pending
+    runner._SignalDeferral.received = None  # this process goes on: no signal pending
 
 
 class Probe:
@@ -54,10 +54,10 @@ class Probe:
 
 
 @pytest.mark.parametrize('run_error, close_error, code', [
-    (KeyboardInterrupt('SIGINT'), None, EXIT_OK),
-    (None, None, EXIT_OK),
-    (ConfigError('bad value'), None, EXIT_FAILURE),
-    (KeyboardInterrupt('SIGINT'), BagError('cannot finish bag'), EXIT_FAILURE),
+    (KeyboardInterrupt('SIGINT'), None, EXIT_DONE),
+    (None, None, EXIT_DONE),
+    (ConfigError('bad value'), None, EXIT_FAILED),
+    (KeyboardInterrupt('SIGINT'), BagError('cannot finish bag'), EXIT_FAILED),
 ])
 def test_exit_status_and_close_always_runs(run_error, close_error, code: int) -> None:
     probe = Probe(run_error, close_error)
@@ -71,7 +71,7 @@ def test_a_failed_start_up_exits_1_without_close() -> None:
         raise ConfigError('x_ref out of range')
 
     closed: list[Node] = []
-    assert run_node('probe', [], make, close=closed.append) == EXIT_FAILURE
+    assert run_node('probe', [], make, close=closed.append) == EXIT_FAILED
     assert closed == [] and not rclpy.ok()
 
 
@@ -83,7 +83,7 @@ def test_signals_become_keyboard_interrupt_in_the_main_thread() -> None:
         probe.events.append('ran')
         signal.raise_signal(signal.SIGTERM)
 
-    assert run_node('probe', [], probe.make, run=run, close=probe.close) == EXIT_OK
+    assert run_node('probe', [], probe.make, run=run, close=probe.close) == EXIT_DONE
     assert probe.events == ['made', 'ran', 'closed']
 
 
@@ -152,4 +152,4 @@ def test_every_node_main_is_run_node() -> None:
         init = any(isinstance(n, ast.Attribute) and n.attr == 'init' for n in ast.walk(main))
         if 'run_node' not in calls or init:
             other_shape.append(path.name)
-    assert not other_shape, f'main() not through ros_common.run_node: {other_shape}'
+    assert not other_shape, f'main() not through runner.run_node: {other_shape}'

@@ -33,7 +33,7 @@ from ipc_lmi import loop_law
 from ipc_lmi.contract import (
     DIAG_COMMAND_READERS, DIAG_INFO_READERS, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC)
 from ipc_lmi.physical import default_config_dir, load_physical_params
-from ipc_lmi.ros_common import DIAGNOSTICS_QOS, RECORD_STREAM_QOS
+from ipc_lmi.ros.wire import DIAGNOSTICS_QOS, RECORD_STREAM_QOS
 from ipc_sim.closed_loop import ClosedLoopSimulator, LoopSettings, Trajectory
 from ipc_sim.plant.core import PlantCore, PlantSettings
 from ipc_sim.robot import Robot

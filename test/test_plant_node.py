@@ -17,7 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Wrench
 from ipc_control.design.model import PAPER_K
 from ipc_lmi.physical import load_physical_params
-from ipc_lmi.ros_common import RECORD_STREAM_QOS
+from ipc_lmi.ros.wire import RECORD_STREAM_QOS
 from ipc_sim.motor import Motor
 from ipc_sim.plant.node import PARAMETERS
 from ipc_sim.robot import Robot
@@ -426,9 +426,11 @@ def test_hold_lasts_until_enough_subscribers_listen(start_node, ros_node) -> Non
 def test_a_held_state_is_sent_again_when_a_command_publisher_appears(start_node,
                                                                      ros_node) -> None:
     """
+    A held state goes out again when a new motor_voltage publisher matches.
+
     A controller that answered before it matched the plant lost that answer (motor_voltage is
-    volatile): the held state goes out again when a new motor_voltage publisher matches, not
-    only after lockstep_timeout (here 60 s, far beyond the wait below).
+    volatile): the plant asks again then, not only after lockstep_timeout (here 60 s, far
+    beyond the wait below).
     """
     plant = _start_plant(start_node, 'lockstep:=true', 'lockstep_timeout:=60.0')
     probe = Probe(ros_node)  # listens, never answers

@@ -14,7 +14,7 @@ import time
 from typing import Any
 
 from ipc_control.analysis import metrics
-from ipc_lmi.ros_common import RECORD_STREAM_QOS
+from ipc_lmi.ros.wire import RECORD_STREAM_QOS
 from node_process import run_executable, spin_until, wait_until
 import numpy as np
 import pytest

@@ -9,7 +9,7 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from ipc_lmi.ros_common import LATCHED_QOS, PLANT_STATE_QOS
+from ipc_lmi.ros.wire import LATCHED_QOS, PLANT_STATE_QOS
 from node_process import run_executable, wait_until
 import pytest
 from rosbags.highlevel import AnyReader

@@ -22,7 +22,7 @@ from ipc_control.analysis.report import analyse
 from ipc_control.bag.reader import read_bag
 from ipc_lmi.contract import (
     DIAG_COMMAND_READERS, DIAG_INFO_READERS, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, RECORD_NODE)
-from ipc_lmi.ros_common import DIAGNOSTICS_QOS, RECORD_STREAM_QOS
+from ipc_lmi.ros.wire import DIAGNOSTICS_QOS, RECORD_STREAM_QOS
 from node_process import wait_until
 import pytest
 import rclpy

@@ -5,17 +5,16 @@ Usage::
 
     analyze BAG [--out DIR] [--x-ref M] [--recover] [--video] [--strict] [--no-progress]
 
-Expected problems (missing path, unfinished, corrupt or truncated bag, missing topics,
-undecodable messages, unwritable output) print one line on stderr and exit 1. With
-``--strict`` a recording with any gap (docs/metrics.md, "Gaps") exits 2 after writing the
-report.
+Exit status (the table of ``ipc_lmi.exit_status``): expected problems with the input (missing
+path, unfinished, corrupt or truncated bag, missing topics, undecodable messages, unwritable
+output) print one line on stderr and exit 2; with ``--strict`` a recording with any gap
+(docs/metrics.md, "Gaps") exits 1 after writing the report (the check failed); Ctrl-C 130.
 """
 from __future__ import annotations
 
 import argparse
 from dataclasses import asdict
 import json
-import os
 from pathlib import Path
 import sys
 from typing import Sequence
@@ -26,16 +25,14 @@ from ipc_control.analysis.report import analyse, RunReport
 from ipc_control.bag.reader import read_bag
 from ipc_control.bag.recovery import recover
 from ipc_lmi.arguments import finite_float
-from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.errors import ConfigError, IpcLmiError
+from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED, run_command
 from ipc_lmi.physical import default_config_dir, load_physical_params
 
 REPORT_JSON = 'report.json'
 REPORT_MD = 'report.md'
 VIDEO_GIF = 'run.gif'
 PHYSICAL_FILE = 'physical.yaml'
-EXIT_ERROR = 1
-# analyze --strict: the report is written, but the recording lost something.
-EXIT_GAPS = 2
 
 
 def default_out(bag: Path) -> Path:
@@ -56,7 +53,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--video', action='store_true',
                         help=f'also render the run as an animation of the robot ({VIDEO_GIF})')
     parser.add_argument('--strict', action='store_true',
-                        help=f'exit {EXIT_GAPS} if any recorded stream has a gap')
+                        help=f'exit {EXIT_FAILED} if any recorded stream has a gap')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
     return parser
 
@@ -92,35 +89,27 @@ def run(bag_path: Path, out: Path, x_ref: float, do_recover: bool,
         (out / REPORT_JSON).write_text(json.dumps(document, indent=2, allow_nan=False) + '\n')
         (out / REPORT_MD).write_text(markdown(report))
     except OSError as err:
-        raise IpcLmiError(f'cannot write the report to {out}: {err.strerror or err}') from err
+        raise ConfigError(f'cannot write the report to {out}: {err.strerror or err}') from err
     return report, outputs
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Entry point of ``analyze``."""
+    """Entry point of ``analyze``; exit status from ``ipc_lmi.exit_status``."""
     opts = _parser().parse_args(args)
     out = opts.out or default_out(opts.bag)
-    try:
+
+    def body() -> int:
         report, outputs = run(opts.bag, out, opts.x_ref, opts.recover,
                               False if opts.no_progress else None, opts.video)
-    except IpcLmiError as err:
-        print(f'analyze: error: {err}', file=sys.stderr)
-        return EXIT_ERROR
-    except KeyboardInterrupt:
-        print('analyze: interrupted', file=sys.stderr)
-        return EXIT_ERROR
-    try:
         print(terminal_table(report))
         print(f'analyze: wrote {", ".join(outputs)} to {out}')
         sys.stdout.flush()
-    except BrokenPipeError:
-        # Output piped into e.g. head, which stopped reading: the report files are written.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-    if opts.strict and not report.recording.lossless:
-        print(f'analyze: --strict: the recording has {len(report.recording.gaps)} gap(s)',
-              file=sys.stderr)
-        return EXIT_GAPS
-    return 0
+        if opts.strict and not report.recording.lossless:
+            print(f'analyze: --strict: the recording has {len(report.recording.gaps)} gap(s)',
+                  file=sys.stderr)
+            return EXIT_FAILED
+        return EXIT_DONE
+    return run_command('analyze', body)
 
 
 if __name__ == '__main__':

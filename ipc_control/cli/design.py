@@ -7,8 +7,9 @@ installed ``share/ipc_lmi/config/design.yaml`` (the paper's case); the default o
 git in the source tree). The controller's default gain file is the installed
 ``config/gain.yaml``; ``make gains`` regenerates the committed ones from the source tree.
 Prints K, gamma, the closed-loop poles, the sampled-loop check, the solve time and the LQR
-cross-check (SciPy's CARE). Exit status: 0 done, 1 the design failed (infeasible, solver
-failure, gain rejected), 2 bad configuration or command line. Nothing is written on error.
+cross-check (SciPy's CARE). Exit status (the table of ``ipc_lmi.exit_status``): 0 done, 1 the
+design failed (infeasible, solver failure, gain rejected), 2 bad configuration or command
+line, 130 interrupted. Nothing is written on error.
 """
 from __future__ import annotations
 
@@ -25,16 +26,13 @@ from ipc_control.design.discrete import (
 from ipc_control.design.gain_file import FIGURE_DIGITS, significant, write_gain_file
 from ipc_control.design.lmi import CONTINUOUS_LOOP, DesignResult, LmiDesigner, lqr_gain
 from ipc_lmi.contract import STATE_NAMES
-from ipc_lmi.errors import (
-    ConfigError, DesignInfeasibleError, DesignInputError, GainRejectedError, SolverFailureError)
+from ipc_lmi.errors import ConfigError, DesignInputError
+from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED, run_command
 from ipc_lmi.physical import default_config_dir
 import numpy as np
 
 DEFAULT_CONFIG_NAME = 'design.yaml'
 DEFAULT_OUTPUT = Path('runs') / 'gain.yaml'
-EXIT_DESIGN_FAILED = 1
-EXIT_BAD_CONFIG = 2
-EXIT_INTERRUPTED = 130
 COLUMN = 11
 # Differences below this are round-off; their digits differ between CPUs (issue 9).
 REPRODUCIBLE_DIFFERENCE = 1.0e-10
@@ -204,7 +202,7 @@ def run(config_path: Path, output: Path, config_label: str | None = None,
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Entry point of ``ros2 run ipc_lmi design``."""
+    """Entry point of ``ros2 run ipc_lmi design``; exit status from ``ipc_lmi.exit_status``."""
     parsed = _parser().parse_args(sys.argv[1:] if args is None else list(args))
     config_path = parsed.config or default_config_dir() / DEFAULT_CONFIG_NAME
     # The default is named by its place in the package, not this machine's install path.
@@ -213,21 +211,12 @@ def main(args: Sequence[str] | None = None) -> int:
     if output is None:
         output = DEFAULT_OUTPUT
         output.parent.mkdir(exist_ok=True)
-    try:
+
+    def body() -> int:
         done, text = run(config_path, output, label, parsed.spec, parsed.quiet)
         print(text)
-        if not done:
-            return EXIT_DESIGN_FAILED
-    except (ConfigError, DesignInputError) as err:
-        print(f'design: bad configuration: {err}', file=sys.stderr)
-        return EXIT_BAD_CONFIG
-    except (DesignInfeasibleError, SolverFailureError, GainRejectedError) as err:
-        print(f'design: the design failed, nothing written: {err}', file=sys.stderr)
-        return EXIT_DESIGN_FAILED
-    except KeyboardInterrupt:
-        print('design: interrupted, nothing written', file=sys.stderr)
-        return EXIT_INTERRUPTED
-    return 0
+        return EXIT_DONE if done else EXIT_FAILED
+    return run_command('design', body, note='nothing written')
 
 
 if __name__ == '__main__':

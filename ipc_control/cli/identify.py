@@ -17,7 +17,7 @@ import sys
 from ipc_control.design.model import PAPER_A, PAPER_B
 from ipc_lmi.arguments import positive_float
 from ipc_lmi.contract import STATE_NAMES
-from ipc_lmi.errors import ConfigError
+from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED, run_command
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_sim.identify import (
     identify_linear_model, IDENTIFY_RATE_HZ, open_loop_growth_rate, relative_errors, unstable_pole)
@@ -53,32 +53,32 @@ def main(argv: list[str] | None = None) -> int:
                         help='physics rate (Hz) of the finite-difference step (default 1e5)')
     args = parser.parse_args(argv)
     path = args.physical_params or str(default_config_dir() / 'physical.yaml')
-    try:
+
+    def body() -> int:
         params = load_physical_params(path)
         model = identify_linear_model(params, args.physics_rate)
         growth = open_loop_growth_rate(params, PLANT_PHYSICS_RATE_HZ)
-    except ConfigError as err:
-        print(f'identify: {err}', file=sys.stderr)
-        return 2
-    print(f'physical parameters: {path}')
-    print(f'finite differences of the simulated dynamics about upright, physics step '
-          f'{1.0 / args.physics_rate:g} s')
-    lines_a, worst_a = _table('A', model.a, PAPER_A)
-    lines_b, worst_b = _table('B', model.b, PAPER_B)
-    print('\n'.join(lines_a + lines_b))
-    paper_pole = unstable_pole(PAPER_A)
-    pole = unstable_pole(model.a)
-    growth_error = abs(growth.rate - paper_pole) / paper_pole
-    print(f'unstable pole: identified {pole:.4f} 1/s, paper {paper_pole:.4f} 1/s '
-          f'({100.0 * abs(pole - paper_pole) / paper_pole:.3f}%)')
-    print(f'open-loop fall at 0 V ({PLANT_PHYSICS_RATE_HZ:g} Hz physics): growth rate '
-          f'{growth.rate:.4f} 1/s over {growth.samples} samples '
-          f"({100.0 * growth_error:.3f}% from the paper's pole)")
-    worst = max(worst_a, worst_b)
-    passed = worst <= args.tolerance and growth_error <= GROWTH_TOLERANCE
-    print(f'worst entry error {100.0 * worst:.3f}% (tolerance {100.0 * args.tolerance:g}%), '
-          f'growth within {100.0 * GROWTH_TOLERANCE:g}%: {"PASS" if passed else "FAIL"}')
-    return 0 if passed else 1
+        print(f'physical parameters: {path}')
+        print(f'finite differences of the simulated dynamics about upright, physics step '
+              f'{1.0 / args.physics_rate:g} s')
+        lines_a, worst_a = _table('A', model.a, PAPER_A)
+        lines_b, worst_b = _table('B', model.b, PAPER_B)
+        print('\n'.join(lines_a + lines_b))
+        paper_pole = unstable_pole(PAPER_A)
+        pole = unstable_pole(model.a)
+        growth_error = abs(growth.rate - paper_pole) / paper_pole
+        print(f'unstable pole: identified {pole:.4f} 1/s, paper {paper_pole:.4f} 1/s '
+              f'({100.0 * abs(pole - paper_pole) / paper_pole:.3f}%)')
+        print(f'open-loop fall at 0 V ({PLANT_PHYSICS_RATE_HZ:g} Hz physics): growth rate '
+              f'{growth.rate:.4f} 1/s over {growth.samples} samples '
+              f"({100.0 * growth_error:.3f}% from the paper's pole)")
+        worst = max(worst_a, worst_b)
+        passed = worst <= args.tolerance and growth_error <= GROWTH_TOLERANCE
+        print(f'worst entry error {100.0 * worst:.3f}% (tolerance {100.0 * args.tolerance:g}%), '
+              f'growth within {100.0 * GROWTH_TOLERANCE:g}%: {"PASS" if passed else "FAIL"}')
+        return EXIT_DONE if passed else EXIT_FAILED
+
+    return run_command('identify', body)
 
 
 if __name__ == '__main__':

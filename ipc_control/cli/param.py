@@ -25,7 +25,8 @@ from typing import Any, Sequence
 
 from ipc_lmi.arguments import positive_float
 from ipc_lmi.errors import IpcLmiError
-from ipc_lmi.ros_common import init_ros
+from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED, run_command
+from ipc_lmi.ros.runner import init_ros
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterDescriptor, ParameterType
 import rclpy
 from rclpy.node import Node
@@ -131,7 +132,7 @@ def run(args: argparse.Namespace, node: Node) -> int:
         outcome = _call(node, client.set_parameters([msg]), args.timeout).results[0]
         _print_result('Set parameter successful' if outcome.successful
                       else 'Setting parameter failed', outcome.successful, outcome.reason)
-        return 0 if outcome.successful else 1
+        return EXIT_DONE if outcome.successful else EXIT_FAILED
     if args.verb == 'get':
         values = _call(node, client.get_parameters([args.name]), args.timeout).values
         if not values:
@@ -139,12 +140,12 @@ def run(args: argparse.Namespace, node: Node) -> int:
         value = values[0]
         if value.type == ParameterType.PARAMETER_NOT_SET:
             print('Parameter not set.')
-            return 0
+            return EXIT_DONE
         if value.type not in GET_LABELS:
             raise CliError(f"Unknown parameter type '{value.type}'")
         label, field = GET_LABELS[value.type]
         print(label, getattr(value, field))
-        return 0
+        return EXIT_DONE
     if args.verb == 'list':
         names = sorted(_call(node, client.list_parameters(), args.timeout).result.names)
         types = {}
@@ -153,15 +154,15 @@ def run(args: argparse.Namespace, node: Node) -> int:
             types = {d.name: TYPE_NAMES.get(d.type, d.type) for d in descriptors.descriptors}
         for name in names:
             print(f'  {name} (type: {types[name]})' if args.param_type else f'  {name}')
-        return 0
+        return EXIT_DONE
     if args.verb == 'describe':
         descriptors = _call(node, client.describe_parameters(args.names), args.timeout)
         for descriptor in descriptors.descriptors:
             print('\n'.join(_describe(descriptor)))
-        return 0
+        return EXIT_DONE
     if args.verb == 'dump':
         print(_dump(node, client, node_name, args.timeout))
-        return 0
+        return EXIT_DONE
     return _load(args, node, client)
 
 
@@ -176,7 +177,7 @@ def _load(args: argparse.Namespace, node: Node, client: AsyncParameterClient) ->
         verdict = 'successful' if outcome.successful else 'failed'
         _print_result(f'Set parameter {parameter.name} {verdict}', outcome.successful,
                       outcome.reason)
-    return 0 if all(outcome.successful for outcome in results) else 1
+    return EXIT_DONE if all(outcome.successful for outcome in results) else EXIT_FAILED
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -219,14 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     init_ros()
     node = rclpy.create_node('ipc_lmi_param_cli')
     try:
-        return run(args, node)
-    except CliError as err:
-        print(err, file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        return 130
-    except BrokenPipeError:  # e.g. `param list NODE | head`
-        return 0
+        return run_command('param', lambda: run(args, node), verbatim=True)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

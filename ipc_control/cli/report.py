@@ -6,8 +6,9 @@ The ``report`` command: reproduce the paper on the nonlinear robot and write the
 ``runs/report/`` of the source tree when run from a source checkout or a symlink install, else
 ``./runs/report``), shows progress bars for the long parts on stderr, and prints where it wrote
 and how long it took. The committed reference copy in ``docs/`` changes only through
-``make docs`` (``--out docs``). Exit status:
-0 done, 1 a design, the configuration or a write failed, 130 interrupted.
+``make docs`` (``--out docs``). Exit status (the table of ``ipc_lmi.exit_status``): 0 done,
+1 a design failed, 2 the physical parameters or the output folder cannot be used, 130
+interrupted.
 """
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ from typing import Sequence
 
 from ipc_control.study.report import write_report
 from ipc_control.study.reproduction import reproduce
-from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.exit_status import EXIT_DONE, run_command
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from tqdm import tqdm
 
@@ -29,8 +31,6 @@ IN_SOURCE_TREE = (SOURCE_ROOT / 'package.xml').is_file()
 # Generated output goes to an ignored run folder; docs/ holds the committed reference copy.
 DEFAULT_OUT = (SOURCE_ROOT if IN_SOURCE_TREE else Path('.')) / 'runs' / 'report'
 PARAMS_NAME = 'physical.yaml'
-EXIT_FAILED = 1
-EXIT_INTERRUPTED = 130
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -53,29 +53,25 @@ def _default_params() -> Path:
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Run the reproduction and write the report; return the exit status."""
+    """Run the reproduction and write the report; exit status from ``ipc_lmi.exit_status``."""
     options = _parser().parse_args(args)
     progress = functools.partial(tqdm, file=sys.stderr, leave=False, disable=options.quiet)
     start = time.perf_counter()
-    try:
+
+    def body() -> int:
         params = load_physical_params(options.physical_params or _default_params())
         reproduction = reproduce(params, progress=progress)
-        files = write_report(reproduction, options.out)
-    except IpcLmiError as err:
-        print(f'report: {err}', file=sys.stderr)
-        return EXIT_FAILED
-    except OSError as err:
-        print(f'report: cannot write the report into {options.out}: {err}', file=sys.stderr)
-        return EXIT_FAILED
-    except KeyboardInterrupt:
-        print('report: interrupted', file=sys.stderr)
-        return EXIT_INTERRUPTED
-    print(f'report: {files.markdown}')
-    print(f'data:   {files.json}')
-    for path in files.figures.values():
-        print(f'figure: {path}')
-    print(f'done in {time.perf_counter() - start:.1f} s')
-    return 0
+        try:
+            files = write_report(reproduction, options.out)
+        except OSError as err:
+            raise ConfigError(f'cannot write the report into {options.out}: {err}') from err
+        print(f'report: {files.markdown}')
+        print(f'data:   {files.json}')
+        for path in files.figures.values():
+            print(f'figure: {path}')
+        print(f'done in {time.perf_counter() - start:.1f} s')
+        return EXIT_DONE
+    return run_command('report', body)
 
 
 if __name__ == '__main__':

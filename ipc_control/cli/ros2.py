@@ -23,6 +23,8 @@ import sys
 from typing import Any, Sequence
 
 from ipc_lmi.arguments import positive_float
+from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED, run_command
 import yaml
 
 PACKAGE = 'ipc_lmi'
@@ -36,7 +38,7 @@ PUB_KEEP_ALIVE_S = 0.1   # ros2 topic pub's default --keep-alive
 SPIN_STEP_S = 0.05       # the longest one wait for callbacks blocks before a check
 
 
-class StandInError(RuntimeError):
+class StandInError(IpcLmiError, RuntimeError):
     """A failure the stand-in reports in one line on stderr (exit 1)."""
 
 
@@ -60,7 +62,7 @@ def run(argv: Sequence[str]) -> int:
                            f'executables: {", ".join(names)}')
     path = folder / name
     os.execv(str(path), [str(path), *args])
-    return 1  # not reached: execv replaces the process or raises OSError
+    return EXIT_FAILED  # not reached: execv replaces the process or raises OSError
 
 
 def message_class(type_name: str, kind: str = 'msg') -> Any:
@@ -112,7 +114,7 @@ def to_plain(msg: Any) -> Any:
 
 
 def _init_node(name: str) -> Any:
-    from ipc_lmi.ros_common import init_ros
+    from ipc_lmi.ros.runner import init_ros
     import rclpy
     init_ros()
     return rclpy.create_node(f'{name}_{os.getpid()}')
@@ -125,7 +127,7 @@ def _shutdown(node: Any) -> None:
 
 
 def _spin_until(node: Any, predicate: Any, timeout: float) -> bool:
-    from ipc_lmi.ros_common import spin_until
+    from ipc_lmi.ros.runner import spin_until
     return spin_until(node, predicate, timeout, step=SPIN_STEP_S)
 
 
@@ -148,7 +150,7 @@ def service_call(argv: Sequence[str]) -> int:
         if not _spin_until(node, future.done, WAIT_S) or future.result() is None:
             raise StandInError(f'service {argv[0]} did not answer')
         print(f'response:\n{future.result()!r}\n')
-        return 0
+        return EXIT_DONE
     finally:
         _shutdown(node)
 
@@ -189,7 +191,7 @@ def topic_echo(args: argparse.Namespace) -> int:
         print(yaml.dump(to_plain(received[0]), sort_keys=False, default_flow_style=False,
                         allow_unicode=True), end='')
         print('---')
-        return 0
+        return EXIT_DONE
     finally:
         _shutdown(node)
 
@@ -212,7 +214,7 @@ def topic_pub(args: argparse.Namespace) -> int:
         publisher.publish(msg)
         print(f'publishing #1: {msg!r}\n')
         _spin_until(node, lambda: False, PUB_KEEP_ALIVE_S)
-        return 0
+        return EXIT_DONE
     finally:
         _shutdown(node)
 
@@ -241,7 +243,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Dispatch ``ros2 COMMAND ...``; exit 1 with one line for anything unavailable."""
     argv = list(sys.argv[1:] if argv is None else argv)
     command, rest = (argv[0], argv[1:]) if argv else ('', [])
-    try:
+
+    def body() -> int:
         if command == 'run':
             return run(rest)
         if command == 'param':
@@ -252,11 +255,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if command == 'topic':
             return topic(rest)
         raise StandInError(AVAILABLE)
-    except StandInError as err:
-        print(err, file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        return 130
+    return run_command('ros2', body, verbatim=True)
 
 
 if __name__ == '__main__':

@@ -40,8 +40,10 @@ from ipc_lmi.contract import (
     DIAG_SIM_TIME, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_SERVICE_NODE,
     GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PENDULUM_JOINT, PLANT_NODE)
 from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED
 from ipc_lmi.physical import default_config_dir
-from ipc_lmi.ros_common import DIAGNOSTICS_QOS, init_ros, install_shutdown_signals, LATCHED_QOS
+from ipc_lmi.ros.runner import init_ros, install_shutdown_signals
+from ipc_lmi.ros.wire import DIAGNOSTICS_QOS, LATCHED_QOS
 import ipc_sim
 import numpy as np
 import rclpy
@@ -447,14 +449,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         claim.release()
     if any(label == 'interrupted' for label, _, _ in log.entries):
         print_log(log)
-        return 130
+        return EXIT_INTERRUPTED
     if analyse(run_dir, log):
         judge_run(run_dir, scenario, previous, log)
     print_log(log)
     print(f'\nBag: {run_dir / "bag"}\nReport, plots and animation: {run_dir}'
           f'\nNode logs: {run_dir / "logs"}\nWall time: {time.monotonic() - started:.1f} s')
     print('DEMO OK' if log.all_ok else 'DEMO FAILED')
-    return 0 if log.all_ok else 1
+    return EXIT_DONE if log.all_ok else EXIT_FAILED
 
 
 if __name__ == '__main__':

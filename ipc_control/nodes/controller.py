@@ -42,10 +42,11 @@ from ipc_lmi.contract import (
 from ipc_lmi.errors import ConfigError, GainRejectedError, IpcLmiError
 from ipc_lmi.parameters import BOOL, DOUBLE, INTEGER, parameter_table, ParameterSpec, STRING
 from ipc_lmi.physical import default_config_dir, load_physical_params
-from ipc_lmi.ros_common import (
-    COMMAND_QOS, CONTROL_QOS, CONTROLLER_STATE_QOS, descriptor, DIAGNOSTICS_QOS,
-    gain_layout_problem, INFO_QOS, key_values, LATCHED_QOS, ParameterServices, run_node,
-    signals_deferred, spin_node)
+from ipc_lmi.ros.parameter_services import descriptor, ParameterServices
+from ipc_lmi.ros.runner import run_node, signals_deferred, spin_node
+from ipc_lmi.ros.wire import (
+    COMMAND_QOS, CONTROL_QOS, CONTROLLER_STATE_QOS, DIAGNOSTICS_QOS, gain_layout_problem, INFO_QOS,
+    key_values, LATCHED_QOS)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node

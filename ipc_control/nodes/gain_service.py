@@ -33,9 +33,9 @@ from ipc_lmi.contract import DIAG_GAIN_READERS, DIAGNOSTICS_TOPIC, GAIN_SERVICE_
 from ipc_lmi.errors import ConfigError, IpcLmiError
 from ipc_lmi.parameters import DOUBLE, DOUBLE_ARRAY, parameter_table, ParameterSpec, STRING
 from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
-from ipc_lmi.ros_common import (
-    declare_typed, descriptor, DIAGNOSTICS_QOS, gain_message, key_values, LATCHED_QOS,
-    ParameterServices, run_node)
+from ipc_lmi.ros.parameter_services import declare_typed, descriptor, ParameterServices
+from ipc_lmi.ros.runner import run_node
+from ipc_lmi.ros.wire import DIAGNOSTICS_QOS, gain_message, key_values, LATCHED_QOS
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -150,7 +150,7 @@ class GainServiceNode(Node):
         for spec in PARAMETER_TABLE.values():
             desc = descriptor(**spec.descriptor_args())
             if spec.kind == DOUBLE_ARRAY and not spec.default:
-                # [] has no element type: fix the type first (ros_common.declare_typed).
+                # [] has no element type: fix the type first (declare_typed).
                 declare_typed(self, spec.name, Parameter.Type.DOUBLE_ARRAY, [], desc)
             else:
                 self.declare_parameter(spec.name, spec.default, desc)

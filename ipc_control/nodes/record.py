@@ -28,9 +28,9 @@ from ipc_lmi.contract import (
     DISTURBANCE_TOPIC, GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, RECORD_DEPTH,
     RECORD_NODE, TOPIC_TYPES)
 from ipc_lmi.errors import BagError
-from ipc_lmi.ros_common import (
-    LATCHED_QOS, message_class, ParameterServices, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS,
-    run_node)
+from ipc_lmi.ros.parameter_services import ParameterServices
+from ipc_lmi.ros.runner import run_node
+from ipc_lmi.ros.wire import LATCHED_QOS, message_class, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node

@@ -22,9 +22,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.link import LinkEmulator, LinkFaults
-from ipc_lmi.ros_common import (
-    descriptor, DIAGNOSTICS_QOS, key_values, message_class, ParameterServices, run_node,
-    spin_node)
+from ipc_lmi.ros.parameter_services import descriptor, ParameterServices
+from ipc_lmi.ros.runner import run_node, spin_node
+from ipc_lmi.ros.wire import DIAGNOSTICS_QOS, key_values, message_class
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

@@ -37,9 +37,9 @@ from ipc_lmi.errors import ConfigError
 from ipc_lmi.parameters import (
     BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, parameter_table, ParameterSpec, STRING)
 from ipc_lmi.physical import default_config_dir, load_physical_params
-from ipc_lmi.ros_common import (
-    DIAGNOSTICS_QOS, ParameterServices, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS,
-    run_node)
+from ipc_lmi.ros.parameter_services import ParameterServices
+from ipc_lmi.ros.runner import run_node
+from ipc_lmi.ros.wire import DIAGNOSTICS_QOS, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS
 from ipc_sim.plant.core import check_settings, PlantCore, PlantSettings
 from ipc_sim.plant.health import mode_name, plant_health
 from ipc_sim.plant.inbox import Inbox, Item, Kind

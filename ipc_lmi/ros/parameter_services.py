@@ -1,0 +1,180 @@
+"""
+Parameter plumbing on rclpy's public API.
+
+Descriptors, typed declaration, and the node's parameter services that refuse a malformed
+request with a reason instead of dying.
+"""
+from __future__ import annotations
+
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ListParametersResult, Parameter as ParameterMsg,
+    ParameterDescriptor, ParameterType, SetParametersResult)
+from rcl_interfaces.srv import (
+    DescribeParameters, GetParameters, GetParameterTypes, ListParameters, SetParameters,
+    SetParametersAtomically)
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_parameters
+
+
+def descriptor(description: str, read_only: bool = False,
+               float_range: tuple[float, float] | None = None,
+               integer_range: tuple[int, int] | None = None,
+               dynamic_typing: bool = False) -> ParameterDescriptor:
+    """Return a ParameterDescriptor with a description (units!), range and read-only flag."""
+    desc = ParameterDescriptor(description=description, read_only=read_only,
+                               dynamic_typing=dynamic_typing)
+    if float_range is not None:
+        desc.floating_point_range = [FloatingPointRange(
+            from_value=float(float_range[0]), to_value=float(float_range[1]), step=0.0)]
+    if integer_range is not None:
+        desc.integer_range = [IntegerRange(
+            from_value=int(integer_range[0]), to_value=int(integer_range[1]), step=0)]
+    return desc
+
+
+# Parameter types a ParameterValue may carry (rcl_interfaces/msg/ParameterType).
+_ARRAY_TYPES = frozenset((
+    ParameterType.PARAMETER_BYTE_ARRAY, ParameterType.PARAMETER_BOOL_ARRAY,
+    ParameterType.PARAMETER_INTEGER_ARRAY, ParameterType.PARAMETER_DOUBLE_ARRAY,
+    ParameterType.PARAMETER_STRING_ARRAY))
+_KNOWN_TYPES = frozenset(kind.value for kind in Parameter.Type)
+
+
+class MalformedParameter(ValueError):
+    """A parameter of a request that cannot even be read (unknown type, no or unknown name)."""
+
+
+class ParameterServices:
+    """
+    The six standard parameter services of ``node``, with rclpy's semantics and no crash.
+
+    They answer as rclpy's own ``ParameterService`` does: ``set_parameters`` gives one result
+    per parameter (each set on its own, so a read-only or bad entry is refused with its own
+    reason and the others are applied); ``set_parameters_atomically`` is all or nothing; get,
+    describe and types answer nothing if any name is undeclared; list filters by prefix and
+    depth. Unlike rclpy 7.1 (Jazzy), a malformed entry is answered with a refusal instead of
+    ending the node: a ParameterValue type outside rcl_interfaces/msg/ParameterType (rclpy
+    raises ValueError in the executor), and an empty or undeclared name (named in the reason;
+    rclpy says ``undeclared parameter(s): []`` and lets an empty name through).
+
+    Also, an empty array of any element type is taken as an empty array of the parameter's
+    declared array type: ``[]`` has no element type, so ``ros2 param set ... "[]"`` and
+    ``ros2 param load`` send it as a bool array, and a params file leaves it without a value.
+
+    Built on rclpy's public API only. Create the node with ``start_parameter_services=False``,
+    declare its parameters, then ``ParameterServices(node)``.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        node.add_pre_set_parameters_callback(self._type_empty_arrays)
+        services = (
+            (DescribeParameters, 'describe_parameters', self._describe),
+            (GetParameters, 'get_parameters', self._get),
+            (GetParameterTypes, 'get_parameter_types', self._get_types),
+            (ListParameters, 'list_parameters', self._list),
+            (SetParameters, 'set_parameters', self._set),
+            (SetParametersAtomically, 'set_parameters_atomically', self._set_atomically),
+        )
+        for srv_type, name, callback in services:
+            node.create_service(srv_type, f'~/{name}', callback,
+                                qos_profile=qos_profile_parameters)
+
+    # -- what every service shares ----------------------------------------------------------
+    def _declared(self, names: list[str]) -> bool:
+        return all(self._node.has_parameter(name) for name in names)
+
+    def _parameter(self, msg: ParameterMsg) -> Parameter:
+        """Return the Parameter of ``msg``; raise MalformedParameter with a reason."""
+        if msg.value.type not in _KNOWN_TYPES:
+            raise MalformedParameter(
+                f"parameter '{msg.name}': unknown ParameterValue type {msg.value.type} "
+                f'(known: 0..{max(_KNOWN_TYPES)}, rcl_interfaces/msg/ParameterType)')
+        if not msg.name:
+            raise MalformedParameter('a parameter name must not be empty')
+        if not self._node.has_parameter(msg.name):
+            raise MalformedParameter(
+                f"Invalid access to undeclared parameter(s): ['{msg.name}'] (node "
+                f'{self._node.get_fully_qualified_name()}; `ros2 param list` shows its '
+                'parameters)')
+        return Parameter.from_parameter_msg(msg)
+
+    def _type_empty_arrays(self, parameters: list[Parameter]) -> list[Parameter]:
+        typed = []
+        for param in parameters:
+            if (param.type_.value in _ARRAY_TYPES and len(param.value) == 0
+                    and self._node.has_parameter(param.name)):
+                declared = self._node.describe_parameter(param.name).type
+                if declared in _ARRAY_TYPES:
+                    param = Parameter(param.name, Parameter.Type(declared), [])
+            typed.append(param)
+        return typed
+
+    # -- the services -----------------------------------------------------------------------
+    def _set(self, request: SetParameters.Request,
+             response: SetParameters.Response) -> SetParameters.Response:
+        for msg in request.parameters:
+            try:
+                result = self._node.set_parameters_atomically([self._parameter(msg)])
+            except (MalformedParameter, ParameterException) as err:
+                result = SetParametersResult(successful=False, reason=str(err))
+            response.results.append(result)
+        return response
+
+    def _set_atomically(self, request: SetParametersAtomically.Request,
+                        response: SetParametersAtomically.Response) -> (
+            SetParametersAtomically.Response):
+        try:
+            parameters = [self._parameter(msg) for msg in request.parameters]
+            response.result = self._node.set_parameters_atomically(parameters)
+        except (MalformedParameter, ParameterException) as err:
+            response.result = SetParametersResult(
+                successful=False, reason=f'{err}; nothing was set')
+        return response
+
+    def _get(self, request: GetParameters.Request,
+             response: GetParameters.Response) -> GetParameters.Response:
+        if self._declared(request.names):
+            response.values = [self._node.get_parameter(name).get_parameter_value()
+                               for name in request.names]
+        return response
+
+    def _get_types(self, request: GetParameterTypes.Request,
+                   response: GetParameterTypes.Response) -> GetParameterTypes.Response:
+        if self._declared(request.names):
+            response.types = [self._node.get_parameter_type(name) for name in request.names]
+        return response
+
+    def _describe(self, request: DescribeParameters.Request,
+                  response: DescribeParameters.Response) -> DescribeParameters.Response:
+        if self._declared(request.names):
+            response.descriptors = [self._node.describe_parameter(name)
+                                    for name in request.names]
+        return response
+
+    def _list(self, request: ListParameters.Request,
+              response: ListParameters.Response) -> ListParameters.Response:
+        try:
+            response.result = self._node.list_parameters(
+                list(request.prefixes), request.depth)
+        except (TypeError, ValueError):
+            response.result = ListParametersResult()
+        return response
+
+
+def declare_typed(node: Node, name: str, kind: Parameter.Type, value: object,
+                  descriptor: ParameterDescriptor) -> Parameter:
+    """
+    Declare ``name`` with the fixed type ``kind`` and a value, also when ``value`` is empty.
+
+    ``declare_parameter(name, [])`` would type the parameter a byte array, and a params file
+    entry ``name: []`` (what ``ros2 param dump`` writes for an empty list) comes without any
+    value. Here the type is fixed first and such a parameter gets ``value``, so it is never
+    without one (a dump writes no ``null``). Not for read-only parameters.
+    """
+    node.declare_parameter(name, kind, descriptor)
+    if node.get_parameter_or(name).type_ is Parameter.Type.NOT_SET:
+        node.set_parameters([Parameter(name, kind, value)])
+    return node.get_parameter(name)

@@ -1,0 +1,222 @@
+"""
+How every node starts, spins and ends.
+
+rclpy initialised with the project's DDS profile, SIGINT/SIGTERM as KeyboardInterrupt in the
+main thread, one FATAL line for an expected error, acknowledged samples before the close; and
+the one ``spin_until`` of the tests, tools and benchmarks.
+"""
+from __future__ import annotations
+
+import contextlib
+import faulthandler
+import signal
+import threading
+import time
+from typing import Any, Callable, Iterator, Sequence, TypeVar
+
+from ipc_lmi.dds import use_project_profile
+from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED
+import rclpy
+from rclpy.duration import Duration
+from rclpy.exceptions import InvalidHandle, ParameterException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.logging import get_logger
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+
+# The longest an executor waits in C before Python's signal handlers get to run (s).
+SIGNAL_POLL_S = 0.1
+# What a node may fail with on purpose: the project's errors and rclpy's parameter errors (a
+# start-up override of the wrong type or out of range).
+EXPECTED_ERRORS = (IpcLmiError, ParameterException)
+
+NodeT = TypeVar('NodeT', bound=Node)
+
+
+class _SignalDeferral:
+    """How deep the main thread is in ``signals_deferred``, and the signals that came."""
+
+    depth = 0
+    pending: str | None = None   # came inside a deferred block, raised at its end
+    received: str | None = None  # the first shutdown signal of the process
+
+
+def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
+    name = signal.Signals(signum).name
+    _SignalDeferral.received = _SignalDeferral.received or name
+    if _SignalDeferral.depth:
+        _SignalDeferral.pending = name  # raised when the deferred section ends
+        return
+    raise KeyboardInterrupt(name)
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """
+    Hold a SIGINT/SIGTERM's KeyboardInterrupt until the block has run (main thread only).
+
+    A Python signal handler runs between any two bytecodes of the main thread: a signal that
+    came between a command and its ``command_info`` record would end the node with the command
+    sent and its record lost (seen: the demo's last record, under load). Other threads are never
+    interrupted by the handler, so there this does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _SignalDeferral.depth += 1
+    try:
+        yield
+    finally:
+        _SignalDeferral.depth -= 1
+    if _SignalDeferral.depth == 0 and _SignalDeferral.pending is not None:
+        name, _SignalDeferral.pending = _SignalDeferral.pending, None
+        raise KeyboardInterrupt(name)
+
+
+def install_shutdown_signals() -> None:
+    """
+    Make SIGINT and SIGTERM raise KeyboardInterrupt in the main thread.
+
+    The nodes initialise rclpy without its signal handlers and end through KeyboardInterrupt,
+    so they can stop their own threads before the context goes away. Installing the handler
+    explicitly also covers a shell that starts a node in the background with SIGINT ignored.
+    """
+    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+
+def spin_until_signal(executor: Executor) -> None:
+    """
+    Spin ``executor`` until the context shuts down or a signal raises KeyboardInterrupt.
+
+    A Python signal handler runs only when the main thread returns from C; ``executor.spin()``
+    may sit in one wait until the next timer (e.g. 30 s of diagnostics_period), so this spins
+    in waits of at most ``SIGNAL_POLL_S`` and a signal ends the node within that time.
+    """
+    while executor.context.ok():
+        try:
+            executor.spin_once(timeout_sec=SIGNAL_POLL_S)
+        except RuntimeError:
+            # A KeyboardInterrupt raised in Python code that rclpy's C++ calls (converting a
+            # message it takes) comes out of pybind11 as "RuntimeError: Unable to convert
+            # call argument" (seen: a controller stopped with SIGINT exited 1, traceback).
+            if _SignalDeferral.received is None:
+                raise
+            raise KeyboardInterrupt(_SignalDeferral.received) from None
+
+
+def spin_node(node: Node, start: Callable[[], None] | None = None) -> None:
+    """Spin ``node`` alone in a single-threaded executor until a signal; ``start`` runs first."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    if start is not None:
+        start()
+    spin_until_signal(executor)
+
+
+# The longest one wait for callbacks in ``spin_until`` blocks before the predicate is read (s).
+SPIN_STEP_S = 0.01
+
+
+def spin_until(node: Node, predicate: Callable[[], object], timeout: float,
+               step: float = SPIN_STEP_S) -> bool:
+    """
+    Spin ``node`` until ``predicate()`` holds or ``timeout`` wall seconds pass; return it.
+
+    Each round waits at most ``step`` seconds for one callback, then reads the predicate (at
+    least one round, also when it holds already). ``spin_until(node, lambda: False, t)``
+    spins for ``t`` seconds. For tests, tools and benchmarks; a node spins with ``spin_node``.
+    """
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=step)
+        if predicate():
+            return True
+    return bool(predicate())
+
+
+def init_ros(args: Sequence[str] | None = None, **kwargs: Any) -> None:
+    """``rclpy.init`` with the project's DDS profile in force (``ipc_lmi/dds.py``)."""
+    use_project_profile()
+    rclpy.init(args=None if args is None else list(args), **kwargs)
+
+
+def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], NodeT], *,
+             run: Callable[[NodeT], None] | None = None,
+             close: Callable[[NodeT], None] | None = None,
+             consequence: str = '', rclpy_signals: bool = False) -> int:
+    """
+    Run a node as every ``main()`` does: initialise, build, run until a signal, close.
+
+    rclpy starts without its own signal handlers and SIGINT/SIGTERM raise KeyboardInterrupt in
+    the main thread (``install_shutdown_signals``), so ``run`` (default: ``spin_node``) ends
+    and the node's own ``close`` (stop threads, finish a file) runs before ``destroy_node`` and
+    the context shutdown, whatever happened. Returns ``EXIT_DONE`` after a signal or a shutdown;
+    ``EXIT_FAILED`` when building, running or closing fails with one of ``EXPECTED_ERRORS``,
+    logged as one FATAL line (``consequence`` is appended, e.g. 'not commanding anything').
+
+    ``rclpy_signals``: keep rclpy's own handlers instead (a signal shuts the context down and
+    wakes every executor at once), for a node whose main thread runs its own loop on
+    ``context.ok()`` while an executor spins in another thread (the plant).
+    """
+    # `kill -USR1 <pid>` prints every thread's Python stack to stderr: what a wedged node is
+    # waiting on (the soak test asks for it when a node stops answering).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    if rclpy_signals:
+        init_ros(args)
+    else:
+        init_ros(args, signal_handler_options=SignalHandlerOptions.NO)
+        install_shutdown_signals()
+    logger = get_logger(name)
+    suffix = f'; {consequence}' if consequence else ''
+    code = EXIT_DONE
+    node = None
+    try:
+        node = make_node()
+        (run or spin_node)(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except EXPECTED_ERRORS as err:
+        logger.fatal(f'{err}{suffix}')
+        code = EXIT_FAILED
+    finally:
+        try:
+            if node is not None and close is not None:
+                close(node)
+        except EXPECTED_ERRORS as err:
+            logger.fatal(f'{err}')
+            code = EXIT_FAILED
+        finally:
+            if node is not None:
+                wait_for_acks(node)
+                node.destroy_node()
+            rclpy.try_shutdown()
+    return code
+
+
+# Wall s a closing node waits, in all, until its readers acknowledge what it published.
+ACK_WAIT_S = 2.0
+
+
+def wait_for_acks(node: Node, budget_s: float = ACK_WAIT_S) -> bool:
+    """
+    Wait until the readers of every reliable publisher of ``node`` acknowledged all its samples.
+
+    A writer destroyed with samples still unacknowledged loses them for a reader that is being
+    repaired (a recorder that just stalled): the last commands of a run would be missing from
+    the bag. Bounded by ``budget_s`` in all (a reader that died unannounced never answers).
+    Returns False when the budget ran out, or when the context is already shut down (nothing
+    can be waited for then).
+    """
+    end = time.monotonic() + budget_s
+    try:
+        for publisher in node.publishers:
+            remaining = end - time.monotonic()
+            if remaining <= 0.0 or not publisher.wait_for_all_acked(
+                    Duration(nanoseconds=int(remaining * 1e9))):
+                return False
+    except (RuntimeError, InvalidHandle):
+        return False
+    return True
