@@ -98,6 +98,10 @@ COMMAND_INFO_VOLTAGE = COMMAND_INFO_INDEX['voltage']
 COMMAND_INFO_STAMP = COMMAND_INFO_INDEX['state_stamp']   # plant stamp (s) of the state answered
 
 # -- diagnostics keys that other processes read --------------------------------------------------
+# diagnostic_msgs/DiagnosticStatus levels, as the pure reports give them (the nodes convert).
+DIAG_OK = 0
+DIAG_WARN = 1
+DIAG_ERROR = 2
 DIAG_X_REF = 'x_ref'    # the controller's cart set-point (m), read by the bag reader
 DIAG_MODE = 'mode'      # plant and controller: the loop mode, e.g. LOCKSTEP_MODE
 LOCKSTEP_MODE = 'lockstep'

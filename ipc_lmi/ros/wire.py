@@ -10,7 +10,7 @@ import importlib
 import math
 from typing import Any, Iterable, Mapping
 
-from diagnostic_msgs.msg import KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from ipc_lmi import contract
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
@@ -93,3 +93,9 @@ def format_value(value: object) -> str:
 def key_values(values: Mapping[str, object]) -> list[KeyValue]:
     """Return diagnostics KeyValue pairs for a mapping of names to values."""
     return [KeyValue(key=key, value=format_value(value)) for key, value in values.items()]
+
+
+# DiagnosticStatus.level of each contract level (DIAG_OK, DIAG_WARN, DIAG_ERROR).
+DIAGNOSTIC_LEVELS = {contract.DIAG_OK: DiagnosticStatus.OK,
+                     contract.DIAG_WARN: DiagnosticStatus.WARN,
+                     contract.DIAG_ERROR: DiagnosticStatus.ERROR}

@@ -9,13 +9,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ipc_lmi.contract import (
-    DIAG_LAST_PUSH_FORCE, DIAG_LAST_PUSH_STAMP, DIAG_MODE, DIAG_SIM_TIME, LOCKSTEP_MODE)
+    DIAG_ERROR, DIAG_LAST_PUSH_FORCE, DIAG_LAST_PUSH_STAMP, DIAG_MODE, DIAG_OK, DIAG_SIM_TIME,
+    DIAG_WARN, LOCKSTEP_MODE)
 from ipc_sim.plant.core import PlantCore
 from ipc_sim.plant.pacing import Rates
 
-OK = 0
-WARN = 1
-ERROR = 2
+OK = DIAG_OK
+WARN = DIAG_WARN
+ERROR = DIAG_ERROR
 
 # Counters whose growth during a window makes the report a warning.
 WARN_ON_GROWTH = ('dropped', 'clipped', 'timeouts', 'lockstep_misses', 'deadline_misses',

@@ -39,7 +39,8 @@ from ipc_lmi.parameters import (
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros.parameter_services import ParameterServices
 from ipc_lmi.ros.runner import run_node
-from ipc_lmi.ros.wire import DIAGNOSTICS_QOS, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS
+from ipc_lmi.ros.wire import (
+    DIAGNOSTIC_LEVELS, DIAGNOSTICS_QOS, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS)
 from ipc_sim.plant.core import check_settings, PlantCore, PlantSettings
 from ipc_sim.plant.health import mode_name, plant_health
 from ipc_sim.plant.inbox import Inbox, Item, Kind
@@ -73,7 +74,6 @@ PAUSE_REPORT_PERIOD = 0.05  # wall s between /diagnostics reports while paused (
 SWITCH_INTERVAL = 0.0005
 # Slack (s) when comparing pause_at with the plant time (stamps are whole nanoseconds).
 TIME_SLACK = 1e-9
-DIAGNOSTIC_LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
 HARDWARE_ID = 'ipc_robot (pybullet)'
 
 # Parameters handed to PlantCore (PlantSettings fields); the rest belong to the node.

@@ -1,0 +1,149 @@
+"""The controller's decisions without ROS (ipc_control/loop/controller_core.py)."""
+from __future__ import annotations
+
+from typing import Any
+
+from ipc_control.design.gain_check import check_gain
+from ipc_control.design.model import linearise, PAPER_K
+from ipc_control.loop.control_law import GainHolder
+from ipc_control.loop.controller_core import ControllerCore, FAULT_ZERO_COMMANDS
+from ipc_control.loop.safety import JointStateParser, SafetyLimits, SafetyMonitor
+from ipc_control.loop.sources import SourceVerdict
+from ipc_control.loop.stats import LoopStats
+from ipc_lmi.contract import (
+    CART_JOINT, DIAG_COMMAND_READERS, DIAG_ERROR, DIAG_INFO_READERS, DIAG_OK, DIAG_WARN,
+    GAIN_TOPIC, LOCKSTEP_MODE, PENDULUM_JOINT)
+from ipc_lmi.physical import default_config_dir, load_physical_params
+import numpy as np
+import pytest
+
+NAMES = [CART_JOINT, PENDULUM_JOINT]
+A, B = linearise(load_physical_params(default_config_dir() / 'physical.yaml'))
+SOLE = SourceVerdict(foreign=(), undecided=False)
+READERS = {DIAG_COMMAND_READERS: 1, DIAG_INFO_READERS: 0}
+
+
+class Log:
+    """Collects what the core logs, by level."""
+
+    def __init__(self) -> None:
+        self.lines: list[tuple[str, str]] = []
+
+    def info(self, message: str, **kwargs: Any) -> None:
+        self.lines.append(('info', message))
+
+    def warning(self, message: str, **kwargs: Any) -> None:
+        self.lines.append(('warning', message))
+
+    def error(self, message: str, **kwargs: Any) -> None:
+        self.lines.append(('error', message))
+
+
+def make_core(mode: str = 'loop_thread', clock: list[float] | None = None) -> ControllerCore:
+    now = clock if clock is not None else [0.0]
+    return ControllerCore(
+        holder=GainHolder(PAPER_K, source='test'),
+        monitor=SafetyMonitor(SafetyLimits(0.5, 1.0, 0.01), latch_stale=False),
+        parser=JointStateParser(), check_gain=lambda gain: check_gain(gain, A, B),
+        mode=mode, x_ref=0.0, v_max=10.0, watchdog_timeout=1.0, gain_source='gain_service',
+        loop_now=lambda: now[0], log=Log())
+
+
+def take(core: ControllerCore, theta: float, number: int, wall: float,
+         stamp: float = 1.0) -> bool:
+    return core.take_state(NAMES, [0.0, theta], [0.0, 0.0], stamp, number, wall)
+
+
+def test_a_cycle_commands_the_law_and_nothing_before_a_state() -> None:
+    core = make_core()
+    assert core.cycle(0.0) is None
+    assert take(core, 0.05, number=1, wall=0.0)
+    out = core.cycle(0.0)
+    assert out is not None and out.version == 0 and out.state == (0.0, 0.0, 0.05, 0.0)
+    assert out.voltage == pytest.approx(float(np.dot(PAPER_K, [0.0, 0.0, 0.05, 0.0])))
+
+
+def test_a_latched_fault_sends_a_few_zeros_then_nothing() -> None:
+    core = make_core()
+    assert take(core, 0.6, number=1, wall=0.0)  # beyond theta_limit 0.5: latches
+    sent = [core.cycle(0.0) for _ in range(FAULT_ZERO_COMMANDS + 3)]
+    assert [out.voltage for out in sent if out is not None] == [0.0] * FAULT_ZERO_COMMANDS
+    assert sent[-1] is None and core.monitor.fault is not None
+
+
+def test_lockstep_answers_every_state_even_when_latched() -> None:
+    core = make_core(LOCKSTEP_MODE)
+    assert take(core, 0.6, number=1, wall=0.0)
+    assert all(core.cycle(0.0) is not None for _ in range(FAULT_ZERO_COMMANDS + 3))
+
+
+def test_the_failsafe_fires_once_per_silence() -> None:
+    core = make_core()
+    assert take(core, 0.05, number=1, wall=0.0)
+    assert not core.failsafe_due(0.005)
+    assert core.failsafe_due(0.02) and not core.failsafe_due(0.03)
+    assert core.zero_between_cycles().voltage == 0.0
+    assert take(core, 0.05, number=2, wall=0.04, stamp=1.005)
+    assert core.failsafe_due(0.06)  # a new silence, a new 0 V
+
+
+def test_silence_trips_the_watchdog_before_a_new_publisher_is_taken() -> None:
+    core = make_core()
+    assert take(core, 0.05, number=10, wall=0.0)
+    assert not take(core, 0.05, number=3, wall=0.5)  # another series while bound: dropped
+    assert not core.trip_on_silence(0.9)
+    take(core, 0.05, number=1, wall=1.5, stamp=1.5)  # after the silence: latched first
+    assert core.monitor.fault is not None and core.monitor.fault.kind == 'watchdog'
+
+
+def test_gains_are_applied_refused_or_deferred() -> None:
+    core = make_core()
+    core.offer_gain([1.0, 2.0, 3.0], 'layout: 3 entries', lambda: SOLE)
+    core.offer_gain(list(PAPER_K), None, lambda: SourceVerdict(('/rogue',), False))
+    assert core.gains_rejected == 2 and core.gain_refused_foreign
+    assert '/rogue' in core.last_gain_rejection
+    core.offer_gain([0.0, 0.0, 0.0, 0.0], None, lambda: SOLE)  # unstable: the policy refuses
+    assert core.gains_rejected == 3 and core.holder.snapshot().version == 0
+    core.offer_gain([5.0, 10.0, 40.0, 5.0], None, lambda: SourceVerdict((), True))
+    assert core.take_deferred_gain() == [5.0, 10.0, 40.0, 5.0] and core.gains_accepted == 0
+    assert core.take_deferred_gain() is None
+    core.offer_gain(list(PAPER_K), None, lambda: SOLE)
+    assert core.gains_accepted == 1 and core.holder.snapshot().version == 1
+
+
+def test_a_bad_layout_is_refused_before_the_graph_is_asked() -> None:
+    core = make_core()
+    asked = []
+    core.offer_gain(list(PAPER_K), 'bad layout', lambda: asked.append(1) or SOLE)
+    assert asked == [] and core.gains_rejected == 1
+
+
+def test_x_ref_refusal_keeps_the_old_set_point() -> None:
+    core = make_core()
+    assert core.x_ref_refusal(0.5) is None
+    refusal = core.x_ref_refusal(1.0)
+    assert refusal is not None and 'kept x_ref=0.0' in refusal
+
+
+def test_rearm_needs_a_fresh_state_within_the_limits() -> None:
+    clock = [0.0]
+    core = make_core(clock=clock)
+    assert take(core, 0.6, number=1, wall=0.0)
+    core.cycle(0.0)
+    assert not core.rearm(0.0)[0]  # still tilted beyond the limit
+    assert take(core, 0.05, number=2, wall=0.005, stamp=1.005)
+    assert core.rearm(0.005)[0] and core.monitor.fault is None
+
+
+def test_the_report_level_follows_the_worst_condition() -> None:
+    core = make_core()
+    summary = LoopStats(0.005, 10).summary()
+    level, message, values = core.report(summary, 200.0, True, READERS)
+    assert (level, message) == (DIAG_WARN, 'waiting for joint_states')
+    assert take(core, 0.05, number=1, wall=0.0)
+    assert core.report(summary, 200.0, True, READERS)[:2] == (DIAG_OK, 'running')
+    core.note_foreign(GAIN_TOPIC, SourceVerdict(('/rogue',), False))
+    assert core.report(summary, 200.0, True, READERS)[0] == DIAG_WARN
+    level, message, values = core.report(summary, 200.0, False, READERS)
+    assert level == DIAG_ERROR and 'loop thread stopped' in message
+    assert values['foreign_gain_publishers'] == '/rogue' and values['fault'] == 'none'
