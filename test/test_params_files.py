@@ -23,7 +23,8 @@ from ipc_lmi.errors import ConfigError
 from ipc_lmi.parameters import (
     ANY_NODE_KEY, docs_table_problems, DOUBLE, parameter_table, ParameterSpec,
     params_file_problems, PARAMS_KEY, STRING)
-from ipc_sim.plant import node as plant
+from ipc_lmi.ros.parameter_services import ROS_TYPES, spec_descriptor
+from ipc_sim.plant import parameters as plant
 import pytest
 import yaml
 
@@ -121,12 +122,14 @@ def test_the_safety_defaults_are_what_the_docs_promise() -> None:
     assert gain_service.PARAMETER_TABLE['persist_file'].default == ''
 
 
-def test_plant_parameters_are_declared_from_its_table() -> None:
-    assert list(plant.PARAMETERS) == list(plant.PARAMETER_TABLE)
-    for name, (default, descriptor) in plant.PARAMETERS.items():
-        spec = plant.PARAMETER_TABLE[name]
-        assert default == spec.default and descriptor.read_only == spec.read_only, name
-        assert descriptor.description == spec.description, name
+def test_every_table_entry_gives_its_ros_descriptor() -> None:
+    for table in (plant.PARAMETER_TABLE, controller.PARAMETER_TABLE,
+                  gain_service.PARAMETER_TABLE):
+        for name, spec in table.items():
+            descriptor = spec_descriptor(spec)
+            assert descriptor.read_only == spec.read_only, name
+            assert descriptor.description == spec.description, name
+            assert descriptor.type == ROS_TYPES[spec.kind], name
 
 
 # -- the checkers break on what they must find ---------------------------------------------

@@ -19,7 +19,7 @@ from ipc_control.design.model import PAPER_K
 from ipc_lmi.physical import load_physical_params
 from ipc_lmi.ros.wire import RECORD_STREAM_QOS
 from ipc_sim.motor import Motor
-from ipc_sim.plant.node import PARAMETERS
+from ipc_sim.plant.parameters import PARAMETER_TABLE
 from ipc_sim.robot import Robot
 from node_process import NodeProcess, run_executable, spin_until
 import numpy as np
@@ -395,9 +395,9 @@ def test_bad_start_up_values_end_the_plant_with_a_message() -> None:
 def test_shipped_parameter_file_lists_every_parameter_with_its_default() -> None:
     shipped = yaml.safe_load((ROOT / 'config' / 'plant.yaml').read_text())
     values = shipped['/**']['ros__parameters']
-    assert values == {name: default for name, (default, _) in PARAMETERS.items()}
-    for name, (_, descriptor) in PARAMETERS.items():
-        assert descriptor.description, name
+    assert values == {name: spec.default for name, spec in PARAMETER_TABLE.items()}
+    for name, spec in PARAMETER_TABLE.items():
+        assert spec.description, name
 
 
 def test_hold_lasts_until_enough_subscribers_listen(start_node, ros_node) -> None:

@@ -35,7 +35,7 @@ from ipc_lmi.contract import (
     REARM_SERVICE)
 from ipc_lmi.errors import ConfigError, GainRejectedError
 from ipc_lmi.physical import default_config_dir, load_physical_params
-from ipc_lmi.ros.parameter_services import descriptor, ParameterServices
+from ipc_lmi.ros.parameter_services import declare_spec, ParameterServices
 from ipc_lmi.ros.runner import run_node, signals_deferred, spin_node
 from ipc_lmi.ros.wire import (
     COMMAND_QOS, CONTROL_QOS, CONTROLLER_STATE_QOS, DIAGNOSTIC_LEVELS, DIAGNOSTICS_QOS,
@@ -63,7 +63,7 @@ class ControllerNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME, start_parameter_services=False)
         for spec in PARAMETER_TABLE.values():
-            self.declare_parameter(spec.name, spec.default, descriptor(**spec.descriptor_args()))
+            declare_spec(self, spec)
         self._parameter_services = ParameterServices(self)
         value = self._value
         self._rate_hz = value('rate_hz')

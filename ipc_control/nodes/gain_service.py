@@ -33,7 +33,7 @@ from ipc_lmi.contract import DIAG_GAIN_READERS, DIAGNOSTICS_TOPIC, GAIN_SERVICE_
 from ipc_lmi.errors import ConfigError, IpcLmiError
 from ipc_lmi.parameters import DOUBLE, DOUBLE_ARRAY, parameter_table, ParameterSpec, STRING
 from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
-from ipc_lmi.ros.parameter_services import declare_typed, descriptor, ParameterServices
+from ipc_lmi.ros.parameter_services import declare_spec, ParameterServices
 from ipc_lmi.ros.runner import run_node
 from ipc_lmi.ros.wire import DIAGNOSTICS_QOS, gain_message, key_values, LATCHED_QOS
 from rcl_interfaces.msg import SetParametersResult
@@ -148,12 +148,7 @@ class GainServiceNode(Node):
     # ---------------------------------------------------------------- parameters
     def _declare_parameters(self) -> None:
         for spec in PARAMETER_TABLE.values():
-            desc = descriptor(**spec.descriptor_args())
-            if spec.kind == DOUBLE_ARRAY and not spec.default:
-                # [] has no element type: fix the type first (declare_typed).
-                declare_typed(self, spec.name, Parameter.Type.DOUBLE_ARRAY, [], desc)
-            else:
-                self.declare_parameter(spec.name, spec.default, desc)
+            declare_spec(self, spec)
 
     def _persist_file(self) -> Path | None:
         """Return this node's own persist file (None: off), and say which in the log."""

@@ -6,13 +6,15 @@ request with a reason instead of dying.
 """
 from __future__ import annotations
 
+from ipc_lmi.errors import ConfigError
+from ipc_lmi.parameters import BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, ParameterSpec, STRING
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ListParametersResult, Parameter as ParameterMsg,
     ParameterDescriptor, ParameterType, SetParametersResult)
 from rcl_interfaces.srv import (
     DescribeParameters, GetParameters, GetParameterTypes, ListParameters, SetParameters,
     SetParametersAtomically)
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_parameters
@@ -178,3 +180,46 @@ def declare_typed(node: Node, name: str, kind: Parameter.Type, value: object,
     if node.get_parameter_or(name).type_ is Parameter.Type.NOT_SET:
         node.set_parameters([Parameter(name, kind, value)])
     return node.get_parameter(name)
+
+
+# The ROS type of each ParameterSpec kind.
+ROS_TYPES = {BOOL: ParameterType.PARAMETER_BOOL, INTEGER: ParameterType.PARAMETER_INTEGER,
+             DOUBLE: ParameterType.PARAMETER_DOUBLE, STRING: ParameterType.PARAMETER_STRING,
+             DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY}
+# How to write a value of each type on the command line (for start-up type errors).
+TYPE_HINTS = {
+    ParameterType.PARAMETER_INTEGER: 'write an integer, e.g. 3',
+    ParameterType.PARAMETER_DOUBLE: 'write doubles with a decimal point, e.g. 1.0',
+    ParameterType.PARAMETER_DOUBLE_ARRAY:
+        'write a list of doubles with decimal points, e.g. [0.0, 0.0, 0.1, 0.0]',
+    ParameterType.PARAMETER_BOOL: 'write true or false',
+    ParameterType.PARAMETER_STRING: 'write a string; quote one that looks like a number',
+}
+
+
+def spec_descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    """Return the ROS descriptor of a table entry: description, range, read-only, type."""
+    desc = descriptor(**spec.descriptor_args())
+    desc.type = ROS_TYPES[spec.kind]
+    return desc
+
+
+def declare_spec(node: Node, spec: ParameterSpec) -> Parameter:
+    """
+    Declare a table entry (the plant, the controller and the gain service all do).
+
+    A start-up value of the wrong type is a ConfigError with a hint of how to write it.
+    """
+    desc = spec_descriptor(spec)
+    if spec.kind == DOUBLE_ARRAY and not spec.default and not spec.read_only:
+        # [] has no element type: fix the type first.
+        return declare_typed(node, spec.name, Parameter.Type.DOUBLE_ARRAY, [], desc)
+    hint = TYPE_HINTS[desc.type]
+    try:
+        parameter = node.declare_parameter(spec.name, spec.default, desc)
+    except InvalidParameterTypeException as err:
+        raise ConfigError(f'{err} ({hint})') from err
+    # An untyped override (e.g. an empty list) declares the parameter without a value.
+    if parameter.type_ is Parameter.Type.NOT_SET:
+        raise ConfigError(f'{spec.name} was given no value (an empty list has no type); {hint}')
+    return parameter
