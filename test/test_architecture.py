@@ -257,3 +257,16 @@ def test_relative_imports_resolve(tmp_path: Path) -> None:
     assert {(i.module, i.target) for i in imports} == {
         ('ipc_sim', 'ipc_sim.robot'), ('ipc_sim.plant.core', 'ipc_sim.robot'),
         ('ipc_sim.plant.core', 'ipc_sim.plant')}
+
+
+# Issue 20: nodes stay thin; what grows goes into the pure modules beside them.
+MAX_NODE_LINES = 300
+NODE_MODULES = (*sorted((ROOT / 'ipc_control' / 'nodes').glob('[a-z]*.py')),
+                ROOT / 'ipc_sim' / 'plant' / 'node.py')
+
+
+def test_every_node_module_is_thin() -> None:
+    long = {path.name: lines for path in NODE_MODULES
+            if (lines := len(path.read_text().splitlines())) > MAX_NODE_LINES}
+    assert len(NODE_MODULES) >= 5, NODE_MODULES
+    assert long == {}, f'node modules over {MAX_NODE_LINES} lines: {long}'

@@ -12,6 +12,7 @@ from ipc_sim.plant.core import CommandOutcome, PlantCore, PlantSettings, steps_p
 from ipc_sim.plant.health import ERROR, OK, plant_health, WARN
 from ipc_sim.plant.inbox import Inbox, Kind
 from ipc_sim.plant.pacing import Pacer, RateWindow
+from ipc_sim.plant.stepper import PlantIo, Stepper
 from ipc_sim.robot import Robot
 import numpy as np
 import pytest
@@ -338,3 +339,39 @@ def test_health_reports_a_slipping_paced_run_and_not_a_lockstep_one() -> None:
     assert slipping.slip is not None
     assert plant_health(core, rates, 'real time x0.8', {}, requested_factor=0.8).slip is None
     assert plant_health(core, rates, 'lockstep', {}, requested_factor=None).slip is None
+
+
+class LockstepPeer:
+    """The node's side of a Stepper in lockstep: answers each published state, N times."""
+
+    def __init__(self, stepper_box: list[Stepper], answers: list[float]) -> None:
+        self.box = stepper_box
+        self.answers = list(answers)
+        self.published = 0
+        self.reports: list[bool] = []
+
+    def io(self) -> PlantIo:
+        return PlantIo(running=lambda: self.published <= len(self.answers),
+                       publish_state=self.publish, publish_report=self.reports.append,
+                       state_readers=lambda: 1, command_writers=lambda: 1, log=lambda line: None)
+
+    def publish(self) -> None:
+        if self.published < len(self.answers):
+            self.box[0].inbox.put(Kind.COMMAND, self.answers[self.published])
+        self.published += 1
+
+
+def test_the_stepper_advances_one_period_per_answer_with_that_answer() -> None:
+    fake = FakeRobot()
+    core = _core(fake, supply_voltage=12.0)
+    box: list[Stepper] = []
+    peer = LockstepPeer(box, [1.0, 2.0, 3.0])
+    box.append(Stepper(core, peer.io(), real_time_factor=1.0, lockstep=True,
+                       lockstep_timeout=5.0, pause_at=-1.0, hold_until_subscribers=0))
+    box[0].run()
+    assert peer.published == 4 and core.counters.commands == 3
+    steps = round(core.period * fake.physics_rate_hz)
+    # Each period on the answer to the state before it (the fake robot never moves: the
+    # force is alpha V); the last period, run as the context ended, keeps the last command.
+    voltages = [force / core.motor.alpha for force, _ in fake.forces[::steps]]
+    assert voltages[:3] == pytest.approx([1.0, 2.0, 3.0])
