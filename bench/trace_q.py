@@ -32,7 +32,7 @@ from ipc_control.demo.processes import claim_domain
 from ipc_control.nodes.controller import ControllerNode
 from ipc_control.nodes.gain_service import GainServiceNode
 from ipc_lmi.contract import (
-    CART_JOINT, COMMAND_INFO_INDEX, COMMAND_INFO_TOPIC, CONTROLLER_NODE, GAIN_SERVICE_NODE,
+    CART_JOINT, COMMAND_INFO_INDEX, COMMAND_INFO_RESOLVED, CONTROLLER_NODE, GAIN_SERVICE_NODE,
     JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PENDULUM_JOINT)
 from ipc_lmi.errors import NodeTimeoutError
 from ipc_lmi.exit_status import EXIT_DONE, run_command
@@ -110,8 +110,7 @@ def trace_q() -> Trace:
 
     def on_command(msg: Float64) -> None:
         commands.append(msg.data)
-    probe.create_subscription(Float64MultiArray, f'/{CONTROLLER_NODE}/{COMMAND_INFO_TOPIC[2:]}',
-                              on_info, INFO_QOS)
+    probe.create_subscription(Float64MultiArray, COMMAND_INFO_RESOLVED, on_info, INFO_QOS)
     probe.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, on_command, CONTROL_QOS)
     states = probe.create_publisher(JointState, JOINT_STATES_TOPIC, CONTROL_QOS)
     executor = SingleThreadedExecutor()

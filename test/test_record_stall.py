@@ -38,6 +38,9 @@ START_TIMEOUT_S = 60.0
 # of the run (real time: the plant's pace, less what this test's own subscriber lags behind
 # on a loaded machine; lockstep runs faster than real time when it can).
 MIN_PLANT_ADVANCE_S = {True: 1.0, False: 1.0}
+# Wall s the stall may last in all: 4 s of lockstep at 1900 states/s is 7600 samples, within
+# the 10000 of history.
+STALL_CAP_S = 4.0
 
 
 # Wall s for the last samples a stopped plant's final state caused to reach the recorder before
@@ -110,6 +113,11 @@ def test_a_stopped_recorder_loses_nothing(
     os.kill(record.pid, signal.SIGSTOP)
     try:
         spin_for(ros_node, STALL_S[lockstep])
+        # A loaded machine runs the plant slower: stay stopped until it advanced enough, within
+        # the history the recorder's readers keep (at most STALL_CAP_S of the fastest rate).
+        wait_until(lambda: (spin_for(ros_node, 0.05),
+                            latest.stamp - before >= MIN_PLANT_ADVANCE_S[lockstep])[1],
+                   STALL_CAP_S - STALL_S[lockstep])
         during = latest.stamp - before
     finally:
         os.kill(record.pid, signal.SIGCONT)

@@ -24,11 +24,13 @@ from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ipc_control.design.gain_check import gain_policy_from, GAIN_POLICY_PARAMETERS
+from ipc_control.design.lmi_inputs import MAX_WEIGHT, MIN_R
 from ipc_control.design.model import linearise, PAPER_Q, PAPER_R
 from ipc_control.design.persist import load_design, node_file, save_design
 from ipc_control.design.request import DESIGN_PARAMETERS, ROBUST_FIELDS, ROBUST_PREFIX
 from ipc_control.design.session import (
     DesignSession, format_gain, GAIN_FILE_PARAMETER, poles_text, summary)
+from ipc_control.loop.controller_parameters import MAX_RATE_HZ
 from ipc_lmi.contract import DIAG_GAIN_READERS, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC
 from ipc_lmi.errors import ConfigError, IpcLmiError
 from ipc_lmi.parameters import DOUBLE, DOUBLE_ARRAY, parameter_table, ParameterSpec, STRING
@@ -45,10 +47,8 @@ from std_msgs.msg import Float64MultiArray, Header
 NODE_NAME = GAIN_SERVICE_NODE
 PHYSICAL_FILE_NAME = 'physical.yaml'
 DEFAULT_X0 = [0.0, 0.0, 0.1, 0.0]  # the tilt the closed-loop checks start from (rad)
-MAX_RATE_HZ = 1000.0
-# Ranges shown by `ros2 param describe` (and enforced by rclpy before the node's own checks).
-MIN_R = 1e-9                # R > 0
-MAX_R = 1e9
+# Ranges shown by `ros2 param describe` (and enforced by rclpy before the node's own checks):
+# r's is the designer's own plausible range (design/lmi_inputs.py), the rate the controller's.
 MAX_DECAY_RATE = 1000.0     # 1/s; far beyond any decay rate the gain check lets through
 MAX_V_MAX_BOUND = 1000.0    # V
 
@@ -65,7 +65,7 @@ PARAMETER_TABLE = parameter_table((
         '[] = unused'),
     ParameterSpec(
         'r', float(PAPER_R[0, 0]), DOUBLE, '1/V^2',
-        'R, weight of the voltage (1/V^2); > 0', bounds=(MIN_R, MAX_R)),
+        'R, weight of the voltage (1/V^2); > 0', bounds=(MIN_R, MAX_WEIGHT)),
     ParameterSpec(
         'x0', DEFAULT_X0, DOUBLE_ARRAY, 'm, m/s, rad, rad/s',
         'initial state [x (m), xdot (m/s), theta (rad), thetadot (rad/s)] of the bound '
