@@ -9,5 +9,7 @@ x0: [0.0, 0.0, 0.1, 0.0]         # initial state of the bound gamma >= x0^T P x0
 rate_hz: 200.0                   # control rate of the sampled-loop check (Hz)
 options:
   decay_rate: 0.0                # 1/s: every closed-loop pole left of -decay_rate (0 = off)
-  v_max: null                    # V: |V| <= v_max for every start in the ellipsoid through x0
-  robust_ranges: {}              # e.g. {rod_mass: [0.8, 1.2]}: factors on physical parameters
+  v_max_bound: 0.0               # V: |V| <= v_max_bound from the ellipsoid through x0 (0 = off)
+  # robust_<field>: [low, high] factors on a physical parameter ([] = nominal), for cart_mass,
+  # rod_mass, rod_half_length, motor_alpha, motor_beta (the plant must then be physical), e.g.
+  # robust_rod_mass: [0.8, 1.2]

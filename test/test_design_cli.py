@@ -62,8 +62,7 @@ def test_default_run_reproduces_the_paper(tmp_path: Path) -> None:
 def test_physical_plant_with_options(tmp_path: Path) -> None:
     config = write_config(
         tmp_path, plant={'physical_params_file': str(CONFIG_DIR / 'physical.yaml')},
-        options={'decay_rate': 1.0, 'v_max': 12.0,
-                 'robust_ranges': {'rod_mass': [0.8, 1.2]}})
+        options={'decay_rate': 1.0, 'v_max_bound': 12.0, 'robust_rod_mass': [0.8, 1.2]})
     run = design('--config', str(config), '--output', 'robust.yaml', cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     data = yaml.safe_load((tmp_path / 'robust.yaml').read_text())
@@ -87,7 +86,8 @@ def test_malformed_yaml(tmp_path: Path) -> None:
 @pytest.mark.parametrize('changes, field', [
     ({'r': -1.0}, "field 'r'"),
     ({'q': [100.0, 1.0, 2000.0]}, "field 'q'"),
-    ({'options': {'v_max': -3.0}}, "field 'options.v_max'"),
+    ({'options': {'v_max_bound': -3.0}}, "field 'options.v_max_bound'"),
+    ({'options': {'v_max': 12.0}}, "field 'options.v_max': renamed: write v_max_bound"),
 ])
 def test_bad_field_is_named(tmp_path: Path, changes: dict, field: str) -> None:
     config = write_config(tmp_path, **changes)
@@ -96,7 +96,7 @@ def test_bad_field_is_named(tmp_path: Path, changes: dict, field: str) -> None:
 
 
 def test_infeasible_design_writes_nothing(tmp_path: Path) -> None:
-    config = write_config(tmp_path, options={'v_max': 0.5})
+    config = write_config(tmp_path, options={'v_max_bound': 0.5})
     run = design('--config', str(config), '--output', 'g.yaml', cwd=tmp_path)
     assert_clean_refusal(run, EXIT_DESIGN_FAILED, 'no gain satisfies', tmp_path, config)
 

@@ -12,24 +12,31 @@ Layout (``config/design.yaml`` is the paper's case)::
     x0: [0.0, 0.0, 0.1, 0.0]     # initial state of the gamma bound
     rate_hz: 200.0               # control rate of the sampled-loop check (optional)
     options:                     # optional, all entries optional
-      decay_rate: 0.0            # 1/s, every pole left of -decay_rate
-      v_max: null                # V, |V| <= v_max on the ellipsoid through x0
-      robust_ranges: {}          # {field: [low, high]} factors on physical parameters
-      loop: continuous           # or sampled: v_max certified for the 200 Hz loop with delay
+      decay_rate: 0.0            # 1/s, every pole left of -decay_rate (0 = off)
+      v_max_bound: 0.0           # V, |V| <= v_max_bound on the ellipsoid through x0 (0 = off)
+      robust_rod_mass: [0.8, 1.2]  # robust_<field>: [low, high] factors ([] = nominal)
+      loop: continuous           # or sampled: v_max_bound certified for the 200 Hz loop
     spec: {...}                  # optional: design to a specification (design/spec.py)
 
-Every error is a ConfigError that names the file and the field.
+The design inputs have the gain service's parameter names and go through the same checks
+(``design/request.py``: one range, one way to say off, one error text); this module adds only
+what is YAML's (numbers written as text, lists of the wrong length, unknown fields). Every
+error is a ConfigError that names the file and the field.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+import functools
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, TypeVar
 
 from ipc_control.design.lmi import DEFAULT_RATE_HZ, DesignOptions, vertices_from_ranges
 from ipc_control.design.lmi_inputs import cost_matrices
 from ipc_control.design.model import linearise, PAPER_A, PAPER_B
+from ipc_control.design.request import (
+    check_decay_rate, check_q, check_q_full, check_r, check_robust, check_v_max_bound, check_x0,
+    ROBUST_PARAMETERS, ROBUST_PREFIX)
 from ipc_lmi.contract import N_STATES
 from ipc_lmi.errors import ConfigError, DesignInputError
 from ipc_lmi.physical import load_physical_params, PhysicalParams, read_yaml_file
@@ -38,8 +45,13 @@ import numpy as np
 PLANT_PRESETS = {'paper': (PAPER_A, PAPER_B)}
 PLANT_KEYS = ('preset', 'physical_params_file', 'physical_params')
 TOP_KEYS = ('plant', 'q', 'r', 'x0', 'rate_hz', 'options', 'spec')
-OPTION_KEYS = ('decay_rate', 'v_max', 'robust_ranges', 'loop')
+OPTION_KEYS = ('decay_rate', 'v_max_bound', *ROBUST_PARAMETERS, 'loop')
+# Earlier names, refused with the one to write now.
+RENAMED_OPTIONS = {'v_max': 'v_max_bound (V; 0 = no input bound)',
+                   'robust_ranges': 'robust_<field>: [low, high], one entry per field (' +
+                                    ', '.join(ROBUST_PARAMETERS) + ')'}
 LOOPS = ('continuous', 'sampled')
+T = TypeVar('T')
 
 
 @dataclass(frozen=True)
@@ -75,8 +87,18 @@ class _Fields:
         field_name = f'{self.where}{name}' if name else self.where.rstrip('.') or 'top level'
         return ConfigError(f'design config {self.source}: field {field_name!r}: {message}')
 
-    def reject_unknown(self, known: tuple[str, ...]) -> None:
+    def checked(self, name: str, check: Callable[[Any], T], value: Any) -> T:
+        """Run one of the design inputs' checks (design/request.py), naming the field."""
+        try:
+            return check(value)
+        except DesignInputError as err:
+            raise self.error(name, str(err)) from err
+
+    def reject_unknown(self, known: tuple[str, ...],
+                       renamed: Mapping[str, str] | None = None) -> None:
         for name in self.data:
+            if renamed and name in renamed:
+                raise self.error(str(name), f'renamed: write {renamed[name]}')
             if name not in known:
                 raise self.error(str(name), f'unknown field; expected one of {", ".join(known)}')
 
@@ -136,52 +158,43 @@ def _costs(fields_: _Fields) -> tuple[np.ndarray, float, np.ndarray]:
     if isinstance(raw_q, list) and raw_q and all(isinstance(row, list) for row in raw_q):
         if len(raw_q) != N_STATES:
             raise fields_.error('q', f'a matrix Q needs {N_STATES} rows, got {len(raw_q)}')
-        q = np.array([fields_.numbers('q', row, N_STATES) for row in raw_q])
+        rows = [fields_.numbers('q', row, N_STATES) for row in raw_q]
+        q = np.array(fields_.checked('q', check_q_full, [v for row in rows for v in row])
+                     ).reshape(N_STATES, N_STATES)
     else:
-        q = np.array(fields_.numbers('q', raw_q, N_STATES))
-    r = fields_.number('r', fields_.require('r'))
-    if r <= 0.0:
-        raise fields_.error('r', f'must be > 0 (R positive definite), got {r:g}')
+        q = np.array(fields_.checked('q', check_q, fields_.numbers('q', raw_q, N_STATES)))
+    r = fields_.checked('r', check_r, fields_.number('r', fields_.require('r')))
     try:
-        q_matrix, _ = cost_matrices(q, r, N_STATES)
+        q_matrix, _ = cost_matrices(q, r, N_STATES)  # symmetric and PSD (the designer's own)
     except DesignInputError as err:
         raise fields_.error('q', str(err)) from err
-    x0 = np.array(fields_.numbers('x0', fields_.require('x0'), N_STATES))
-    if not np.any(x0):
-        raise fields_.error('x0', 'must not be all zeros: gamma bounds the cost from x0')
-    return q_matrix, r, x0
+    x0 = fields_.checked('x0', check_x0, fields_.numbers('x0', fields_.require('x0'), N_STATES))
+    return q_matrix, r, np.array(x0)
 
 
 def _options(fields_: _Fields, params: PhysicalParams | None) -> tuple[
         DesignOptions, dict[str, tuple[float, float]]]:
     options = _Fields(fields_.source, fields_.data.get('options') or {}, 'options.')
-    options.reject_unknown(OPTION_KEYS)
-    decay = options.number('decay_rate', options.data.get('decay_rate', 0.0))
-    if decay < 0.0:
-        raise options.error('decay_rate', f'must be >= 0 (1/s), got {decay:g}')
-    v_max = options.data.get('v_max')
-    if v_max is not None:
-        v_max = options.number('v_max', v_max)
-        if v_max <= 0.0:
-            raise options.error('v_max', f'must be > 0 (V) or null, got {v_max:g}')
-    ranges_field = _Fields(fields_.source, options.data.get('robust_ranges') or {},
-                           'options.robust_ranges.')
-    ranges_field.reject_unknown(tuple(item.name for item in fields(PhysicalParams)))
+    options.reject_unknown(OPTION_KEYS, RENAMED_OPTIONS)
+    decay = options.checked('decay_rate', check_decay_rate,
+                            options.number('decay_rate', options.data.get('decay_rate', 0.0)))
+    bound = options.checked('v_max_bound', check_v_max_bound,
+                            options.number('v_max_bound', options.data.get('v_max_bound', 0.0)))
     ranges = {}
-    for name, bounds in ranges_field.data.items():
-        low, high = ranges_field.numbers(name, bounds, 2)
-        # The same rule as the gain service's robust_* parameters: the box holds the nominal.
-        if not 0.0 < low <= 1.0 <= high:
-            raise ranges_field.error(name, f'need factors 0 < low <= 1 <= high (the nominal '
-                                     f'plant inside the box), got [{low}, {high}]')
-        ranges[name] = (low, high)
+    for name in ROBUST_PARAMETERS:
+        raw = options.data.get(name, [])
+        value = options.numbers(name, raw, 2) if raw else []
+        bounds = options.checked(name, functools.partial(check_robust, name), value)
+        if bounds is not None:
+            ranges[name[len(ROBUST_PREFIX):]] = bounds
     vertices: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
     if ranges:
         if params is None:
-            raise options.error('robust_ranges', 'scales physical parameters: give '
-                                'plant.physical_params_file or plant.physical_params')
+            raise options.error(next(ROBUST_PREFIX + name for name in ranges),
+                                'scales physical parameters: give plant.physical_params_file '
+                                'or plant.physical_params')
         vertices = tuple(vertices_from_ranges(params, ranges))
-    return DesignOptions(decay, v_max, vertices), ranges
+    return DesignOptions(decay, bound if bound > 0.0 else None, vertices), ranges
 
 
 def parse_design_config(data: Any, source: str, base: Path) -> DesignConfig:
@@ -199,8 +212,8 @@ def parse_design_config(data: Any, source: str, base: Path) -> DesignConfig:
         raise top.error('options.loop', f'expected one of {", ".join(LOOPS)}, got {loop!r}')
     if loop == 'sampled' and (options.v_max is None or options.decay_rate > 0.0
                               or options.vertices):
-        raise top.error('options.loop', 'sampled: certifies the input bound v_max on the '
-                        'sampled loop; give v_max and no decay_rate or robust_ranges')
+        raise top.error('options.loop', 'sampled: certifies the input bound v_max_bound on the '
+                        'sampled loop; give v_max_bound and no decay_rate or robust_<field>')
     return DesignConfig(source, plant, a, b, q, r, x0, rate_hz, options, ranges,
                         spec=top.data.get('spec'), loop=loop, params=params)
 

@@ -81,63 +81,14 @@ class DesignRequest:
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> DesignRequest:
         """Check every design parameter of ``values``; raise DesignInputError naming one."""
-        q = _doubles('q', values['q'], N_STATES)
-        if any(entry < 0.0 for entry in q):
-            raise DesignInputError(f'q must have entries >= 0, got {_fmt(q)}')
-        if not any(q):
-            raise DesignInputError('q is all zeros: Q would not weigh any state')
-        if max(q) > MAX_WEIGHT:
-            raise DesignInputError(f'q = {_fmt(q)} is outside the plausible range '
-                                   f'0..{MAX_WEIGHT:g}')
-        q_full = () if _is_empty(values['q_full']) else _doubles(
-            'q_full', values['q_full'], N_STATES * N_STATES)
-        if q_full:
-            matrix = np.array(q_full).reshape(N_STATES, N_STATES)
-            if not np.any(matrix):
-                raise DesignInputError('q_full is all zeros: Q would not weigh any state')
-            if np.any(np.diag(matrix) < 0.0):
-                raise DesignInputError(f'q_full has negative diagonal entries: {np.diag(matrix)}')
-        r = _double('r', values['r'])
-        if r <= 0.0:
-            raise DesignInputError(f'r must be > 0 (R positive definite), got {r:g}')
-        if not MIN_R <= r <= MAX_WEIGHT:
-            raise DesignInputError(f'r = {r:g} is outside the plausible range '
-                                   f'{MIN_R:g}..{MAX_WEIGHT:g}')
-        x0 = _doubles('x0', values['x0'], N_STATES)
-        if not any(x0):
-            raise DesignInputError('x0 must not be all zeros: gamma bounds the cost from x0')
-        if max(abs(entry) for entry in x0) < MIN_INITIAL_STATE_NORM:
-            raise DesignInputError(f'x0 = {_fmt(x0)} is too small: the plausible range is a '
-                                   f'largest entry >= {MIN_INITIAL_STATE_NORM:g}')
-        for index, (entry, limit) in enumerate(zip(x0, X0_LIMITS)):
-            if abs(entry) > limit:
-                raise DesignInputError(
-                    f'x0 entry {index} = {entry:g} is outside the plausible range '
-                    f'|x0| <= {_fmt(X0_LIMITS)} (m, m/s, rad, rad/s)')
-        decay_rate = _double('decay_rate', values['decay_rate'])
-        if decay_rate < 0.0:
-            raise DesignInputError(f'decay_rate must be >= 0 1/s, got {decay_rate:g}')
-        v_max_bound = _double('v_max_bound', values['v_max_bound'])
-        if v_max_bound < 0.0:
-            raise DesignInputError(
-                f'v_max_bound must be >= 0 V (0 = no input bound), got {v_max_bound:g}')
         robust = []
         for field_name in ROBUST_FIELDS:
-            name = ROBUST_PREFIX + field_name
-            raw = values[name]
-            if _is_empty(raw):
-                continue
-            low, high = _doubles(name, raw, 2)
-            if not 0.0 < low <= 1.0 <= high:
-                raise DesignInputError(
-                    f'{name} must be [low, high] factors with 0 < low <= 1 <= high (the '
-                    f'nominal plant inside the box), got {_fmt((low, high))}')
-            if not (MIN_ROBUST_FACTOR <= low and high <= MAX_ROBUST_FACTOR):
-                raise DesignInputError(
-                    f'{name} = {_fmt((low, high))} is outside the plausible range of factors '
-                    f'[{MIN_ROBUST_FACTOR:g}, {MAX_ROBUST_FACTOR:g}]')
-            robust.append((field_name, low, high))
-        return cls(q, q_full, r, x0, decay_rate, v_max_bound, tuple(robust))
+            bounds = check_robust(ROBUST_PREFIX + field_name, values[ROBUST_PREFIX + field_name])
+            if bounds is not None:
+                robust.append((field_name, *bounds))
+        return cls(check_q(values['q']), check_q_full(values['q_full']), check_r(values['r']),
+                   check_x0(values['x0']), check_decay_rate(values['decay_rate']),
+                   check_v_max_bound(values['v_max_bound']), tuple(robust))
 
     @property
     def q_matrix(self) -> np.ndarray:
@@ -186,3 +137,92 @@ def _is_empty(value: Any) -> bool:
         return len(value) == 0
     except TypeError:
         return False
+
+
+# -- one check per design input: the gain service's parameters and the design config's fields
+# (design/config.py) both go through these, so a value is refused with the same range and the
+# same words wherever it is given. "Off" is spelled one way: 0 for a number, [] for a list.
+def check_q(value: Any) -> tuple[float, ...]:
+    """Return the diagonal of Q: 4 doubles >= 0, not all zero, within MAX_WEIGHT."""
+    q = _doubles('q', value, N_STATES)
+    if any(entry < 0.0 for entry in q):
+        raise DesignInputError(f'q must have entries >= 0, got {_fmt(q)}')
+    if not any(q):
+        raise DesignInputError('q is all zeros: Q would not weigh any state')
+    if max(q) > MAX_WEIGHT:
+        raise DesignInputError(f'q = {_fmt(q)} is outside the plausible range '
+                               f'0..{MAX_WEIGHT:g}')
+    return q
+
+
+def check_q_full(value: Any) -> tuple[float, ...]:
+    """Return a full Q row-major (16 doubles), or () for off ([])."""
+    if _is_empty(value):
+        return ()
+    q_full = _doubles('q_full', value, N_STATES * N_STATES)
+    matrix = np.array(q_full).reshape(N_STATES, N_STATES)
+    if not np.any(matrix):
+        raise DesignInputError('q_full is all zeros: Q would not weigh any state')
+    if np.any(np.diag(matrix) < 0.0):
+        raise DesignInputError(f'q_full has negative diagonal entries: {np.diag(matrix)}')
+    return q_full
+
+
+def check_r(value: Any) -> float:
+    """Return R: a double > 0 within MIN_R..MAX_WEIGHT."""
+    r = _double('r', value)
+    if r <= 0.0:
+        raise DesignInputError(f'r must be > 0 (R positive definite), got {r:g}')
+    if not MIN_R <= r <= MAX_WEIGHT:
+        raise DesignInputError(f'r = {r:g} is outside the plausible range '
+                               f'{MIN_R:g}..{MAX_WEIGHT:g}')
+    return r
+
+
+def check_x0(value: Any) -> tuple[float, ...]:
+    """Return x0: 4 doubles, not all zero, each within X0_LIMITS."""
+    x0 = _doubles('x0', value, N_STATES)
+    if not any(x0):
+        raise DesignInputError('x0 must not be all zeros: gamma bounds the cost from x0')
+    if max(abs(entry) for entry in x0) < MIN_INITIAL_STATE_NORM:
+        raise DesignInputError(f'x0 = {_fmt(x0)} is too small: the plausible range is a '
+                               f'largest entry >= {MIN_INITIAL_STATE_NORM:g}')
+    for index, (entry, limit) in enumerate(zip(x0, X0_LIMITS)):
+        if abs(entry) > limit:
+            raise DesignInputError(
+                f'x0 entry {index} = {entry:g} is outside the plausible range '
+                f'|x0| <= {_fmt(X0_LIMITS)} (m, m/s, rad, rad/s)')
+    return x0
+
+
+def check_decay_rate(value: Any) -> float:
+    """Return the decay rate (1/s): a double >= 0 (0 = off)."""
+    decay_rate = _double('decay_rate', value)
+    if decay_rate < 0.0:
+        raise DesignInputError(f'decay_rate must be >= 0 1/s, got {decay_rate:g}')
+    return decay_rate
+
+
+def check_v_max_bound(value: Any) -> float:
+    """Return the input bound (V): a double >= 0 (0 = no input bound)."""
+    v_max_bound = _double('v_max_bound', value)
+    if v_max_bound < 0.0:
+        raise DesignInputError(
+            f'v_max_bound must be >= 0 V (0 = no input bound), got {v_max_bound:g}')
+    return v_max_bound
+
+
+def check_robust(name: str, value: Any) -> tuple[float, float] | None:
+    """Return the [low, high] factors of ``robust_<field>``, or None for off ([])."""
+    if _is_empty(value):
+        return None
+    low, high = _doubles(name, value, 2)
+    if not 0.0 < low <= 1.0 <= high:
+        raise DesignInputError(
+            f'{name} must be [low, high] factors with 0 < low <= 1 <= high (the '
+            f'nominal plant inside the box), got {_fmt((low, high))}')
+    if not (MIN_ROBUST_FACTOR <= low and high <= MAX_ROBUST_FACTOR):
+        raise DesignInputError(
+            f'{name} = {_fmt((low, high))} is outside the plausible range of factors '
+            f'[{MIN_ROBUST_FACTOR:g}, {MAX_ROBUST_FACTOR:g}]')
+    return low, high
