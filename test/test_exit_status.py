@@ -80,22 +80,34 @@ def test_every_command_returns_through_the_runner() -> None:
     assert stray == [], f'main() returns without run_command: {stray}'
 
 
+def _bare_statuses(source: str, name: str) -> list[str]:
+    """Return each ``return`` of a bare status number (also as a branch of ``a if c else b``)."""
+    bare = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.Return) or node.value is None:
+            continue
+        values = ([node.value.body, node.value.orelse] if isinstance(node.value, ast.IfExp)
+                  else [node.value])
+        if any(isinstance(value, ast.Constant) and type(value.value) is int
+               and value.value in EXIT_CODES for value in values):
+            bare.append(f'{name}:{node.lineno}')
+    return bare
+
+
 def test_no_command_returns_a_bare_status_number() -> None:
     """A status is spelled with its name from the table, never as 0, 1, 2 or 130."""
-    bare = []
-    for path in COMMANDS + [ROOT / 'ipc_control' / 'demo' / 'run.py']:
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Return) and isinstance(node.value, ast.Constant) and (
-                    node.value.value in EXIT_CODES and type(node.value.value) is int):
-                bare.append(f'{path.name}:{node.lineno}')
+    bare = [line for path in COMMANDS + [ROOT / 'ipc_control' / 'demo' / 'run.py']
+            for line in _bare_statuses(path.read_text(), path.name)]
     assert bare == [], f'bare exit status: {bare}'
 
 
-def test_the_scan_sees_a_stray_return(tmp_path: Path) -> None:
+def test_the_scans_see_a_stray_return(tmp_path: Path) -> None:
     broken = tmp_path / 'broken.py'
     broken.write_text('def main():\n    if x:\n        return 2\n'
                       '    return run_command("p", body)\n')
     assert _main_returns(broken) == ['broken.py:3']
+    assert _bare_statuses('def body():\n    return 0 if ok else 1\n', 'b.py') == ['b.py:2']
+    assert _bare_statuses('def body():\n    return EXIT_DONE\n', 'b.py') == []
 
 
 def test_the_documented_table_is_the_table() -> None:
