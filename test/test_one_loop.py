@@ -13,8 +13,9 @@ the shipped gain file and loop parameters, records every command with the state 
 simulator in this process from the same state with the same gain and settings. Both sides step
 the same pybullet model at the same physics rate from the same state with the same forces, and
 every float crosses DDS unchanged, so states and commands agree bit for bit (measured: 0.0);
-``TOLERANCE`` (1e-12) is round-off slack only. Any modelled difference (a delay, the first
-command, the saturation, the latch) moves the voltages by volts at once.
+``TOLERANCE`` is therefore 0: a copy of the loop that drifts by one ulp (a sum in another
+order) fails, and any modelled difference (a delay, the first command, the saturation, the
+latch) moves the voltages by volts at once.
 
 Three runs, each through one part of the loop: a recovery from 0.3 rad whose first commands
 saturate at ``v_max``; the same start with ``x_limit`` lowered to 0.1 m, which the cart crosses
@@ -51,7 +52,7 @@ PARAMS = load_physical_params(CONFIG / 'physical.yaml')
 TILT = [0.0, 0.0, 0.3, 0.0]  # the first commands of the shipped gain saturate (13 of them)
 RETURNING = [-0.12, 1.0, 0.0, 0.0]  # beyond x_limit 0.1 m, back inside after 5 periods
 SECONDS = 2.0       # plant time compared
-TOLERANCE = 1e-12   # V and state units: round-off slack; the runs agree to the bit
+TOLERANCE = 0.0     # V and state units: the same code on the same machine agrees to the bit
 START_TIMEOUT = 60.0
 SIM_TIMEOUT = 60.0
 LOW_X_LIMIT = 0.1   # m
