@@ -24,6 +24,7 @@ DIAGNOSTICS_PERIOD = 1.0    # wall s between /diagnostics reports
 WAIT_SLICE = 0.1            # wall s: longest uninterrupted wait, so SIGINT and reports go on
 HOLD_PACE = 1.0             # real-time factor of a hold when the plant runs unpaced
 HOLD_READER_POLL = 0.02     # wall s between checks for new subscribers in a lockstep hold
+NEW_WRITER_GRACE = 0.25     # wall s a new motor_voltage writer's answer may take to arrive
 # Slack (s) when comparing pause_at with the plant time (stamps are whole nanoseconds).
 TIME_SLACK = 1e-9
 
@@ -133,13 +134,15 @@ class Stepper:
         command would lag one period): the held state goes out again only after
         ``lockstep_timeout`` or when a new ``joint_states`` subscriber (``readers`` was the
         count at the publish) has appeared, which never saw it, or a new ``motor_voltage``
-        publisher (``writers``): an answer it sent before it matched this plant was lost (a
-        volatile topic delivers nothing sent before the match), so the state is asked again
-        rather than after ``lockstep_timeout``, by when the controller's watchdog (1 s) has
-        latched. Resets wait for the answer too.
+        publisher (``writers``) sent no answer within ``NEW_WRITER_GRACE``: an answer it sent
+        before it matched this plant was lost (a volatile topic delivers nothing sent before
+        the match), so the state is asked again rather than after ``lockstep_timeout``, by when
+        the controller's watchdog (1 s) has latched; the grace keeps an answer that is only
+        late from being followed by a second one. Resets wait for the answer too.
         """
         io, core = self.io, self.core
         start = time.monotonic()
+        new_writer_at: float | None = None
         while io.running() and self.lockstep:
             if self.inbox.commands_received > mark:
                 return
@@ -151,7 +154,15 @@ class Stepper:
                 return
             slice_ = WAIT_SLICE
             if core.holding:
-                if io.state_readers() > readers or io.command_writers() > writers:
+                if io.state_readers() > readers:
+                    return  # a reader that never saw the held state: no answer can be in flight
+                now = time.monotonic()
+                if new_writer_at is None and io.command_writers() > writers:
+                    new_writer_at = now
+                # A new writer's answer may be in flight rather than lost: ask again only if
+                # none came within the grace (two answers to one hold would lag every later
+                # command, or drop a state, by one period).
+                if new_writer_at is not None and now - new_writer_at >= NEW_WRITER_GRACE:
                     return
                 slice_ = HOLD_READER_POLL
             if self.inbox.wait(min(remaining, slice_)):
