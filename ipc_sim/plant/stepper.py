@@ -24,7 +24,7 @@ DIAGNOSTICS_PERIOD = 1.0    # wall s between /diagnostics reports
 WAIT_SLICE = 0.1            # wall s: longest uninterrupted wait, so SIGINT and reports go on
 HOLD_PACE = 1.0             # real-time factor of a hold when the plant runs unpaced
 HOLD_READER_POLL = 0.02     # wall s between checks for new subscribers in a lockstep hold
-NEW_WRITER_GRACE = 0.25     # wall s a new motor_voltage writer's answer may take to arrive
+NEW_PEER_GRACE = 0.25       # wall s an answer in flight may take when a new peer matches
 # Slack (s) when comparing pause_at with the plant time (stamps are whole nanoseconds).
 TIME_SLACK = 1e-9
 
@@ -132,17 +132,17 @@ class Stepper:
         Also while holding, so that at most one state ever waits for its answer (a second
         answer in flight would be taken for the answer to the next state, and every later
         command would lag one period): the held state goes out again only after
-        ``lockstep_timeout`` or when a new ``joint_states`` subscriber (``readers`` was the
-        count at the publish) has appeared, which never saw it, or a new ``motor_voltage``
-        publisher (``writers``) sent no answer within ``NEW_WRITER_GRACE``: an answer it sent
-        before it matched this plant was lost (a volatile topic delivers nothing sent before
-        the match), so the state is asked again rather than after ``lockstep_timeout``, by when
-        the controller's watchdog (1 s) has latched; the grace keeps an answer that is only
-        late from being followed by a second one. Resets wait for the answer too.
+        ``lockstep_timeout``, or ``NEW_PEER_GRACE`` after a new ``joint_states`` subscriber
+        (``readers`` was the count at the publish: it never saw the state) or a new
+        ``motor_voltage`` publisher (``writers``: an answer it sent before it matched this plant
+        was lost, a volatile topic delivers nothing sent before the match) if no answer came
+        meanwhile, rather than after ``lockstep_timeout``, by when the controller's watchdog
+        (1 s) has latched. The grace lets an answer that is late, not lost, arrive first, so
+        no second answer follows it. Resets wait for the answer too.
         """
         io, core = self.io, self.core
         start = time.monotonic()
-        new_writer_at: float | None = None
+        new_peer_at: float | None = None
         while io.running() and self.lockstep:
             if self.inbox.commands_received > mark:
                 return
@@ -154,15 +154,15 @@ class Stepper:
                 return
             slice_ = WAIT_SLICE
             if core.holding:
-                if io.state_readers() > readers:
-                    return  # a reader that never saw the held state: no answer can be in flight
                 now = time.monotonic()
-                if new_writer_at is None and io.command_writers() > writers:
-                    new_writer_at = now
-                # A new writer's answer may be in flight rather than lost: ask again only if
-                # none came within the grace (two answers to one hold would lag every later
-                # command, or drop a state, by one period).
-                if new_writer_at is not None and now - new_writer_at >= NEW_WRITER_GRACE:
+                if new_peer_at is None and (io.state_readers() > readers
+                                            or io.command_writers() > writers):
+                    new_peer_at = now
+                # A peer that matched meanwhile may have missed the held state or its answer;
+                # but another (the controller, matched already) may have an answer in flight:
+                # ask again only if none came within the grace (two answers to one hold make
+                # the plant take each later answer one period late, or a state go unanswered).
+                if new_peer_at is not None and now - new_peer_at >= NEW_PEER_GRACE:
                     return
                 slice_ = HOLD_READER_POLL
             if self.inbox.wait(min(remaining, slice_)):
