@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 VENV_STAMP := $(VENV)/.installed
 BUILD_STAMP := install/.built
-BUILD_INPUTS := setup.py setup.cfg package.xml resource/ipc_lmi $(wildcard config/*.yaml urdf/*)
+BUILD_INPUTS := setup.py setup.cfg package.xml resource/ipc_lmi $(wildcard config/*.yaml urdf/* launch/*.launch.py)
 ENV := source ./env.sh >/dev/null &&
 
 .PHONY: setup venv build test demo bench lint report docs docs-demo reliability gains clean
@@ -76,10 +76,14 @@ docs-demo: $(BUILD_STAMP)
 # The committed gain files config/gain.yaml (the paper's design) and config/gain_spec.yaml
 # (the spec design): the only target that rewrites them. Both are the same on any machine
 # (K, status, poles; the spec file says which of its figures are exact and which are not).
+# Each then gets its nonlinear region_of_attraction (ipc_control.cli.attraction: the LMI
+# certificate, then 10,000 nonlinear runs from its boundary; a few minutes each).
 gains: $(BUILD_STAMP)
 	$(ENV) python -m ipc_control.cli.design --output config/gain.yaml
 	$(ENV) python -m ipc_control.cli.design --config config/design_spec.yaml \
 	    --output config/gain_spec.yaml --quiet
+	$(ENV) python -m ipc_control.cli.attraction --gain-file config/gain.yaml
+	$(ENV) python -m ipc_control.cli.attraction --gain-file config/gain_spec.yaml
 
 lint: $(BUILD_STAMP)
 	$(ENV) python -m pytest test/test_flake8.py test/test_pep257.py test/test_mypy.py

@@ -15,6 +15,10 @@ case $- in *u*) _ipc_nounset=1; set +u ;; *) _ipc_nounset= ;; esac
 source "$_ipc_root/install/setup.bash"
 [ -n "$_ipc_nounset" ] && set -u
 unset _ipc_nounset
+# What a sourced Jazzy install sets (its setup.bash): `ros2 doctor` and tools that ask which
+# distribution they run on read these. A value of your own stays.
+export ROS_DISTRO="${ROS_DISTRO:-jazzy}" ROS_VERSION="${ROS_VERSION:-2}"
+export ROS_PYTHON_VERSION="${ROS_PYTHON_VERSION:-3}"
 # No DDS discovery traffic leaves the machine unless the user asks for it.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 # Loopback UDP for user data, not shared memory (config/fastdds.xml says why); a profile

@@ -19,7 +19,11 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <!-- launch/bringup.launch.py (ros2 launch); not on PyPI, so not needed to run the nodes. -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
@@ -30,6 +34,8 @@
   <exec_depend>python3-clarabel-pip</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- The foxglove node's WebSocket server (ros2 run ipc_lmi foxglove). -->
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <!-- The recorder's crash recovery reads sqlite3 and MCAP chunks directly. -->
   <exec_depend>python3-lz4</exec_depend>
   <exec_depend>python3-apsw-pip</exec_depend>

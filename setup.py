@@ -13,8 +13,10 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (f'share/{PACKAGE}/config', glob('config/*.yaml') + glob('config/*.xml')),
+        (f'share/{PACKAGE}/config', glob('config/*.yaml') + glob('config/*.xml')
+         + glob('config/*.json')),
         (f'share/{PACKAGE}/urdf', glob('urdf/*')),
+        (f'share/{PACKAGE}/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -35,6 +37,8 @@ setup(
             'report = ipc_control.cli.report:main',
             'param = ipc_control.cli.param:main',
             'relay = ipc_control.nodes.relay:main',
+            'sweep = ipc_control.cli.sweep:main',
+            'foxglove = ipc_control.nodes.foxglove:main',
         ],
     },
 )

@@ -49,7 +49,7 @@ from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_control.loop.periodic import PeriodicLoop
 from ipc_control.loop.stats import LoopStats
 from ipc_lmi.arguments import positive_float
-from ipc_lmi.contract import DIAGNOSTICS_TOPIC, MOTOR_VOLTAGE_TOPIC
+from ipc_lmi.contract import CONTROLLER_NODE, DIAGNOSTICS_TOPIC, MOTOR_VOLTAGE_TOPIC, status_node
 from ipc_lmi.errors import ProcessError
 from ipc_lmi.ros.runner import init_ros
 import numpy as np
@@ -95,7 +95,7 @@ class Observer(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name.startswith('controller'):
+            if status_node(status.name)[1] == CONTROLLER_NODE:
                 values = {kv.key: kv.value for kv in status.values}
                 self.diagnostics.append((time.monotonic(), values))
 

@@ -40,7 +40,8 @@ from bench.common import BENCH_DOMAINS, RESULTS, save_json
 from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_lmi.arguments import positive_float
-from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC
+from ipc_lmi.contract import (
+    DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, status_node)
 from ipc_lmi.errors import ProcessError
 from ipc_lmi.ros.runner import init_ros
 import rclpy
@@ -97,7 +98,7 @@ class Bench(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name.startswith('plant'):
+            if status_node(status.name)[1] == PLANT_NODE:
                 self.reports.append({kv.key: kv.value for kv in status.values})
 
     def spin_for(self, seconds: float, until: Callable[[], bool] | None = None) -> bool:

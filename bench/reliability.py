@@ -20,6 +20,7 @@ import sys
 import tempfile
 from typing import Any, Callable
 
+from bench import probes_bags, probes_controller, probes_inputs
 from ipc_control.design.gain_check import check_gain
 from ipc_control.design.lmi import LmiDesigner
 from ipc_control.design.model import linearise
@@ -224,6 +225,18 @@ designer refuses any result whose gamma, P or K is not finite. Gains need a marg
 pole at most -0.1 1/s and sampled spectral radius at most 0.9999 (`min_decay_rate`,
 `max_spectral_radius` on the controller).
 
+**File inputs and live limits** (issue 21, `bench/probes_inputs.py`). A file named by a
+parameter (`gain_file`) is untrusted (`ipc_lmi/untrusted_file.py`): only a regular file of at
+most 64 kB is opened, without blocking (a FIFO or device is refused by its type, a too-long
+name by the OS's own error), and a refusal names the problem, never the file's text (a YAML
+error by line and column only). Any exception in a parameter callback is answered as a
+refusal at the service boundary (`ParameterServices`), logged in one bounded line
+(`ipc_lmi/bounded_log.py`). A set-point step is refused when the step predicted with the gain
+in force would take the cart beyond 90 % of `x_limit` or the rod beyond 90 % of
+`theta_limit` (`ipc_control/loop/set_point.py`). The plant's `supply_voltage`,
+`command_timeout`, `publish_rate_hz` and `real_time_factor`, and every node's `use_sim_time`,
+are start-up only; `docs/security.md` lists every live parameter.
+
 **Plausible states** (`ipc_control/loop/safety.py`, `derive_state_bounds`). With the drive at
 the 12 V supply and a push of up to 30 N (a 30 N push already topples the robot), the largest
 force on the cart is `F = alpha 12 V + 30 N`; the speed is at most the terminal speed
@@ -234,9 +247,16 @@ cart alone; the rod's at most gravity, the push and that cart acceleration throu
 over `J`. Each bound is doubled. For the shipped robot: speed 12.5 m/s, rod rate 81 rad/s, cart
 acceleration 884 m/s^2, rod acceleration 2863 rad/s^2. A velocity may change by at most its
 acceleration bound times the stamp step, a position must match the trapezoid of its velocities
-to within `a h^2 / 4`, and stamps must increase (a step back of more than 0.1 s is a plant
-restart). A jump from 0 to 0.45 rad in 5 ms is 0.45 rad from the trapezoid, against 0.018 rad
-allowed.
+to within `a h^2 / 4`, and stamps must come as the plant makes them: after the last good
+(used) state, by a whole number of plant periods (`1 / rate_hz`), at most `watchdog_timeout`
+plant seconds ahead; a stamp of 0, negative, seconds back or 1e9 s is dropped and moves nothing
+(time going back is never a restart: only after `watchdog_timeout` without a state does the
+next one start afresh). A state more than 2 periods after the last good one is used only once
+the next state confirms it, so the dynamics bound stays tight: a jump from 0 to 0.45 rad is
+0.45 rad from the trapezoid against 0.018 rad allowed in 5 ms and 0.072 rad in 10 ms; stamped
+30 ms ahead (where `a h^2 / 4` allows 0.64 rad) it waits for a confirmation that never comes.
+A joint named twice is dropped (`states_dropped_duplicate_joint`). Each cause has its own
+counter, `states_dropped_<cause>` (`STATE_DROP_CAUSES` in `ipc_lmi/contract.py`).
 
 **Fail-safe timing.** `stale_timeout` is 10 ms (two periods at 200 Hz): with no valid state
 for that long the controller commands 0 V. It is checked each cycle and, on the executor,
@@ -265,10 +285,19 @@ shipped default) until the first command of the re-armed controller, whatever `i
 is, as long as it is inside the controller's limits (otherwise `rearm` says which limit).
 The first state after the reset is dropped as a jump; the next is used.
 
-**Other publishers on `joint_states`** (`ipc_control/loop/sources.py`): states are taken from
-one publisher's series of message numbers (`publication_sequence_number`); a second
-publisher's messages, plausible or not, are dropped one by one (`states_dropped_other_publisher`)
-and the node is named in `/diagnostics`; see `docs/security.md`.
+**Who sent it** (`ipc_lmi/ros/gid_subscription.py`, `ipc_control/loop/sources.py`): each
+state and gain comes with its writer's GID (rcl's `rmw_message_info_t`, which Jazzy's rclpy
+does not pass on); it is used only if the ROS graph lists that GID under `state_source_node`
+(states) or `gain_source_node` (gains) in the controller's namespace when the message is
+judged. Other writers' states are dropped (`states_dropped_foreign_publisher`,
+`_unidentified_publisher`) however plausible or fast; a gain whose writer is not named the
+gain service within 1 s is refused, so one that published and left is never applied. Within
+the bound writer the message numbers still form one series (`states_dropped_other_publisher`);
+see `docs/security.md`.
+
+**Bounded logging**: a refused gain, request or dropped state is logged in one line of at most
+240 characters naming its size and cause (never its entries), at most once per cause every
+5 s (`ipc_lmi/bounded_log.py`).
 
 **Soak** (`python -m pytest -m soak test/test_soak.py`, 10 min of random SIGSTOP/SIGCONT and
 kills of plant, controller and gain service): a node that stops answering is reported with
@@ -285,7 +314,8 @@ service and call again when no response comes (reset and rearm are safe to repea
 
 def main() -> int:
     """Run every probe, write docs/reliability.md; exit 1 if a probe accepted or crashed."""
-    rows = design_probes() + state_probes() + gain_probes()
+    rows = (design_probes() + state_probes() + gain_probes() + probes_inputs.probes()
+            + probes_bags.probes() + probes_controller.probes())
     fault_rows, status, summary = fault_probes()
     rows += fault_rows
     REPORT.write_text(render(rows, status, summary) + '\n')

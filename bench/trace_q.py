@@ -33,7 +33,7 @@ from ipc_control.nodes.controller import ControllerNode
 from ipc_control.nodes.gain_service import GainServiceNode
 from ipc_lmi.contract import (
     CART_JOINT, COMMAND_INFO_INDEX, COMMAND_INFO_RESOLVED, CONTROLLER_NODE, GAIN_SERVICE_NODE,
-    JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PENDULUM_JOINT)
+    JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PENDULUM_JOINT, PLANT_NODE)
 from ipc_lmi.errors import NodeTimeoutError
 from ipc_lmi.exit_status import EXIT_DONE, run_command
 from ipc_lmi.ros.runner import init_ros
@@ -51,6 +51,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = tuple(str(ROOT / name) + os.sep for name in ('ipc_lmi', 'ipc_control', 'ipc_sim'))
 NEW_Q = [150.0, 1.0, 2000.0, 1.0]  # the shipped design has q = [100, 1, 2000, 1]
 TIMEOUT_S = 60.0
+STATE_PERIOD_NS = 5_000_000  # the plant's 200 Hz grid, which the controller's stamps follow
 QUIET_S = 60.0  # diagnostics and graph-check periods (s): far beyond the trace
 VERSION = COMMAND_INFO_INDEX['gain_version']
 GAIN_PHASE = 'q from the SetParameters call to the gain applied in the controller'
@@ -101,7 +102,10 @@ def trace_q() -> Trace:
     """Run the trace (rclpy initialised by the caller) and return it."""
     trace = Trace()
     service, controller = GainServiceNode(), ControllerNode()
-    probe = Node('trace_q_probe')
+    # The probe stands in for the plant: the controller takes states only from the writer the
+    # graph lists under state_source_node (default 'plant'), stamped on the plant's grid.
+    probe = Node(PLANT_NODE)
+    stamps = iter(range(1, 1_000_000))
     versions: list[int] = []
     commands: list[float] = []
 
@@ -118,8 +122,10 @@ def trace_q() -> Trace:
         executor.add_node(node)
 
     def send_state() -> None:
-        states.publish(JointState(name=[CART_JOINT, PENDULUM_JOINT], position=[0.0, 0.05],
-                                  velocity=[0.0, 0.0]))
+        msg = JointState(name=[CART_JOINT, PENDULUM_JOINT], position=[0.0, 0.05],
+                         velocity=[0.0, 0.0])
+        msg.header.stamp.nanosec = next(stamps) * STATE_PERIOD_NS  # 5 ms grid, under 1 s
+        states.publish(msg)
     try:
         _spin_until(executor, lambda: controller._core.holder.snapshot().version >= 1,
                     'the start-up gain')

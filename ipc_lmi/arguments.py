@@ -7,6 +7,7 @@ sentence, exit status 2, and nothing is run.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 import math
 
 
@@ -46,3 +47,21 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f'{text!r} must be >= 1')
     return value
+
+
+def non_negative_int(text: str) -> int:
+    """Return ``text`` as an integer >= 0."""
+    return integer_at_least(0)(text)
+
+
+def integer_at_least(minimum: int) -> Callable[[str], int]:
+    """Return a converter of ``text`` to an integer >= ``minimum``."""
+    def convert(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f'{text!r} must be >= {minimum}')
+        return value
+    return convert

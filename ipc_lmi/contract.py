@@ -29,6 +29,7 @@ PLANT_NODE = 'plant'
 CONTROLLER_NODE = 'controller'
 GAIN_SERVICE_NODE = 'gain_service'
 RECORD_NODE = 'record'
+FOXGLOVE_NODE = 'foxglove'
 
 # -- topics: relative names so namespaces and remapping work; two are global by convention -----
 JOINT_STATES_TOPIC = 'joint_states'
@@ -38,6 +39,13 @@ DISTURBANCE_TOPIC = 'disturbance'
 COMMAND_INFO_TOPIC = '~/command_info'    # private to the controller
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
+# What a viewer needs (the plant publishes both; the recorder keeps both by default): the URDF
+# (std_msgs/String, latched) and the robot drawn as markers in MARKER_FRAME (the URDF's root
+# link) MARKER_RATE_HZ times per plant second, stamped with plant time.
+ROBOT_DESCRIPTION_TOPIC = 'robot_description'
+MARKERS_TOPIC = 'robot_markers'
+MARKER_FRAME = 'rail'
+MARKER_RATE_HZ = 30.0
 
 # -- services (std_srvs/srv/Trigger) -----------------------------------------------------------
 # Private to their node (/controller/rearm, /plant/reset), so two robots never share one.
@@ -53,6 +61,8 @@ FLOAT64_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
 WRENCH_TYPE = 'geometry_msgs/msg/Wrench'
+STRING_TYPE = 'std_msgs/msg/String'
+MARKER_ARRAY_TYPE = 'visualization_msgs/msg/MarkerArray'
 # Topic -> its message type: the one pairing of the two. Every create_publisher and
 # create_subscription of the nodes, tools and benchmarks uses the class of its topic's entry
 # (test/test_contract.py reads each call), the recorder subscribes by it and the bag reader
@@ -65,6 +75,8 @@ TOPIC_TYPES = {
     COMMAND_INFO_TOPIC: FLOAT64_ARRAY_TYPE,
     DIAGNOSTICS_TOPIC: DIAGNOSTICS_TYPE,
     CLOCK_TOPIC: CLOCK_TYPE,
+    ROBOT_DESCRIPTION_TOPIC: STRING_TYPE,
+    MARKERS_TOPIC: MARKER_ARRAY_TYPE,
 }
 
 # -- the gain message on gain (Float64MultiArray): K as a 1 x GAIN_SIZE row --------------------
@@ -119,6 +131,49 @@ DIAG_STATE_READERS = 'joint_states_readers'      # the plant
 DIAG_COMMAND_READERS = 'motor_voltage_readers'   # the controller
 DIAG_INFO_READERS = 'command_info_readers'       # the controller (0 without command_info)
 DIAG_GAIN_READERS = 'gain_readers'               # the gain service
+# The controller: the latched safety fault ('none' while armed), its reason, and the cycles its
+# timer missed since start; the analysis tells a latched loop's silence from a recording gap.
+DIAG_FAULT = 'fault'
+DIAG_FAULT_REASON = 'fault_reason'
+NO_FAULT = 'none'
+DIAG_MISSED_CYCLES = 'missed_cycles'
+# The controller: joint_states messages it dropped, one counter per cause (docs/controller.md,
+# Safety), each under DIAG_STATES_DROPPED[cause]; and gains it refused, by cause.
+STATE_DROP_CAUSES = (
+    'malformed', 'duplicate_joint', 'non_finite', 'implausible', 'out_of_order', 'off_grid',
+    'far_ahead', 'unconfirmed', 'other_publisher', 'foreign_publisher', 'unidentified_publisher')
+DIAG_STATES_DROPPED = {cause: f'states_dropped_{cause}' for cause in STATE_DROP_CAUSES}
+GAIN_REFUSAL_CAUSES = ('layout', 'foreign_publisher', 'unidentified_publisher', 'policy')
+DIAG_GAINS_REFUSED = {cause: f'gains_refused_{cause}' for cause in GAIN_REFUSAL_CAUSES}
+
+# -- diagnostics status names: '<node's fully qualified name>: <role>' --------------------------
+# Every robot publishes on the one /diagnostics: the namespace in the name tells whose status
+# it is (bags of older runs have names without it, e.g. 'controller: control loop').
+STATUS_SEPARATOR = ': '
+STATUS_CONTROL_LOOP = 'control loop'    # the controller
+STATUS_SIMULATION = 'simulation'        # the plant
+STATUS_DESIGN = 'design'                # the gain service
+STATUS_LINK = 'link'                    # the relay
+
+
+def status_name(node_fqn: str, role: str) -> str:
+    """Return a DiagnosticStatus name, e.g. '/robot1/controller: control loop'."""
+    return f'{node_fqn}{STATUS_SEPARATOR}{role}'
+
+
+def status_node(name: str) -> tuple[str | None, str]:
+    """
+    Return (namespace, node name) of a status name; namespace None when the name has none.
+
+    ``'/robot1/controller: control loop'`` -> ``('/robot1', 'controller')``,
+    ``'/plant: simulation'`` -> ``('/', 'plant')``, an old bag's ``'controller: control
+    loop'`` -> ``(None, 'controller')``.
+    """
+    node = name.split(STATUS_SEPARATOR, 1)[0]
+    if not node.startswith('/'):
+        return None, node
+    namespace, _, base = node.rpartition('/')
+    return namespace or '/', base
 
 
 def resolved_name(name: str, node: str = '') -> str:
@@ -171,6 +226,12 @@ CONTROLLER_STATE_QOS = QosSpec(depth=5, reliability='best_effort')
 COMMAND_QOS = QosSpec(depth=RECORDED_DEPTH)
 # Per-command records (~/command_info): a reader that wants every record must not lose any.
 COMMAND_INFO_QOS = QosSpec(depth=RECORDED_DEPTH)
+# The URDF: published once, latched, so a viewer or recorder that joins later still gets it.
+ROBOT_DESCRIPTION_QOS = QosSpec(depth=1, durability='transient_local')
+# The markers: recorded like the other streams (a stalled recorder loses none).
+MARKERS_QOS = QosSpec(depth=RECORDED_DEPTH)
+# A live viewer's streams: the newest matters, a late resend does not (best effort).
+VIEWER_STREAM_QOS = QosSpec(depth=10, reliability='best_effort')
 DIAGNOSTICS_QOS = QosSpec(depth=10)
 # The plant's side. Reliable so that default (reliable) subscribers match; keep-last, so a slow
 # reader never stalls the plant.

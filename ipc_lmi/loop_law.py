@@ -1,13 +1,15 @@
 """
 The one control law of the project: ``V = clip(K (x - x_ref), -v_max, v_max)`` and its latch.
 
-What a cycle of the loop decides from a state, in one pure module (standard library only):
+What a cycle of the loop decides from a state, in one pure module (standard library only;
+``cycle_batch`` imports numpy when it is called):
 
 - the state feedback ``K (x - x_ref)``, summed in one fixed order (``feedback``);
 - the saturation to ``[-v_max, v_max]``, and 0 V for a non-finite result (``control_voltage``);
 - the safety latch: a pendulum beyond ``theta_limit`` or a cart beyond ``x_limit`` latches a
   fault, and a latched loop commands 0 V (``limit_violation``, ``gate``);
-- a whole cycle of a loop that answers each fresh state: the latch, then the law (``cycle``).
+- a whole cycle of a loop that answers each fresh state: the latch, then the law (``cycle``),
+  and the same cycle for N loops at once on arrays (``cycle_batch``, the batch simulator's).
 
 It lives in the base so that both sides run this code and not a copy of it: the controller
 (``ipc_control.loop.control_law`` and ``safety``, which the ``controller`` node calls each
@@ -21,7 +23,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Sequence
+from typing import Sequence, TYPE_CHECKING
+
+if TYPE_CHECKING:  # the batch form's arrays (numpy is imported by cycle_batch alone)
+    from numpy import ndarray
 
 # Fault kinds of the limit latch, as reported in logs and diagnostics.
 FAULT_THETA = 'theta_limit'
@@ -129,3 +134,23 @@ def cycle(gain: Sequence[float], state: Sequence[float], x_ref: float, v_max: fl
         return Cycle(0.0, None, True, passed.fault)
     law = control_voltage(gain, state, x_ref, v_max)
     return Cycle(law.voltage, law, False)
+
+
+def cycle_batch(gain: Sequence[float], states: ndarray, x_ref: float, v_max: float,
+                theta_limit: float, x_limit: float, latched: ndarray) -> tuple[ndarray, ndarray]:
+    """
+    Return ``cycle`` for N loops at once: (voltages, latches after), each of shape (N,).
+
+    ``states`` is (N, 4), ``latched`` (N,) bool, the latch before the cycle. The sum is
+    ``feedback`` itself (numpy's elementwise products and sums are the same IEEE operations
+    in the same order, so every voltage is the scalar cycle's to the bit; the batch simulator
+    ``ipc_sim.batch_loop`` runs this, ``test/test_batch_loop.py`` checks it against ``cycle``
+    state by state). numpy is imported here only: the controller's path stays standard library.
+    """
+    import numpy as np
+
+    columns = states.T
+    unsaturated = feedback(gain, columns, x_ref)  # type: ignore[arg-type]
+    after = latched | (np.abs(columns[2]) > theta_limit) | (np.abs(columns[0]) > x_limit)
+    voltage = np.where(np.isfinite(unsaturated), np.clip(unsaturated, -v_max, v_max), 0.0)
+    return np.where(after, 0.0, voltage), after

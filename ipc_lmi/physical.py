@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ipc_lmi.errors import ConfigError
+from ipc_lmi.untrusted_file import read_bounded_text, UntrustedFileError
 import yaml
 
 
@@ -67,18 +68,26 @@ class PhysicalParams:
             raise ConfigError(f'{source}: {err}') from err
 
 
+# PyYAML's safe loader in C (libyaml) when the wheel has it: the same documents, ~20x faster.
+SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
 def read_yaml_file(path: str | Path, what: str) -> Any:
-    """Parse a YAML file; ConfigError saying ``what`` could not be read or parsed, and why."""
-    path = Path(path)
+    """
+    Parse a YAML file; ConfigError saying ``what`` could not be read or parsed, and why.
+
+    The file is read as untrusted (``ipc_lmi.untrusted_file``: a regular file of bounded size,
+    never blocking), and a syntax error is reported by line and column only: the parser's own
+    message quotes the lines around it, and a refusal must not echo a file's contents.
+    """
+    text = read_bounded_text(path, what)
     try:
-        text = path.read_text()
-    except OSError as err:
-        raise ConfigError(f'cannot read {what} {path}: {err.strerror or err}') from err
-    try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=SAFE_LOADER)
     except yaml.YAMLError as err:
-        reason = ' '.join(str(err).split())
-        raise ConfigError(f'{what} {path} is not valid YAML: {reason}') from err
+        mark = getattr(err, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+        raise UntrustedFileError(
+            f'{what} {Path(path)} is not valid YAML ({type(err).__name__}{where})') from None
 
 
 def load_physical_params(path: str | Path) -> PhysicalParams:

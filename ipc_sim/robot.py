@@ -48,6 +48,7 @@ class Robot:
         self.travel_limit = travel_limit
         self.gui = gui
         urdf = build_urdf(params, travel_limit)
+        self.urdf = urdf  # the text loaded: the plant publishes it as robot_description
         if gui and not os.environ.get('DISPLAY'):
             # pybullet's GUI needs X11; without it pybullet ends the whole process.
             raise ConfigError('the pybullet GUI needs a display, and DISPLAY is not set')

@@ -16,7 +16,9 @@ from typing import Sequence
 from ipc_control.bag.writer import qos_from_values
 from ipc_control.design.gain_check import discretise_zoh
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_K
-from ipc_lmi.contract import DIAG_LAST_PUSH_FORCE, DIAG_LAST_PUSH_STAMP
+from ipc_lmi.contract import (
+    DIAG_FAULT, DIAG_FAULT_REASON, DIAG_LAST_PUSH_FORCE, DIAG_LAST_PUSH_STAMP, NO_FAULT,
+    STATUS_CONTROL_LOOP, status_name)
 from ipc_lmi.physical import default_config_dir, load_physical_params
 import numpy as np
 from rosbags.interfaces import Qos
@@ -82,11 +84,19 @@ def _diagnostic_array_cdr(stamp_ns: int, status: object) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
 
 
-def diagnostics_cdr(stamp_ns: int, x_ref: float, level: int = 0, message: str = 'ok') -> bytes:
-    """Serialise the controller's /diagnostics status with its set-point."""
+def diagnostics_cdr(stamp_ns: int, x_ref: float, level: int = 0, message: str = 'ok', *,
+                    name: str = 'controller', fault: str | None = None,
+                    extra: dict[str, str] | None = None) -> bytes:
+    """Serialise the controller's /diagnostics status with its set-point (and fault)."""
+    value = _T['diagnostic_msgs/msg/KeyValue']
+    values = [value(key='x_ref', value=repr(x_ref))]
+    if fault is not None:
+        values += [value(key=DIAG_FAULT, value=fault),
+                   value(key=DIAG_FAULT_REASON, value='' if fault == NO_FAULT else
+                         f'|theta| beyond theta_limit ({fault})')]
+    values += [value(key=k, value=v) for k, v in (extra or {}).items()]
     return _diagnostic_array_cdr(stamp_ns, _T['diagnostic_msgs/msg/DiagnosticStatus'](
-        level=level, name='controller', message=message, hardware_id='sim',
-        values=[_T['diagnostic_msgs/msg/KeyValue'](key='x_ref', value=repr(x_ref))]))
+        level=level, name=name, message=message, hardware_id='sim', values=values))
 
 
 def plant_push_cdr(stamp_ns: int, push_stamp_ns: int, force: float) -> bytes:
@@ -140,6 +150,24 @@ class SimulatedRun:
     # (time after control start in s, hold length in s): a reset there puts the robot back to
     # its initial state and holds it (commands ignored) for that long, then control resumes.
     reset: tuple[float, float] | None = None
+    # (time after control start in s, re-arm time or None): the controller latches a fault
+    # there, commands 0 V ``latch_zero_commands`` times (None: every state, as in lockstep),
+    # then nothing until the re-arm; its /diagnostics then carry the fault key.
+    latch: tuple[float, float | None] | None = None
+    latch_zero_commands: int | None = 5
+
+    def latched(self, t: float) -> bool:
+        """Tell whether the controller is latched at ``t`` (s after control start)."""
+        if self.latch is None:
+            return False
+        start, rearm = self.latch
+        return start - 0.5 / RATE_HZ < t and (rearm is None or t < rearm - 0.5 / RATE_HZ)
+
+    def silent(self, t: float) -> bool:
+        """Tell whether the latched controller sends nothing at ``t``."""
+        if not self.latched(t) or self.latch_zero_commands is None or self.latch is None:
+            return False
+        return round((t - self.latch[0]) * RATE_HZ) >= self.latch_zero_commands
 
     def push_index(self, t_push: float) -> int:
         """Index of the state a push at ``t_push`` follows (it acts from the next period)."""
@@ -176,7 +204,8 @@ class SimulatedRun:
                 x = np.array([0.0, 0.0, self.theta0, 0.0])
             states[k], x_ref[k] = x, ref
             if k >= n_hold:
-                voltage[k] = float(gain @ (x - np.array([ref, 0.0, 0.0, 0.0])))
+                voltage[k] = 0.0 if self.latched(t) else float(
+                    gain @ (x - np.array([ref, 0.0, 0.0, 0.0])))
                 if not held:
                     x = ad @ x + bd[:, 0] * voltage[k] + ed[:, 0] * push[k]
         return stamps, states, voltage, x_ref
@@ -189,7 +218,8 @@ class SimulatedRun:
               cut_commands: tuple[float, float] | None = None,
               ignored_hold_commands: bool = False, push_receive_delay_ns: int = PUSH_DELAY_NS,
               push_report: bool = False,
-              gain_receive_delay_ns: int = COMMAND_DELAY_NS // 2) -> Path:
+              gain_receive_delay_ns: int = COMMAND_DELAY_NS // 2, namespace: str = '',
+              other_robot_x_ref: float | None = None) -> Path:
         """
         Write the run as a bag, like the recorder would see it.
 
@@ -202,7 +232,10 @@ class SimulatedRun:
         ``push_receive_delay_ns``: when the recorder gets a push after the state it acts after;
         ``push_report``: the plant's /diagnostics report each push it took (its exact state);
         ``gain_receive_delay_ns``: when the recorder gets a gain message after the state whose
-        command first uses it (command_info's gain version counts the changes applied).
+        command first uses it (command_info's gain version counts the changes applied);
+        ``namespace``: the robot's (e.g. ``/robot1``): its topics and status names under it;
+        ``other_robot_x_ref``: a second robot (``/other``) publishes its controller's status
+        with this set-point on the same /diagnostics.
         """
         stamps, states, voltage, x_ref = self.simulate()
         n_hold = int(round(self.hold_s * RATE_HZ))
@@ -214,11 +247,13 @@ class SimulatedRun:
                 return writer.add_connection(topic, msgtype, typestore=TYPESTORE,
                                              offered_qos_profiles=qos)
 
-            c_js = add('/joint_states', 'sensor_msgs/msg/JointState')
-            c_v = add('/motor_voltage', 'std_msgs/msg/Float64')
-            c_k = add('/gain', 'std_msgs/msg/Float64MultiArray')
+            c_js = add(f'{namespace}/joint_states', 'sensor_msgs/msg/JointState')
+            c_v = add(f'{namespace}/motor_voltage', 'std_msgs/msg/Float64')
+            c_k = add(f'{namespace}/gain', 'std_msgs/msg/Float64MultiArray')
             c_d = add('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
-            c_i = add('/controller/command_info', 'std_msgs/msg/Float64MultiArray')
+            c_i = add(f'{namespace}/controller/command_info', 'std_msgs/msg/Float64MultiArray')
+            status = (status_name(f'{namespace}/controller', STATUS_CONTROL_LOOP) if namespace
+                      else 'controller')
             messages = [(EPOCH_NS - 10**9, c_k, gain_cdr(self.gain))]
             if self.pushes:
                 c_p = add('/disturbance', 'geometry_msgs/msg/Wrench')
@@ -246,6 +281,7 @@ class SimulatedRun:
                     messages.append((recv + COMMAND_DELAY_NS, c_v,
                                      float64_cdr(float(np.dot(self.gain, state)))))
                 cut = cut_commands is not None and cut_commands[0] <= t_control < cut_commands[1]
+                cut = cut or self.silent(t_control)
                 if not np.isnan(v) and i - n_hold >= drop_first_commands and not cut:
                     messages.append((recv + COMMAND_DELAY_NS, c_v, float64_cdr(v)))
                     if command_info:  # gain_version, voltage, x_ref, state, state stamp
@@ -254,8 +290,15 @@ class SimulatedRun:
                         messages.append((recv + COMMAND_DELAY_NS + 1, c_i, gain_cdr(
                             [float(version), v, x_ref[i], *state, stamp / 1e9])))
                 if i % period == 0 or (i and x_ref[i] != x_ref[i - 1]):
-                    messages.append((recv + (STATE_DELAY_NS + COMMAND_DELAY_NS) // 2, c_d,
-                                     diagnostics_cdr(int(stamp), float(x_ref[i]))))
+                    fault = None if self.latch is None else (
+                        'limit' if self.latched(t_control) else NO_FAULT)
+                    at = recv + (STATE_DELAY_NS + COMMAND_DELAY_NS) // 2
+                    messages.append((at, c_d, diagnostics_cdr(
+                        int(stamp), float(x_ref[i]), name=status, fault=fault)))
+                    if other_robot_x_ref is not None:
+                        messages.append((at + 1, c_d, diagnostics_cdr(
+                            int(stamp), other_robot_x_ref,
+                            name=status_name('/other/controller', STATUS_CONTROL_LOOP))))
             for recv, conn, raw in sorted(messages, key=lambda m: m[0]):
                 writer.write(conn, recv, raw)
         return path

@@ -52,13 +52,14 @@ def test_tilt_recovery_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     # Receive times are integer-ns stamps plus fixed delays: rate and latency exact to
     # round-off.
     assert timing['commands']['rate_hz'] == pytest.approx(200.0, rel=1e-6)
-    assert timing['commands']['gaps']['count'] == 0
+    assert timing['commands']['long_intervals']['count'] == 0
     assert timing['state_to_command']['latency']['p50_ms'] == pytest.approx(0.5, abs=1e-6)
     assert timing['state_to_command']['states_without_command'] == 0
     printed = capsys.readouterr().out
     assert 'settling time' in printed and 'pass' in printed
     # Loop timing is on receive times; "gaps" is left to the recording check (plant stamps).
-    assert 'loop (receive times):' in printed and ' 0 intervals > ' in printed
+    assert 'loop (receive times):' in printed
+    assert '0 missed cycles (0 command intervals > ' in printed
     text = (tmp_path / 'out' / 'report.md').read_text()
     assert 'max(2% |theta0|, 1 mrad)' in text and '![response](response.png)' in text
 

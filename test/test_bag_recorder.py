@@ -157,7 +157,7 @@ def test_split_bag_with_a_killed_last_file(tmp_path: Path) -> None:
     assert result.topics == {'/joint_states': 150, '/motor_voltage': 150}
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['relative_file_paths'] == ['run_0.mcap', 'run_1.mcap']
-    assert any('run_0.mcap: complete, kept' == action for action in result.actions)
+    assert "run_0.mcap: complete, every chunk's CRC verified, kept" in result.actions
     with AnyReader([bag]) as reader:
         conn = next(c for c in reader.connections if c.topic == '/motor_voltage')
         values = [reader.deserialize(raw, conn.msgtype).data

@@ -20,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.design.gain_check import discretise_zoh
 from ipc_control.design.gain_file import read_gain_file
 from ipc_control.design.model import linearise
+from ipc_lmi.contract import CONTROLLER_NODE, GAIN_SERVICE_NODE, status_node
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros.wire import LATCHED_QOS, RECORD_STREAM_QOS
 from node_process import NodeProcess, run_executable, spin_until
@@ -81,7 +82,7 @@ class Probe:
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name.startswith('controller'):
+            if status_node(status.name)[1] == CONTROLLER_NODE:
                 self.diagnostics.append({kv.key: kv.value for kv in status.values})
 
     def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
@@ -351,17 +352,27 @@ def test_killing_the_plant_faults_to_zero_volts_and_rearm(start_node, ros_node) 
 def test_stale_states_hold_off_then_the_watchdog_latches(start_node, ros_node) -> None:
     """Default mode (loop thread, wall clock): states stop -> 0 V; for long -> latched fault."""
     probe = Probe(ros_node)
+    # This test's node stands in for the plant: named as the state source, stamping its
+    # states on the plant's grid (one period of plant time per state).
     controller = start_node('controller', '--ros-args', '-p', 'stale_timeout:=0.3',
                             '-p', 'watchdog_timeout:=1.5', '-p', 'diagnostics_period:=0.2',
-                            '-p', 'publish_command_info:=true')
+                            '-p', 'publish_command_info:=true',
+                            '-p', f'state_source_node:={ros_node.get_name()}')
     publisher = ros_node.create_publisher(JointState, 'joint_states', 10)
     tilted = JointState(name=['cart_joint', 'pendulum_joint'], position=[0.0, 0.01],
                         velocity=[0.0, 0.0])
+    plant_ns = [0]
+
+    def publish(msg: JointState) -> None:
+        plant_ns[0] += int(1e9 / RATE_HZ)
+        msg.header.stamp = Time(sec=plant_ns[0] // 1_000_000_000,
+                                nanosec=plant_ns[0] % 1_000_000_000)
+        publisher.publish(msg)
 
     def publish_for(seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            publisher.publish(tilted)
+            publish(tilted)
             rclpy.spin_once(ros_node, timeout_sec=0.01)
 
     def last_voltage() -> float:
@@ -387,11 +398,10 @@ def test_stale_states_hold_off_then_the_watchdog_latches(start_node, ros_node) -
     assert last_voltage() == 0.0 and 'FAULT watchdog' in controller.output()
     # A malformed and a non-finite state are dropped and counted, never used. (One at a time:
     # the controller keeps only the newest state message.)
-    publisher.publish(JointState(name=['cart_joint'], position=[0.0], velocity=[0.0]))
+    publish(JointState(name=['cart_joint'], position=[0.0], velocity=[0.0]))
     assert probe.spin_until(
         lambda: probe.diagnostics[-1]['states_dropped_malformed'] == '1', 5.0)
-    publisher.publish(JointState(name=tilted.name, position=[math.nan, 0.0],
-                                 velocity=[0.0, 0.0]))
+    publish(JointState(name=tilted.name, position=[math.nan, 0.0], velocity=[0.0, 0.0]))
     assert probe.spin_until(
         lambda: probe.diagnostics[-1]['states_dropped_non_finite'] == '1', 5.0)
     assert 'non-finite' in probe.diagnostics[-1]['last_drop_reason']
@@ -402,7 +412,7 @@ def test_sim_time_loop_follows_clock_and_latches_on_plant_time(start_node, ros_n
     probe = Probe(ros_node)
     start_node('controller', '--ros-args', '-p', 'use_sim_time:=true', '-p',
                'publish_command_info:=true', '-p', 'diagnostics_period:=0.2',
-               '-p', 'watchdog_timeout:=60.0')
+               '-p', 'watchdog_timeout:=60.0', '-p', f'state_source_node:={ros_node.get_name()}')
     clock_pub = ros_node.create_publisher(Clock, '/clock', 10)
     state_pub = ros_node.create_publisher(JointState, 'joint_states', 10)
     period_ns = int(1e9 / RATE_HZ)
@@ -486,7 +496,10 @@ def test_a_gain_from_a_foreign_node_is_refused_and_named(start_node, ros_node) -
     assert probe.spin_until(lambda: probe.diagnostics and
                             probe.diagnostics[-1]['gains_rejected'] == '1', 10.0)
     last = probe.diagnostics[-1]
-    assert last['gain_version'] == '0' and 'other than gain_service' in last['last_gain_rejection']
+    # Refused for its writer: named another node, or not (yet) named gain_service (issue 21).
+    assert last['gain_version'] == '0' and 'gain_service' in last['last_gain_rejection']
+    assert int(last['gains_refused_foreign_publisher']) + int(
+        last['gains_refused_unidentified_publisher']) == 1, last
     # The graph may not know the new node's name at the first refusal; the next check does.
     assert probe.spin_until(
         lambda: ros_node.get_name() in probe.diagnostics[-1]['foreign_gain_publishers'], 10.0)
@@ -528,7 +541,8 @@ def test_gain_service_reuses_the_problem_and_reports_the_design(start_node, ros_
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
         gain_diagnostics.extend({kv.key: kv.value for kv in status.values}
-                                for status in msg.status if status.name.startswith('gain'))
+                                for status in msg.status
+                                if status_node(status.name)[1] == GAIN_SERVICE_NODE)
 
     ros_node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 50)
     service = start_node('gain_service', '--ros-args', '-p', 'diagnostics_period:=0.2')

@@ -156,9 +156,11 @@ DYNAMIC_CALLS = {
     ('ipc_control/nodes/record.py', 'cls'):
         "any topic asked for: its type is the contract's (TOPIC_TYPES) or the graph's",
     ('ipc_control/nodes/relay.py', 'msg_class'): 'any topic: the msg_type parameter',
-    ('ipc_control/cli/ros2.py', 'message_class(type_name)'):
-        "`ros2 topic echo`: the type given or the graph's",
-    ('ipc_control/cli/ros2.py', 'type(msg)'): '`ros2 topic pub`: the type given',
+    ('ipc_control/nodes/foxglove.py', 'message_class(served.type_name)'):
+        "the served topics (ipc_control.viewer.foxglove_topics): the contract's TOPIC_TYPES",
+    ('ipc_control/cli/ros2_topic.py', 'message_class(type_name)'):
+        "`ros2 topic echo` / `hz`: the type given or the graph's",
+    ('ipc_control/cli/ros2_topic.py', 'msg_type'): '`ros2 topic pub`: the type given',
 }
 
 

@@ -8,7 +8,9 @@ from ipc_control.design.model import linearise, PAPER_K
 from ipc_control.loop.control_law import GainHolder
 from ipc_control.loop.controller_core import ControllerCore, FAULT_ZERO_COMMANDS
 from ipc_control.loop.safety import JointStateParser, SafetyLimits, SafetyMonitor
-from ipc_control.loop.sources import SourceVerdict
+from ipc_control.loop.set_point import SampledModel
+from ipc_control.loop.sources import (
+    SourceVerdict, WRITER_BOUND, WRITER_FOREIGN, WRITER_UNIDENTIFIED)
 from ipc_control.loop.stats import LoopStats
 from ipc_lmi.contract import (
     CART_JOINT, DIAG_COMMAND_READERS, DIAG_ERROR, DIAG_INFO_READERS, DIAG_OK, DIAG_WARN,
@@ -50,8 +52,17 @@ def make_core(mode: str = 'loop_thread', clock: list[float] | None = None) -> Co
 
 
 def take(core: ControllerCore, theta: float, number: int, wall: float,
-         stamp: float = 1.0) -> bool:
-    return core.take_state(NAMES, [0.0, theta], [0.0, 0.0], stamp, number, wall)
+         stamp: float = 1.0, writer: str = WRITER_BOUND) -> bool:
+    return core.take_state(NAMES, [0.0, theta], [0.0, 0.0], stamp, number, wall, writer)
+
+
+def bound() -> tuple[str, str]:
+    return WRITER_BOUND, '/gain_service'
+
+
+def offer(core: ControllerCore, gain: list[float], verdict: SourceVerdict = SOLE,
+          writer=bound, wall: float = 0.0, layout: str | None = None) -> None:
+    core.offer_gain(gain, layout, lambda: verdict, writer, wall)
 
 
 def test_a_cycle_commands_the_law_and_nothing_before_a_state() -> None:
@@ -98,31 +109,90 @@ def test_silence_trips_the_watchdog_before_a_new_publisher_is_taken() -> None:
 
 def test_gains_are_applied_refused_or_deferred() -> None:
     core = make_core()
-    core.offer_gain([1.0, 2.0, 3.0], 'layout: 3 entries', lambda: SOLE)
-    core.offer_gain(list(PAPER_K), None, lambda: SourceVerdict(('/rogue',), False))
+    offer(core, [1.0, 2.0, 3.0], layout='layout: 3 entries')
+    offer(core, list(PAPER_K), SourceVerdict(('/rogue',), False))
     assert core.gains_rejected == 2 and core.gain_refused_foreign
     assert '/rogue' in core.last_gain_rejection
-    core.offer_gain([0.0, 0.0, 0.0, 0.0], None, lambda: SOLE)  # unstable: the policy refuses
+    offer(core, [0.0, 0.0, 0.0, 0.0])  # unstable: the policy refuses
     assert core.gains_rejected == 3 and core.holder.snapshot().version == 0
-    core.offer_gain([5.0, 10.0, 40.0, 5.0], None, lambda: SourceVerdict((), True))
-    assert core.take_deferred_gain() == [5.0, 10.0, 40.0, 5.0] and core.gains_accepted == 0
-    assert core.take_deferred_gain() is None
-    core.offer_gain(list(PAPER_K), None, lambda: SOLE)
-    assert core.gains_accepted == 1 and core.holder.snapshot().version == 1
+    offer(core, [5.0, 10.0, 40.0, 5.0], SourceVerdict((), True))  # beside an unnamed one
+    assert core.deferred_gain is not None and core.gains_accepted == 0
+    core.retry_deferred_gain(lambda: SOLE, 0.5)
+    assert core.gains_accepted == 1 and core.deferred_gain is None
+    offer(core, list(PAPER_K))
+    assert core.gains_accepted == 2 and core.holder.snapshot().version == 2
+    assert core.gains_refused == {'layout': 1, 'foreign_publisher': 1,
+                                  'unidentified_publisher': 0, 'policy': 1}
+
+
+def test_a_gain_from_a_writer_not_named_the_gain_service_is_never_applied() -> None:
+    """Issue 21 item 3: a writer the graph cannot name when asked is refused, not deferred."""
+    core = make_core()
+    offer(core, list(PAPER_K), writer=lambda: (WRITER_FOREIGN, '/rogue_gain'))
+    assert core.gains_refused['foreign_publisher'] == 1 and core.deferred_gain is None
+    assert '/rogue_gain' in core.last_gain_rejection
+    # Unnamed at first, gone later: asked at each graph check, refused after the grace.
+    offer(core, list(PAPER_K), writer=lambda: (WRITER_UNIDENTIFIED, ''), wall=10.0)
+    for wall in (10.25, 10.5, 10.75):
+        core.retry_deferred_gain(lambda: SOLE, wall)
+        assert core.deferred_gain is not None and core.gains_accepted == 0
+    core.retry_deferred_gain(lambda: SOLE, 11.0)
+    assert core.deferred_gain is None and core.gains_refused['unidentified_publisher'] == 1
+    assert core.holder.snapshot().version == 0
+    # Named the gain service within the grace: applied then.
+    names = iter([(WRITER_UNIDENTIFIED, ''), bound()])
+    offer(core, list(PAPER_K), writer=lambda: next(names), wall=20.0)
+    core.retry_deferred_gain(lambda: SOLE, 20.25)
+    assert core.gains_accepted == 1
+    # A newer gain replaces a deferred one: the older one is never applied later.
+    offer(core, [5.0, 10.0, 40.0, 5.0], writer=lambda: (WRITER_UNIDENTIFIED, ''), wall=30.0)
+    offer(core, list(PAPER_K), SourceVerdict(('/rogue',), False), wall=30.1)
+    core.retry_deferred_gain(lambda: SOLE, 30.2)
+    assert core.gains_accepted == 1 and core.deferred_gain is None
+
+
+def test_a_huge_gain_is_refused_by_its_size_in_one_bounded_line() -> None:
+    """Issue 21 item 6: the log names the size, never the entries, and is rate-limited."""
+    core = make_core()
+    huge = [0.5] * 1_000_000
+    for _ in range(50):
+        offer(core, huge)
+    warnings = [line for level, line in core._log.lines if level == 'warning']
+    assert core.gains_refused['layout'] == 50 and len(warnings) == 1
+    assert '1000000 entries' in warnings[0] and len(warnings[0]) < 300
+    assert '0.5' not in warnings[0].split('kept')[0]
+
+
+def test_states_of_another_writer_are_dropped_by_cause() -> None:
+    core = make_core()
+    assert not take(core, 0.05, number=1, wall=0.0, writer=WRITER_FOREIGN)
+    assert not take(core, 0.05, number=1, wall=0.0, writer=WRITER_UNIDENTIFIED)
+    assert core.latest is None
+    assert take(core, 0.05, number=1, wall=0.0)
+    values = core.report(LoopStats(0.005, 10).summary(), 200.0, True, READERS)[2]
+    assert values['states_dropped_foreign_publisher'] == 1
+    assert values['states_dropped_unidentified_publisher'] == 1
 
 
 def test_a_bad_layout_is_refused_before_the_graph_is_asked() -> None:
     core = make_core()
     asked = []
-    core.offer_gain(list(PAPER_K), 'bad layout', lambda: asked.append(1) or SOLE)
+    core.offer_gain(list(PAPER_K), 'bad layout', lambda: asked.append(1) or SOLE,
+                    lambda: asked.append(2) or bound(), 0.0)
     assert asked == [] and core.gains_rejected == 1
 
 
 def test_x_ref_refusal_keeps_the_old_set_point() -> None:
     core = make_core()
-    assert core.x_ref_refusal(0.5) is None
-    refusal = core.x_ref_refusal(1.0)
-    assert refusal is not None and 'kept x_ref=0.0' in refusal
+    model = SampledModel(A, B, 200.0)
+    assert core.x_ref_refusal(0.5, model) is None
+    for beyond in (1.0, 0.99, -0.99):   # at the limit; inside it, but the path leaves it
+        refusal = core.x_ref_refusal(beyond, model)
+        assert refusal is not None and 'kept x_ref=0.0' in refusal
+    core.x_ref = 0.5
+    # A step is judged from the set-point in force: 0.5 -> 0.8 is a step of 0.3 m.
+    assert core.x_ref_refusal(0.8, model) is None
+    assert core.x_ref_refusal(0.85, model, x_from=-0.85) is not None   # runs back to -0.95
 
 
 def test_rearm_needs_a_fresh_state_within_the_limits() -> None:

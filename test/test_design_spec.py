@@ -176,7 +176,10 @@ def assert_same_as_committed(fresh: dict, committed: dict) -> None:
         np.testing.assert_allclose(fresh[key], committed[key], rtol=CERTIFICATE_RELATIVE,
                                    err_msg=key)
     exact = {key: value for key, value in fresh.items() if key not in ('gamma', 'P')}
-    assert exact == {key: value for key, value in committed.items() if key not in ('gamma', 'P')}
+    # `make gains` adds the nonlinear region of attraction after the design (a minute of SDPs
+    # and 30,000 runs; test_nonlinear_attraction.py re-checks it from the file).
+    assert exact == {key: value for key, value in committed.items()
+                     if key not in ('gamma', 'P', 'region_of_attraction')}
 
 
 @pytest.mark.ros

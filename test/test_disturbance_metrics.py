@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from ipc_control.analysis import metrics, segments as analysis
+from ipc_control.analysis import metrics, segment_report as analysis
 import numpy as np
 import pytest
 from scipy.special import lambertw

@@ -10,16 +10,19 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 import signal
 import time
 from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3, Wrench
+from ipc_control.analysis.report import analyse
+from ipc_control.bag.reader import read_bag
 from ipc_lmi.contract import (
-    basename, COMMAND_INFO_RESOLVED, COMMAND_INFO_STAMP, COMMAND_INFO_VOLTAGE, DIAGNOSTICS_TOPIC,
-    DISTURBANCE_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, REARM_SERVICE,
-    RESET_SERVICE)
+    basename, COMMAND_INFO_RESOLVED, COMMAND_INFO_STAMP, COMMAND_INFO_VOLTAGE, CONTROLLER_NODE,
+    DIAG_STATES_DROPPED, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, JOINT_NAMES, JOINT_STATES_TOPIC,
+    MOTOR_VOLTAGE_TOPIC, REARM_SERVICE, RESET_SERVICE, status_node)
 from node_process import NodeProcess, spin_until
 import pytest
 import rclpy
@@ -67,6 +70,12 @@ ROGUE_HEADROOM = 1000
 ROGUE_NUMBER_MARGIN = 100
 
 
+def dropped_as_other_writer(diag: dict[str, str]) -> int:
+    """Return the states the controller dropped for their writer (GID or message number)."""
+    return sum(int(diag[DIAG_STATES_DROPPED[cause]]) for cause in (
+        'foreign_publisher', 'unidentified_publisher', 'other_publisher'))
+
+
 def record(probe: str, **values: object) -> None:
     """Append a measurement for ``make reliability`` (bench/reliability.py) when it asks."""
     path = os.environ.get(PROBE_LOG_ENV)
@@ -101,7 +110,7 @@ class Probe:
 
     def _on_diag(self, msg: DiagnosticArray, info: dict) -> None:
         for status in msg.status:
-            if status.name.startswith('controller'):
+            if status_node(status.name)[1] == CONTROLLER_NODE:
                 values = {kv.key: kv.value for kv in status.values}
                 self.diagnostics.append(values)
                 self.reports.append((info['source_timestamp'] * 1e-9, values))
@@ -221,9 +230,13 @@ def test_a_stopped_plant_gets_zero_volts_within_20_ms(
 @pytest.mark.slow
 @pytest.mark.serial  # a real-time loop judged on its balance: not beside the parallel tests
 def test_push_over_recover_and_balance_three_times(
-        start_node: Callable[..., NodeProcess], ros_node: Node) -> None:
+        start_node: Callable[..., NodeProcess], ros_node: Node, tmp_path: Path) -> None:
     """Issue 10 item 2: reset the plant, then re-arm the controller, from a non-zero start."""
     probe = Probe(ros_node)
+    # Recorded as the README's flow does (recorder first): the analysis must find no gap and
+    # name each latched interval (issue 22), not call the latched loop's silence a loss.
+    recorder = start_node('record', '--output', str(tmp_path / 'bag'))
+    assert recorder.wait_for_output('record: recording', START_TIMEOUT), recorder.output()
     controller = start_node('controller', '--ros-args', '-p', 'diagnostics_period:=0.2')
     plant = start_node('plant', '--ros-args', '-p', 'initial_state:=[0.1, 0.0, 0.05, 0.0]')
     assert probe.spin_until(lambda: probe.diagnostics and len(probe.states) > 100,
@@ -250,6 +263,13 @@ def test_push_over_recover_and_balance_three_times(
         recovered += 1
     record('push over, reset, rearm', tried=3, recovered=recovered,
            balanced=recovered == 3)
+    assert recorder.stop() == 0, recorder.output()
+    report = analyse(read_bag(tmp_path / 'bag', progress=False))
+    assert report.recording.lossless, report.recording.gaps
+    assert len(report.latched) == 3, report.latched
+    for latched in report.latched:
+        assert latched.rearmed_at_s is not None and latched.silent_states > 0, latched
+        assert latched.rearmed_at_s > latched.latched_at_s, latched
 
 
 @pytest.mark.slow
@@ -318,8 +338,7 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
     def reported() -> bool:
         """Tell whether the controller has reported the second publisher: named, dropped."""
         diag = probe.diagnostics[-1]
-        return (int(diag['states_dropped_other_publisher']) > 0
-                and diag['foreign_state_publishers'] != 'none')
+        return dropped_as_other_writer(diag) > 0 and diag['foreign_state_publishers'] != 'none'
 
     # 3 s of rogue states at least, and on until the controller has reported them, with 100
     # commands meanwhile (discovery of a new publisher takes longer on a loaded machine).
@@ -345,7 +364,7 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
     answered = len(used)
     probe.spin_until(lambda: len(used) > answered + 100, EVENT_TIMEOUT)
     diag = probe.diagnostics[-1]
-    dropped = int(diag['states_dropped_other_publisher'])
+    dropped = dropped_as_other_writer(diag)
     checks = sum(int(diag[key]) - int(before[key]) for key in (
         'states_dropped_implausible', 'states_dropped_out_of_order'))
     record('plausible states from a second publisher', tried=sent, dropped_as_foreign=dropped,
@@ -353,9 +372,9 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
     assert diag['fault'] == 'none', diag['fault_reason']
     # No command used a rogue state. How many rogue messages reached the controller's queue
     # depends on the load (best effort, depth 5): those that did were dropped as another
-    # publisher's, none by the value checks, which they would pass.
+    # writer's (by GID, or by message number), none by the value checks, which they would pass.
     assert len(used) > 100 and not off_grid(used), (len(used), off_grid(used)[:5])
-    assert dropped > 0 and int(before['states_dropped_other_publisher']) == 0, (dropped, sent)
+    assert dropped > 0 and dropped_as_other_writer(before) == 0, (dropped, sent)
     assert diag['foreign_state_publishers'] != 'none'
 
 
@@ -450,14 +469,15 @@ def test_a_second_publisher_is_not_taken_up_while_armed_when_the_plant_falls_sil
         latched = probe.diagnostics[-1]
         silent = time.monotonic() - stopped
         assert latched['fault'] == 'watchdog', latched
-        # The second publisher's states are plausible: taken (answered with 0 V) once the
-        # watchdog had latched, so before that only the watchdog kept them out.
-        taken = probe.received()
-        while probe.received() <= taken:
-            assert time.monotonic() - stopped < silent + EVENT_TIMEOUT, (
-                'no state of the second publisher taken after the watchdog latched: '
-                f'{probe.diagnostics[-1]}')
+        # The second publisher's states are plausible, but its writer is not the plant: not
+        # taken after the watchdog latched either (issue 21 item 5), only dropped.
+        taken, dropped = probe.received(), dropped_as_other_writer(latched)
+        ended = time.monotonic() + AFTERMATH_S
+        while time.monotonic() < ended or dropped_as_other_writer(
+                probe.diagnostics[-1]) <= dropped:
+            assert time.monotonic() < ended + EVENT_TIMEOUT, probe.diagnostics[-1]
             coast()
+        assert probe.received() == taken, probe.diagnostics[-1]
     finally:
         os.kill(plant.pid, signal.SIGCONT)
     print(f'watchdog reported {silent:.2f} s after the plant stopped, {sent} states sent')
@@ -509,9 +529,8 @@ def test_a_flood_of_invalid_states_does_not_starve_the_plants(
     diag = probe.report_since(ended + AFTERMATH_S)
     assert diag is not None, f'no diagnostics {AFTERMATH_S:g} s after the flood'
     tilt = probe.tilt_since(start)
-    # Dropped message by message as another publisher's (its numbers are not the plant's),
-    # or, while its count runs through the plant's window, as non-finite states.
-    other = int(diag['states_dropped_other_publisher'])
+    # Dropped message by message as another writer's (its GID is not the plant's).
+    other = dropped_as_other_writer(diag)
     record('NaN flood beside the plant', tried=sent, rate_hz=round(rate), tilt=round(tilt, 3),
            fault=diag['fault'], dropped=other + int(diag['states_dropped_non_finite']),
            balanced=diag['fault'] == 'none' and tilt < MAX_TILT)

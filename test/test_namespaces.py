@@ -14,6 +14,8 @@ import math
 from pathlib import Path
 from typing import Callable
 
+from ipc_control.analysis.report import analyse
+from ipc_control.bag.reader import read_bag
 from ipc_lmi.contract import COMMAND_INFO_STAMP, COMMAND_INFO_X_REF
 from ipc_lmi.physical import default_config_dir
 from node_process import NodeProcess, spin_until
@@ -138,9 +140,16 @@ def start_robot(start_node: Callable[..., NodeProcess], namespace: str,
 
 
 @pytest.mark.serial  # two real-time robots judged on their balance: not beside the parallel tests
-def test_two_robots_in_two_namespaces_do_not_touch_each_other(start_node, ros_node) -> None:
+def test_two_robots_in_two_namespaces_do_not_touch_each_other(
+        start_node, ros_node, tmp_path: Path) -> None:
     robots = {ns: Robot(ros_node, ns) for ns in ('/robot1', '/robot2')}
     robots['/robot1'].record_commands(ros_node)
+    # A recorder under each namespace, started first: each bag is one robot's (the shared
+    # /diagnostics hold both robots' statuses; the analysis must use its own robot's).
+    recorders = {ns: start_node('record', '--output', str(tmp_path / ns.strip('/')),
+                                '--ros-args', '-r', f'__ns:={ns}') for ns in robots}
+    for recorder in recorders.values():
+        assert recorder.wait_for_output('record: recording', START_TIMEOUT), recorder.output()
     processes = start_robot(start_node, '/robot1',
                             controller_args=('-p', 'publish_command_info:=true'))
     processes += start_robot(start_node, '/robot2', '-p', 'publish_clock:=false')
@@ -194,3 +203,18 @@ def test_two_robots_in_two_namespaces_do_not_touch_each_other(start_node, ros_no
     assert processes[3].wait_for_output('reset to initial_state', CALL_TIMEOUT)
     assert all(p.alive() for p in processes)
     assert 'reset to initial_state' not in processes[0].output(), 'robot1 was reset'
+    for recorder in recorders.values():
+        assert recorder.stop() == 0, recorder.output()
+    # robot1's set-point moved to X_REF (its command_info says where), robot2's stayed 0 while
+    # robot1's statuses on the same /diagnostics reported X_REF: each analysis has its own.
+    reports = {ns: analyse(read_bag(tmp_path / ns.strip('/'), progress=False))
+               for ns in robots}
+    one, two = reports['/robot1'], reports['/robot2']
+    assert [seg.x_ref_m for seg in one.segments][-1] == X_REF, one.segments
+    assert any(seg.kind == 'cart_step' and seg.x_ref_before_m == 0.0 for seg in one.segments)
+    assert {seg.x_ref_m for seg in two.segments} == {0.0}, two.segments
+    assert 'diagnostics' in two.x_ref_source  # robot2 has no command_info: /diagnostics
+    for ns, report in reports.items():
+        source = report.diagnostics_source
+        assert source.robot_namespace == ns and set(robots) <= set(source.namespaces)
+        assert source.note is not None and f'only those of {ns}' in source.note

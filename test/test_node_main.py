@@ -142,14 +142,17 @@ def test_every_node_main_is_run_node() -> None:
     root = Path(__file__).resolve().parent.parent
     modules = [*sorted((root / 'ipc_control' / 'nodes').glob('[!_]*.py')),
                root / 'ipc_sim' / 'plant' / 'node.py']
-    assert len(modules) >= 4
-    other_shape = []
+    other_shape, nodes = [], 0
     for path in modules:
         tree = ast.parse(path.read_text())
-        main = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == 'main')
+        main = next((n for n in tree.body if isinstance(n, ast.FunctionDef)
+                     and n.name == 'main'), None)
+        if main is None:
+            continue   # a node's helper module (e.g. controller_sources.py)
+        nodes += 1
         calls = {getattr(n.func, 'id', '') for n in ast.walk(tree)
                  if isinstance(n, ast.Call)}
         init = any(isinstance(n, ast.Attribute) and n.attr == 'init' for n in ast.walk(main))
         if 'run_node' not in calls or init:
             other_shape.append(path.name)
-    assert not other_shape, f'main() not through runner.run_node: {other_shape}'
+    assert nodes >= 6 and not other_shape, f'main() not through runner.run_node: {other_shape}'

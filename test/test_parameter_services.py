@@ -12,10 +12,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ipc_lmi.ros.parameter_services import ParameterServices
 from node_process import NodeProcess, run_executable, spin_until
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -34,7 +36,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 NODES = {
     'gain_service': ((), ('r', 2.0), 'rate_hz'),
     'controller': (('-p', 'lockstep:=true'), ('x_ref', 0.1), 'v_max'),
-    'plant': (('-p', 'lockstep:=true'), ('supply_voltage', 11.0), 'physics_rate_hz'),
+    'plant': (('-p', 'lockstep:=true'), ('disturbance_duration', 0.2), 'physics_rate_hz'),
 }
 READY = {'gain_service': 'initial design', 'controller': 'control loop mode',
          'plant': 'plant ready'}
@@ -121,6 +123,10 @@ def test_malformed_entries_are_refused_and_the_node_lives(name, start_node, ros_
         result = raw_set(ros_node, name, [other, bad], atomic=True).result
         assert not result.successful and result.reason, bad
     assert param_values(dump(name), name)[live] == value
+    # rclpy's live use_sim_time would move a running loop to another clock: refused.
+    sim_time = Parameter('use_sim_time', value=True).to_parameter_msg()
+    refused = raw_set(ros_node, name, [sim_time]).results[0]
+    assert not refused.successful and 'start-up only' in refused.reason
     assert proc.alive() and 'Traceback' not in proc.output()
 
 
@@ -155,7 +161,7 @@ def test_gain_service_entries_apply_one_by_one_and_equal_values_do_not_solve(
     set_empty = run_executable('param', ['set', '/gain_service', 'robust_rod_mass', '[]'])
     assert set_empty.returncode == 0 and 'Set parameter successful' in set_empty.stdout
     got = run_executable('param', ['get', '/gain_service', 'robust_rod_mass'])
-    assert got.stdout.startswith("Double values are: array('d')"), got.stdout
+    assert got.stdout.startswith('Double values are: []'), got.stdout
     # A string for a double array, and deleting (NOT_SET), are refused by type.
     refused = run_executable('param', ['set', '/gain_service', 'q_full', "''"])
     assert refused.returncode == 1
@@ -214,3 +220,27 @@ def test_dump_load_round_trip_and_dump_as_params_file(name, start_node, ros_node
         assert spin_until(ros_node, lambda: len(gains) >= 2, START_TIMEOUT)
         assert gains[-1] == pytest.approx(gains[0], rel=1e-9)
     assert again.alive() and 'Traceback' not in again.output()
+
+
+def test_an_unexpected_exception_in_a_callback_is_a_refusal_not_a_crash(ros_node) -> None:
+    # Issue 21: OSError (File name too long) escaped the gain service's on-set callback and
+    # ended the node. The service boundary answers any exception as a refusal.
+    node = rclpy.create_node(f'callback_raises_{id(ros_node)}', start_parameter_services=False)
+    try:
+        node.declare_parameter('name', 'a')
+        services = ParameterServices(node)
+
+        def explode(parameters: list[Parameter]) -> object:
+            raise OSError(36, 'File name too long')
+
+        node.add_on_set_parameters_callback(explode)
+        msg = Parameter('name', value='b' * 10_000).to_parameter_msg()
+        one = services._set(SetParameters.Request(parameters=[msg]), SetParameters.Response())
+        assert not one.results[0].successful
+        assert 'OSError' in one.results[0].reason and len(one.results[0].reason) < 300
+        atomic = services._set_atomically(SetParametersAtomically.Request(parameters=[msg]),
+                                          SetParametersAtomically.Response())
+        assert not atomic.result.successful and 'nothing was set' in atomic.result.reason
+        assert node.get_parameter('name').value == 'a'
+    finally:
+        node.destroy_node()

@@ -344,34 +344,26 @@ def test_travel_limit_and_fall_are_reported_not_fatal(start_node, ros_node) -> N
 
 
 def test_bad_parameter_values_are_refused_with_a_reason(start_node, ros_node) -> None:
-    plant = _start_plant(start_node, 'wait_for_command:=false')
+    # The rate set at start-up: every step 10 ms.
+    plant = _start_plant(start_node, 'wait_for_command:=false', 'publish_rate_hz:=100.0')
     probe = Probe(ros_node)
     assert probe.spin_until(lambda: len(probe.samples) > 5, STARTUP_TIMEOUT), plant.output()
-    bad = [({'publish_rate_hz': 300.0}, 'whole multiple'),
-           ({'initial_state': [0.0, 0.0]}, '4 finite'),
+    bad = [({'initial_state': [0.0, 0.0]}, '4 finite'),
            ({'initial_state': [0.0, 0.0, 3.0, 0.0]}, 'rod stops'),
-           ({'real_time_factor': math.nan}, 'real_time_factor out of range'),
-           ({'real_time_factor': 5000.0}, 'real_time_factor out of range'),
-           ({'real_time_factor': -5000.0}, 'real_time_factor out of range'),
-           ({'command_timeout': -1.0}, 'command_timeout'),
            ({'lockstep_timeout': 0.0}, 'lockstep_timeout'),
-           ({'physics_rate_hz': 500.0}, 'read-only'),
-           ({'supply_voltage': 'high'}, 'type')]
+           ({'disturbance_duration': 100.0}, 'disturbance_duration'),
+           # Issue 21: rates and the plant's own safety limits are not for other nodes to set.
+           ({'publish_rate_hz': 1.0}, 'read-only'),
+           ({'real_time_factor': 1000.0}, 'read-only'),
+           ({'supply_voltage': 100.0}, 'read-only'),
+           ({'command_timeout': 10.0}, 'read-only'),
+           ({'physics_rate_hz': 500.0}, 'read-only')]
     for values, reason in bad:
         result = probe.set_parameters(**values)[0]
         assert not result.successful, values
         assert reason in result.reason, (values, result.reason)
-    result = probe.set_parameters(publish_rate_hz=100.0)[0]
-    assert result.successful, result.reason
-    # States already on their way come at 5 ms; from the change on, every step is 10 ms.
-
-    def stamp_steps() -> np.ndarray:
-        return np.diff([s.stamp_ns for s in probe.samples])
-
-    assert probe.spin_until(lambda: np.any(stamp_steps() == 2 * PERIOD_NS), 20.0)
-    changed = int(np.argmax(stamp_steps() == 2 * PERIOD_NS))
-    assert probe.spin_until(lambda: len(probe.samples) > changed + 30, 20.0)
-    assert np.all(stamp_steps()[changed:] == 2 * PERIOD_NS)
+    assert probe.spin_until(lambda: len(probe.samples) > 30, 20.0)
+    assert np.all(np.diff([s.stamp_ns for s in probe.samples]) == 2 * PERIOD_NS)
     _stop_cleanly(plant)
 
 

@@ -17,6 +17,7 @@ import time
 from typing import Callable, Iterator
 
 from diagnostic_msgs.msg import DiagnosticArray
+from ipc_lmi.contract import CONTROLLER_NODE, status_node
 from node_process import NodeProcess
 import pytest
 import rclpy
@@ -60,7 +61,8 @@ def test_real_time_balance_holds_beside_two_busy_loops(
     def on_diagnostics(msg: DiagnosticArray) -> None:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
-            if status.name.startswith('controller') and values.get('fault', 'none') != 'none':
+            controller = status_node(status.name)[1] == CONTROLLER_NODE
+            if controller and values.get('fault', 'none') != 'none':
                 faults.append(values.get('fault_reason', values['fault']))
 
     ros_node.create_subscription(JointState, 'joint_states', on_state, 100)

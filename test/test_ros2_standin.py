@@ -52,7 +52,10 @@ def test_run_lists_the_executables_and_anything_else_says_what_is_available() ->
     for name in ('plant', 'controller', 'gain_service', 'record', 'analyze'):
         assert name in missing.stderr
     assert "Package 'other_pkg' not found" in ros2('run other_pkg x').stderr
-    for command in ('bag record /joint_states', 'node list', 'service list', 'topic hz /x'):
+    launch = ros2('launch ipc_lmi bringup.launch.py')
+    assert launch.returncode == 1 and 'no `ros2 launch` here' in launch.stderr
+    assert 'Running it by hand' in launch.stderr and len(launch.stderr.splitlines()) == 1
+    for command in ('bag record /joint_states', 'service list', 'node info /plant'):
         done = ros2(command)
         assert done.returncode == 1 and len(done.stderr.splitlines()) == 1, command
         assert 'available are `ros2 run ipc_lmi EXE`' in done.stderr
@@ -69,11 +72,11 @@ def test_param_service_and_topic_commands_against_running_nodes(start_node) -> N
     done = ros2('param set /gain_service q "[400.0, 1.0, 2000.0, 1.0]"')
     assert done.returncode == 0 and done.stdout.startswith('Set parameter successful')
     done = ros2('param get /gain_service q')
-    assert done.stdout.startswith("Double values are: array('d', [400.0, 1.0, 2000.0, 1.0])")
+    assert done.stdout.startswith('Double values are: [400.0, 1.0, 2000.0, 1.0]')
     assert ros2('param get /gain_service r').stdout.startswith('Double value is: 1.0')
     assert ros2('param get /plant lockstep').stdout.startswith('Boolean value is: True')
     refused = ros2('param set /gain_service r 0.0')
-    assert refused.returncode == 1
+    assert refused.returncode == 0   # as ros2cli: the reason is printed, the exit is 0
     assert refused.stderr.startswith('Setting parameter failed: Parameter r out of range')
     assert 'Traceback' not in refused.stderr
     assert ros2('param get /gain_service nosuch').stderr.startswith('Parameter not set')
@@ -94,9 +97,8 @@ def test_param_service_and_topic_commands_against_running_nodes(start_node) -> N
         reset.stdout)
     pushed = ros2('topic pub --once /disturbance geometry_msgs/msg/Wrench "{force: {x: 1.0}}"')
     assert pushed.returncode == 0, pushed.stderr
-    assert pushed.stdout.startswith('publisher: beginning loop\npublishing #1: '
-                                    'geometry_msgs.msg.Wrench(force=geometry_msgs.msg.Vector3('
-                                    'x=1.0, y=0.0, z=0.0)')
+    assert ('publisher: beginning loop\npublishing #1: geometry_msgs.msg.Wrench(force='
+            'geometry_msgs.msg.Vector3(x=1.0, y=0.0, z=0.0)') in pushed.stdout
     echoed = ros2('topic echo --once /joint_states')
     assert echoed.returncode == 0, echoed.stderr
     assert echoed.stdout.startswith('header:\n  stamp:\n    sec: ')

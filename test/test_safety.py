@@ -13,6 +13,7 @@ import pytest
 LIMITS = SafetyLimits(theta_limit=0.5, x_limit=1.0, stale_timeout=0.05)
 GOOD = (0.1, 0.0, 0.05, 0.0)
 NAMES = ['cart_joint', 'pendulum_joint']
+CART, PENDULUM = NAMES
 
 
 def test_parser_reads_joints_by_name_in_any_order() -> None:
@@ -168,15 +169,21 @@ def test_a_real_fall_is_plausible() -> None:
     assert parser.drops.total == 0
 
 
-def test_a_spike_costs_two_states_and_a_reset_one() -> None:
-    parser = plausible_parser()
-    assert parser.parse(NAMES, [0.0, 0.45], [0.0, 0.0], 1 * PERIOD) is None   # spike
-    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 2 * PERIOD) is None    # back from it
-    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 3 * PERIOD) is not None
+def grid_parser() -> JointStateParser:
+    """Return a parser as the controller has it: bounds, the plant's period, 1 s ahead at most."""
+    parser = JointStateParser(BOUNDS, PERIOD, max_ahead=1.0)
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 1.0) is not None
+    return parser
+
+
+def test_a_spike_costs_one_state_and_a_reset_one() -> None:
+    parser = grid_parser()
+    assert parser.parse(NAMES, [0.0, 0.45], [0.0, 0.0], 1.0 + PERIOD) is None   # spike
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 1.0 + 2 * PERIOD) is not None
     # A reset puts the robot elsewhere at once: the first state after it is dropped only.
-    assert parser.parse(NAMES, [0.5, 0.3], [0.0, 0.0], 4 * PERIOD) is None
-    assert parser.parse(NAMES, [0.5, 0.3], [0.0, 0.0], 5 * PERIOD) is not None
-    assert parser.drops.implausible == 3
+    assert parser.parse(NAMES, [0.5, 0.3], [0.0, 0.0], 1.0 + 3 * PERIOD) is None
+    assert parser.parse(NAMES, [0.5, 0.3], [0.0, 0.0], 1.0 + 4 * PERIOD) is not None
+    assert parser.drops.implausible == 2
 
 
 def test_duplicates_and_reordered_states_are_dropped() -> None:
@@ -186,11 +193,60 @@ def test_duplicates_and_reordered_states_are_dropped() -> None:
     assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 1 * PERIOD) is None
     assert parser.drops.out_of_order == 2
     assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 3 * PERIOD) is not None
-    # A plant whose time restarts (from 3 s to 0.005 s): followed from its first state.
-    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 3.0) is not None
+    # Time going back is never a restart by itself; after forget() (a new binding of the
+    # publisher, after the watchdog) a restarted plant is followed from its first state.
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 0.0) is None
+    parser.forget()
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 0.0) is not None
     assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], PERIOD) is not None
-    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 2 * PERIOD) is not None
-    assert parser.restarts == 1 and parser.drops.out_of_order == 2
+    assert parser.restarts == 1 and parser.drops.out_of_order == 3
+
+
+@pytest.mark.parametrize('stamp, cause', [
+    (0.0, 'out_of_order'), (-1.0, 'off_grid'), (1.0 - 5.0, 'off_grid'),
+    (1.0 - 0.2, 'out_of_order'), (1e9, 'far_ahead'), (1.0 + 0.0031, 'off_grid'),
+    (1.0 + 0.5 * PERIOD, 'off_grid'), (math.nan, 'off_grid'), (1.0 + 1.5, 'far_ahead'),
+])
+def test_forged_stamps_are_dropped_and_move_nothing(stamp: float, cause: str) -> None:
+    """Issue 21 item 4: stamps 0, negative, seconds back, 1e9 s, off the plant's grid."""
+    parser = grid_parser()
+    assert parser.parse(NAMES, [0.0, 0.3], [0.0, 0.0], stamp) is None
+    assert getattr(parser.drops, cause) == 1 and parser.drops.total == 1, (
+        parser.last_drop_reason)
+    # The plant's next state is taken as if the forged one had never come.
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 1.0 + PERIOD) is not None
+
+
+def test_a_jump_stamped_ahead_needs_the_next_state_to_confirm_it() -> None:
+    """Issue 21 item 4: 0 -> 0.45 rad 30 ms ahead passed a h^2 / 4 = 0.64 rad; not now."""
+    parser = grid_parser()
+    assert parser.parse(NAMES, [0.0, 0.45], [0.0, 0.0], 1.03) is None
+    assert parser.drops.unconfirmed == 1
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 1.005) is not None  # the plant's
+    # A real gap (states lost): the first state after it waits for the next one.
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 1.05) is None
+    assert parser.parse(NAMES, [0.0, 0.0], [0.0, 0.0], 1.055) is not None
+    assert parser.drops.unconfirmed == 2 and parser.drops.total == 2
+
+
+@pytest.mark.parametrize('names, cause', [
+    ([CART, PENDULUM, PENDULUM], 'duplicate_joint'),
+    ([CART, CART, PENDULUM], 'duplicate_joint'),
+    ([CART], 'malformed'), ([], 'malformed'),
+])
+def test_duplicate_or_missing_joint_names_are_dropped(names: list[str], cause: str) -> None:
+    """Issue 21 item 4: a second pendulum_joint entry (the first one won) toppled the robot."""
+    parser = JointStateParser()
+    values = [0.0] * len(names)
+    assert parser.parse(names, values, values) is None
+    assert getattr(parser.drops, cause) == 1
+
+
+def test_a_drop_reason_stays_short_whatever_the_message() -> None:
+    parser = JointStateParser()
+    names = [f'joint_{k}' for k in range(100_000)]
+    assert parser.parse(names, [0.0] * len(names), [0.0] * len(names)) is None
+    assert '100000 entries' in parser.last_drop_reason and len(parser.last_drop_reason) < 300
 
 
 def test_stale_holds_before_it_latches() -> None:

@@ -1,7 +1,8 @@
 """The controller's publisher checks (loop/sources.py): graph names and message numbers."""
 from ipc_control.loop.sources import (
-    PublisherSeries, SEQUENCE_UNSUPPORTED, SEQUENCE_WINDOW, SourceCheck, UNKNOWN_NAME_GRACE_S,
-    UNKNOWN_NODE_NAME, UNKNOWN_NODE_NAMESPACE)
+    GRAPH_RETRY_S, PublisherSeries, SEQUENCE_UNSUPPORTED, SEQUENCE_WINDOW, SourceCheck,
+    UNKNOWN_NAME_GRACE_S, UNKNOWN_NODE_NAME, UNKNOWN_NODE_NAMESPACE, WRITER_BOUND,
+    WRITER_FOREIGN, WRITER_UNIDENTIFIED, WriterJudge)
 
 UNNAMED = (UNKNOWN_NODE_NAME, UNKNOWN_NODE_NAMESPACE)
 
@@ -87,3 +88,46 @@ def test_a_middleware_without_numbers_is_not_judged() -> None:
     series = PublisherSeries(rebind_after_s=1.0)
     assert feed(series, SEQUENCE_UNSUPPORTED, 0.0) and feed(series, SEQUENCE_UNSUPPORTED, 0.0)
     assert series.dropped == 0
+
+
+# ---------------------------------------------------------------- writers by GID (issue 21)
+PLANT_GID, ROGUE_GID, NEW_GID = b'p' * 16, b'r' * 16, b'n' * 16
+
+
+class Graph:
+    """A graph whose writers a test sets; counts how often it is asked."""
+
+    def __init__(self, *entries: tuple[bytes, str, str]) -> None:
+        self.entries = list(entries)
+        self.asked = 0
+
+    def __call__(self) -> list[tuple[bytes, str, str]]:
+        self.asked += 1
+        return list(self.entries)
+
+
+def test_a_writer_is_judged_by_the_node_the_graph_lists_for_its_gid() -> None:
+    graph = Graph((PLANT_GID, 'plant', '/robot1'), (ROGUE_GID, 'rogue', '/robot1'))
+    judge = WriterJudge('plant', '/robot1')
+    assert judge.judge(PLANT_GID, 0.0, graph) == (WRITER_BOUND, '/robot1/plant')
+    assert judge.judge(ROGUE_GID, 0.0, graph) == (WRITER_FOREIGN, '/robot1/rogue')
+    assert judge.judge(NEW_GID, 0.0, graph)[0] == WRITER_UNIDENTIFIED
+    assert graph.asked == 1  # one query named both; the named verdicts are kept
+
+
+def test_a_writer_that_left_before_it_was_named_is_never_the_bound_node() -> None:
+    graph = Graph((ROGUE_GID, *UNNAMED))
+    judge = WriterJudge('gain_service', '/', retry_s=0.0)
+    assert judge.judge(ROGUE_GID, 0.0, graph)[0] == WRITER_UNIDENTIFIED
+    graph.entries = []  # it left: still unidentified, whenever asked
+    assert judge.judge(ROGUE_GID, 5.0, graph)[0] == WRITER_UNIDENTIFIED
+
+
+def test_an_unnamed_writer_costs_one_graph_query_per_interval() -> None:
+    graph = Graph((NEW_GID, *UNNAMED))
+    judge = WriterJudge('plant', '/')
+    for k in range(1000):  # a flood within one interval
+        assert judge.judge(NEW_GID, k * GRAPH_RETRY_S / 2000, graph)[0] == WRITER_UNIDENTIFIED
+    assert graph.asked == 1
+    graph.entries = [(NEW_GID, 'plant', '/')]
+    assert judge.judge(NEW_GID, GRAPH_RETRY_S, graph)[0] == WRITER_BOUND

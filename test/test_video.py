@@ -54,3 +54,28 @@ def test_analyze_video_writes_a_gif_with_a_frame_per_step(tmp_path: Path) -> Non
         frames = gif.n_frames
     # 1.2 s of plant time at 10 frames per plant second, both ends included.
     assert frames == int(round(1.195 * video.FPS)) + 1
+
+
+def test_the_gif_frames_show_what_the_animation_drew_and_progress_is_shown(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = read_bag(SimulatedRun(theta0=0.3, duration_s=2.0).write(tmp_path / 'bag'),
+                   progress=False)
+    path = tmp_path / 'run.gif'
+    info = video.write_video(bag, path, rod_length=ROD, progress=True)
+    assert f'{info.frames}/{info.frames}' in capsys.readouterr().err, 'tqdm bar on stderr'
+    animation = video.RunAnimation(bag, np.zeros(bag.joint_states.t_stamp.size), ROD)
+    states = video.frame_indices(bag.joint_states.t_stamp)
+    with Image.open(path) as gif:
+        for index in (0, len(states) // 2, len(states) - 1):
+            gif.seek(index)
+            shown = np.asarray(gif.convert('RGB')).astype(int)
+            drawn = animation.frame(int(states[index])).astype(int)
+            # One palette for all frames (the first frame's 64 most frequent colours): the
+            # drawing's colours stay exact; a rare anti-aliasing shade goes to its nearest
+            # (measured: 98 % of pixels exact, 99.96 % within COLOUR_TOL).
+            error = np.abs(shown - drawn).max(axis=2)
+            assert np.mean(error == 0) > 0.95
+            assert np.mean(error < COLOUR_TOL) > 0.999
+    # The caption (time, x, theta) is written on each frame, above the scene.
+    animation.show(int(states[-1]))
+    assert animation.caption.startswith(f't = {animation._t[states[-1]]:6.2f} s')

@@ -3,23 +3,30 @@ PNG plots of a run, drawn on matplotlib's Agg canvas without pyplot state.
 
 ``response.png``: x, theta and V against time with the specification bands, settling
 deadline, rise and overshoot marks, the segment markers (gain and set-point changes dashed,
-pushes dash-dotted in orange) and, after a push, its peak tilt, recovery time and peak cart
-excursion; ``timing.png``: the loop-timing distributions.
+pushes dash-dotted in orange; their labels stacked in rows so that none overlaps another),
+the latched intervals shaded and, after a push, its peak tilt, recovery time and peak cart
+excursion; ``timing.png``: the loop-timing distributions on a robust range (the outliers
+beyond it are counted in the axis title, not drawn).
 """
 from __future__ import annotations
 
 import math
 from pathlib import Path
+import textwrap
 from typing import Any
 
+from ipc_control.analysis.loop_timing import kept_intervals
 from ipc_control.analysis.metrics import (
     CartStep, DisturbanceRejection, Specification, TiltRecovery)
-from ipc_control.analysis.report import RunReport
+from ipc_control.analysis.render import missed_cycles_text
+from ipc_control.analysis.report import RunReport, silent_command_intervals
+from ipc_control.analysis.segment_report import SegmentReport
 from ipc_control.analysis.segments import (
-    CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_X_REF, command_states, find_segments, Segment,
-    SegmentReport)
+    CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_X_REF, command_states, find_segments,
+    latched_intervals, Segment)
 from ipc_control.bag.reader import BagData
 from ipc_lmi.errors import IpcLmiError
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 import numpy as np
 
@@ -29,14 +36,20 @@ DPI = 110
 RESPONSE_SIZE_IN = (11.0, 8.5)
 TIMING_SIZE_IN = (11.0, 4.0)
 HIST_BINS = 60
-LABEL_STEP = 0.09
-LABEL_ROWS = 3
+TITLE_WIDTH = 120  # characters per line of a figure title at fontsize 10 on 11 inches
+# The histograms' range: these percentiles, widened by ROBUST_PAD of their span (or of the
+# values' size); points outside are counted, not drawn (one 100 s silence squashes the rest).
+ROBUST_PERCENTILES = (0.5, 99.5)
+ROBUST_PAD = 0.1
+# Segment labels: the next row down this many points when a label would overlap another.
+LABEL_ROW_PT = 11.0
+LABEL_MARGIN_PX = 2.0
 # Free space above the cart's curve for the segment labels, and around theta for the marks
 # (fractions of the data range).
 LABEL_HEADROOM = 0.45
 THETA_MARGIN = 0.12
 COLORS = {'signal': '#1f77b4', 'ref': '#444444', 'band': '#2ca02c', 'limit': '#d62728',
-          'event': '#9467bd', 'push': '#ff7f0e'}
+          'event': '#9467bd', 'push': '#ff7f0e', 'latched': '#7f7f7f'}
 # Labels on a translucent white box stay readable over curves and grid lines.
 LABEL_BOX = {'boxstyle': 'round,pad=0.15', 'facecolor': 'white', 'edgecolor': 'none',
              'alpha': 0.75}
@@ -68,9 +81,37 @@ def _segment_label(seg: Segment) -> str:
     return seg.cause
 
 
-def _mark_segments(axes: list[Any], t0: float, bag: BagData, segments: list[Segment]) -> None:
-    """Vertical line at every segment start on each axis, labelled on the top axis."""
+def place_labels(fig: Figure, ax: Any, items: list[tuple[float, str, str]]) -> list[Any]:
+    """
+    Label x positions at the top of ``ax``, each in the first row where it overlaps no other.
+
+    ``items``: (x in data units, text, colour); returns the labels' window extents. Call it
+    after the figure's layout is final (a draw), so that the extents measured are drawn.
+    """
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    renderer = canvas.get_renderer()
+    placed: list[Any] = []
+    for x, text, color in sorted(items, key=lambda item: item[0]):
+        row = 0
+        while True:
+            label = ax.annotate(text, (x, 1.0), xycoords=('data', 'axes fraction'),
+                                xytext=(3, -3 - LABEL_ROW_PT * row), textcoords='offset points',
+                                va='top', fontsize=8, color=color, bbox=LABEL_BOX)
+            label.set_in_layout(False)
+            box = label.get_window_extent(renderer).padded(LABEL_MARGIN_PX)
+            if not any(box.overlaps(other) for other in placed):
+                break
+            label.remove()
+            row += 1
+        placed.append(box)
+    return placed
+
+
+def _mark_segments(axes: list[Any], t0: float, bag: BagData,
+                   segments: list[Segment]) -> list[tuple[float, str, str]]:
+    """Vertical line at every segment start on each axis; return the labels to place."""
     js = bag.joint_states
+    labels = []
     for seg in segments:
         t = js.t_stamp[seg.i_start] - t0
         push = seg.cause == CAUSE_DISTURBANCE
@@ -78,11 +119,17 @@ def _mark_segments(axes: list[Any], t0: float, bag: BagData, segments: list[Segm
         for ax in axes:
             ax.axvline(t, color=color, linestyle='-.' if push else '--',
                        linewidth=1.4 if push else 1.0)
-        height = 1.0 - LABEL_STEP * (seg.index % LABEL_ROWS)
-        axes[0].annotate(f'[{seg.index}] {_segment_label(seg)}', (t, height),
-                         xycoords=('data', 'axes fraction'), xytext=(3, -3),
-                         textcoords='offset points', va='top', fontsize=8, color=color,
-                         bbox=LABEL_BOX)
+        labels.append((float(t), f'[{seg.index}] {_segment_label(seg)}', color))
+    return labels
+
+
+def _shade_latched(axes: list[Any], report: RunReport, t_end: float) -> None:
+    """Shade each latched interval (no control there) on every axis."""
+    for n, item in enumerate(report.latched):
+        end = t_end if item.rearmed_at_s is None else item.rearmed_at_s
+        for ax in axes:
+            ax.axvspan(item.latched_at_s, end, color=COLORS['latched'], alpha=0.15,
+                       linewidth=0, label=f'fault latched ({item.fault})' if not n else None)
 
 
 def _label(ax: Any, text: str, xy: tuple[float, float], offset: tuple[float, float],
@@ -183,7 +230,8 @@ def response_plot(bag: BagData, report: RunReport, path: Path) -> Path:
     ax_th.margins(y=THETA_MARGIN)
     low, high = ax_x.get_ylim()
     ax_x.set_ylim(low, high + LABEL_HEADROOM * (high - low))
-    _mark_segments([ax_x, ax_th, ax_v], t0, bag, segments)
+    labels = _mark_segments([ax_x, ax_th, ax_v], t0, bag, segments)
+    _shade_latched([ax_x, ax_th, ax_v], report, float(t[-1]))
     ax_x.set_ylabel('cart x (m)')
     ax_th.set_ylabel('theta (deg)')
     ax_v.set_ylabel('motor voltage (V)')
@@ -201,8 +249,19 @@ def response_plot(bag: BagData, report: RunReport, path: Path) -> Path:
                '(the sim-time recorder fell behind; see report.md)')
     fig.suptitle(f'{bag.path.name}: {verdicts}{more}{warning}', fontsize=10,
                  color=COLORS['limit'] if warning else 'black')
+    FigureCanvasAgg(fig).draw()  # the final layout: the labels' extents are the drawn ones
+    place_labels(fig, ax_x, labels)
     fig.savefig(path)
     return path
+
+
+def robust_range(data: np.ndarray) -> tuple[float, float, int]:
+    """Return (low, high, points outside): the central percentiles, widened a little."""
+    low, high = (float(v) for v in np.percentile(data, ROBUST_PERCENTILES))
+    # At least ROBUST_PAD of the values' size: identical values still get a readable axis.
+    pad = ROBUST_PAD * max(high - low, abs(high), abs(low)) or ROBUST_PAD
+    low, high = low - pad, high + pad
+    return low, high, int(np.count_nonzero((data < low) | (data > high)))
 
 
 def timing_plot(bag: BagData, report: RunReport, path: Path) -> Path:
@@ -210,7 +269,8 @@ def timing_plot(bag: BagData, report: RunReport, path: Path) -> Path:
     js = bag.joint_states
     fig = Figure(figsize=TIMING_SIZE_IN, dpi=DPI, layout='constrained')
     ax_i, ax_l = fig.subplots(1, 2)
-    intervals = np.diff(bag.voltage.t_recv) * 1000.0
+    intervals = kept_intervals(bag.voltage.t_recv, silent_command_intervals(
+        latched_intervals(bag), bag.voltage.t_recv.size))[0] * 1000.0
     cmd = np.searchsorted(js.t_recv, bag.voltage.t_recv, side='right') - 1
     valid = cmd >= 0
     latency = (bag.voltage.t_recv[valid] - js.t_recv[cmd[valid]]) * 1000.0
@@ -219,7 +279,11 @@ def timing_plot(bag: BagData, report: RunReport, path: Path) -> Path:
             (ax_i, intervals, 'command interval (ms)', timing.commands.interval),
             (ax_l, latency, 'state-to-command latency (ms)', timing.state_to_command.latency)):
         if data.size:
-            ax.hist(data, bins=HIST_BINS, color=COLORS['signal'], log=True)
+            low, high, clipped = robust_range(data)
+            ax.hist(data, bins=HIST_BINS, range=(low, high), color=COLORS['signal'], log=True)
+            ax.set_xlim(low, high)
+            if clipped:
+                title += f'; {clipped} of {data.size} outside, not shown'
         if stats.p99_ms is not None:
             ax.axvline(stats.p50_ms, color=COLORS['ref'], linestyle='--', label='p50')
             ax.axvline(stats.p99_ms, color=COLORS['limit'], linestyle=':', label='p99')
@@ -231,8 +295,9 @@ def timing_plot(bag: BagData, report: RunReport, path: Path) -> Path:
     caution = ('\nreceive clock = sim time: these figures are artefacts of /clock, not loop '
                'timing' if report.timing_note else '')
     fig.suptitle(f'{bag.path.name}: command rate '
-                 f'{"n/a" if rate is None or not math.isfinite(rate) else f"{rate:.1f} Hz"}, '
-                 f'{timing.commands.gaps.count} gaps{caution}', fontsize=10,
+                 f'{"n/a" if rate is None or not math.isfinite(rate) else f"{rate:.1f} Hz"}\n'
+                 f'{textwrap.fill(missed_cycles_text(report), TITLE_WIDTH)}{caution}',
+                 fontsize=10,
                  color=COLORS['limit'] if caution else 'black')
     fig.savefig(path)
     return path

@@ -11,9 +11,9 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ipc_control.analysis import metrics
-from ipc_control.analysis.loop_timing import DEFINITIONS as TIMING_DEFINITIONS, GAP_FACTOR
+from ipc_control.analysis.loop_timing import DEFINITIONS as TIMING_DEFINITIONS, LONG_FACTOR
 from ipc_control.analysis.report import DEFINITIONS, missing_seconds, RunReport, summary_rows
-from ipc_control.analysis.segments import SegmentReport
+from ipc_control.analysis.segment_report import SegmentReport
 
 RESPONSE_PNG = 'response.png'
 TIMING_PNG = 'timing.png'
@@ -92,16 +92,20 @@ def terminal_table(report: RunReport) -> str:
             lines.append(f'    {disturbance_summary(seg.response)}')
         if seg.note:
             lines.append(f'    note: {seg.note}')
+        if seg.latch_note:
+            lines.append(f'    {seg.latch_note}')
         if seg.gap_note:
             lines.append(f'    GAPS: {seg.gap_note}')
-    lines += recording_lines(report) + missing_topic_lines(report)
+    lines += [f'segment {note}' for note in report.segment_notes]
+    lines += recording_lines(report) + latched_lines(report) + missing_topic_lines(report)
+    if report.diagnostics_source.note:
+        lines.append(f'diagnostics: {report.diagnostics_source.note}')
     cmd = report.loop_timing.commands
     lat = report.loop_timing.state_to_command.latency
     # Receive-time intervals, not plant time: "gaps" is kept for the recording check above.
     lines.append(f'loop (receive times): {cmd.count} commands at {_fmt(cmd.rate_hz, 1)} Hz, '
-                 f'interval p99 {_fmt(cmd.interval.p99_ms, 2)} ms, {cmd.gaps.count} intervals '
-                 f'> {_fmt(cmd.gaps.threshold_ms, 2)} ms; '
-                 f'state-to-command latency p50 {_fmt(lat.p50_ms, 2)} ms, p99 '
+                 f'interval p99 {_fmt(cmd.interval.p99_ms, 2)} ms, {missed_cycles_text(report)}'
+                 f'; state-to-command latency p50 {_fmt(lat.p50_ms, 2)} ms, p99 '
                  f'{_fmt(lat.p99_ms, 2)} ms, max {_fmt(lat.max_ms, 2)} ms')
     if report.timing_note:
         lines.append(f'    note: {report.timing_note}')
@@ -117,6 +121,8 @@ def _segment_markdown(seg: SegmentReport) -> list[str]:
                 'are shown for information only.', '']
     if seg.note:
         out += [f'Note: {seg.note}.', '']
+    if seg.latch_note:
+        out += [f'{seg.latch_note[0].upper()}{seg.latch_note[1:]}.', '']
     if seg.gap_note:
         out += [f'**Gaps**: {seg.gap_note}.', '']
     if isinstance(seg.response, metrics.DisturbanceRejection):
@@ -144,8 +150,11 @@ def markdown(report: RunReport) -> str:
     out += [f'| {name} | {info["type"]} | {info["count"]} |'
             for name, info in sorted(bag.topics.items())]
     out += ['', '## Recording', '']
-    out += [f'- {line.strip()}' for line in recording_lines(report)]
+    out += [f'- {line.strip()}' for line in recording_lines(report) + latched_lines(report)]
     out += [f'- {line}' for line in missing_topic_lines(report)]
+    out += [f'- segment {note}' for note in report.segment_notes]
+    if report.diagnostics_source.note:
+        out += [f'- diagnostics: {report.diagnostics_source.note}']
     out += ['', f'![response]({RESPONSE_PNG})', '']
     if report.event_placement.note:
         out += [f'**Warning**: {report.event_placement.note}.', '']
@@ -180,8 +189,7 @@ def _timing_markdown(report: RunReport) -> list[str]:
             f'| state-to-command latency (ms) | {_fmt(lat.p50_ms, 2)} | '
             f'{_fmt(lat.p90_ms, 2)} | {_fmt(lat.p99_ms, 2)} | {_fmt(lat.max_ms, 2)} |',
             '', f'Command rate {_fmt(cmd.rate_hz, 2)} Hz over {cmd.count} commands; '
-            f'{cmd.gaps.count} intervals longer than {_fmt(cmd.gaps.threshold_ms, 2)} ms '
-            f'({GAP_FACTOR:g} x the median). '
+            f'{missed_cycles_text(report)} ({LONG_FACTOR:g} x the median interval). '
             f'States without a command: {timing.state_to_command.states_without_command}; '
             f'commands repeating a state: '
             f'{timing.state_to_command.commands_repeating_a_state}.', '']
@@ -200,6 +208,28 @@ def recording_lines(report: RunReport) -> list[str]:
     lines += [f'    {g.stream}: {g.missing} missing, {g.duration_s:.3f} s, between '
               f'{g.start_s:.3f} s and {g.end_s:.3f} s' for g in rec.gaps]
     return lines
+
+
+def latched_lines(report: RunReport) -> list[str]:
+    """One line per latched fault of the controller: its silence is no loss."""
+    return [f'latched: {item.text}' for item in report.latched]
+
+
+def missed_cycles_text(report: RunReport) -> str:
+    """Return the missed cycles: from the receive times, and as the controller counted them."""
+    long = report.loop_timing.commands.long_intervals
+    if report.recording.lockstep:
+        return (f'{long.count} command intervals > {_fmt(long.threshold_ms, 2)} ms (lockstep: '
+                "the loop runs at the plant's pace, no timer cycle to miss)")
+    text = (f'{long.missed_cycles} missed cycles ({long.count} command intervals > '
+            f'{_fmt(long.threshold_ms, 2)} ms)')
+    if report.controller_missed_cycles is not None:
+        text += f", {report.controller_missed_cycles} by the controller's count"
+    runs = report.recording.unanswered_runs
+    if runs:
+        text += (f'; {sum(r.missing for r in runs)} states unanswered in {len(runs)} runs '
+                 '(a timer loop answers the newest state it has)')
+    return text
 
 
 def missing_topic_lines(report: RunReport) -> list[str]:

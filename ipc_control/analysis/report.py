@@ -14,8 +14,10 @@ import math
 from typing import Any, Sequence
 
 from ipc_control.analysis import gaps as gap_check, loop_timing, metrics
-from ipc_control.analysis.segments import (
-    analyse_segment, check_recording, find_segments, MIN_SEGMENT_SAMPLES, Segment, SegmentReport)
+from ipc_control.analysis.latch import LatchedInterval
+from ipc_control.analysis.segment_report import (
+    analyse_segment, check_recording, latch_text, SegmentReport)
+from ipc_control.analysis.segments import MIN_SEGMENT_SAMPLES, Segment, split_run
 from ipc_control.bag.reader import BagData, COMMAND_INFO, DIAGNOSTICS, DISTURBANCE, GAIN
 import numpy as np
 
@@ -82,6 +84,29 @@ class NonOkDiagnostic:
 
 
 @dataclass(frozen=True)
+class Latched:
+    """A latched fault of the controller (plant time, s): not a loss, a deliberate silence."""
+
+    fault: str
+    reason: str
+    latched_at_s: float
+    rearmed_at_s: float | None
+    silent_states: int
+    reports: int
+    text: str
+
+
+@dataclass(frozen=True)
+class DiagnosticsSource:
+    """Whose /diagnostics statuses the analysis used, and the robots it left out."""
+
+    robot_namespace: str
+    namespaces: tuple[str, ...]
+    skipped: int
+    note: str | None
+
+
+@dataclass(frozen=True)
 class RunReport:
     """The machine-readable report of one run."""
 
@@ -91,7 +116,11 @@ class RunReport:
     x_ref_default_m: float
     control_start_s: float
     segments: tuple[SegmentReport, ...]
+    segment_notes: tuple[str, ...]
     recording: gap_check.RecordingCheck
+    latched: tuple[Latched, ...]
+    controller_missed_cycles: int | None
+    diagnostics_source: DiagnosticsSource
     missing_topics: tuple[MissingTopic, ...]
     run_extremes: RunExtremes
     loop_timing: loop_timing.LoopTiming
@@ -111,14 +140,20 @@ class RunReport:
             'x_ref_default_m': self.x_ref_default_m,
             'control_start_s': self.control_start_s,
             'segments': [seg.to_dict() for seg in self.segments],
+            'segment_notes': list(self.segment_notes),
             'recording': recording_summary(self.recording),
+            'latched': [asdict(item) for item in self.latched],
             'missing_topics': [asdict(m) for m in self.missing_topics],
             'run_extremes': asdict(self.run_extremes),
-            'loop_timing': self.loop_timing.to_dict(),
+            'loop_timing': {**self.loop_timing.to_dict(),
+                            'controller_missed_cycles': self.controller_missed_cycles,
+                            'unanswered_runs': [asdict(g) for g in
+                                                self.recording.unanswered_runs]},
             'receive_clock': self.receive_clock,
             'timing_note': self.timing_note,
             'event_placement': asdict(self.event_placement),
             'diagnostics': {'messages': self.diagnostics_messages,
+                            **asdict(self.diagnostics_source),
                             'non_ok': [asdict(d) for d in self.non_ok]},
         })
 
@@ -219,12 +254,49 @@ def run_extremes(bag: BagData, segments: Sequence[Segment]) -> RunExtremes:
                        float(np.nanmax(np.abs(voltage))) if voltage.size else 0.0)
 
 
+def latched_report(latched: Sequence[LatchedInterval], t_stamp: np.ndarray) -> tuple[
+        Latched, ...]:
+    """Return the latched intervals in plant time, each with its sentence."""
+    t0 = float(t_stamp[0])
+    return tuple(Latched(
+        iv.fault, iv.reason, float(t_stamp[iv.i_latch]) - t0,
+        None if iv.i_rearm is None else float(t_stamp[iv.i_rearm]) - t0, iv.silent_states,
+        iv.reports, latch_text(iv, t_stamp)) for iv in latched)
+
+
+def silent_command_intervals(latched: Sequence[LatchedInterval],
+                             commands: int) -> tuple[int, ...]:
+    """Return the latched loop's command intervals: from its latching command to the re-arm."""
+    return tuple(k for iv in latched for k in range(
+        iv.latch_command, commands - 1 if iv.rearm_command is None else iv.rearm_command))
+
+
+def controller_missed_cycles(bag: BagData) -> int | None:
+    """Cycles the controller reported missed during the bag (last report minus first)."""
+    counts = [r.missed_cycles for r in bag.controller_reports if r.missed_cycles is not None]
+    return counts[-1] - counts[0] if counts else None
+
+
+def diagnostics_source(bag: BagData) -> DiagnosticsSource:
+    """Whose statuses were used; a note when the bag's /diagnostics hold several robots."""
+    others = [ns for ns in bag.status_namespaces if ns != bag.robot_namespace]
+    note = None
+    if others:
+        note = (f'/diagnostics holds the statuses of {len(bag.status_namespaces)} robots '
+                f'({", ".join(bag.status_namespaces)}); only those of '
+                f'{bag.robot_namespace} (the namespace of its joint_states) were used, '
+                f'{bag.statuses_skipped} of the others left out')
+    return DiagnosticsSource(bag.robot_namespace, bag.status_namespaces, bag.statuses_skipped,
+                             note)
+
+
 def analyse(bag: BagData, spec: metrics.Specification = metrics.Specification(),
             x_ref_default: float = 0.0) -> RunReport:
     """Build the report of a run."""
     js = bag.joint_states
-    segments = find_segments(bag, x_ref_default)
-    recording = check_recording(bag, segments)
+    split = split_run(bag, x_ref_default)
+    segments = list(split.segments)
+    recording = check_recording(bag, segments, split.latched)
     return RunReport(
         bag=BagSummary(
             path=str(bag.path), storage=bag.storage, ros_distro=bag.ros_distro,
@@ -236,10 +308,17 @@ def analyse(bag: BagData, spec: metrics.Specification = metrics.Specification(),
         x_ref_default_m=x_ref_default,
         control_start_s=float(js.t_stamp[segments[0].i_start] - js.t_stamp[0]),
         segments=tuple(analyse_segment(bag, s, spec, recording) for s in segments),
+        segment_notes=split.notes,
         recording=recording,
+        latched=latched_report(split.latched, js.t_stamp),
+        controller_missed_cycles=controller_missed_cycles(bag),
+        diagnostics_source=diagnostics_source(bag),
         missing_topics=missing_topics(bag),
         run_extremes=run_extremes(bag, segments),
-        loop_timing=loop_timing.loop_timing(js.t_recv, bag.voltage.t_recv),
+        loop_timing=loop_timing.loop_timing(js.t_recv, bag.voltage.t_recv,
+                                            silent_command_intervals(
+                                                split.latched, bag.voltage.t_recv.size),
+                                            bool(bag.lockstep)),
         receive_clock=bag.custom_data.get(RECEIVE_CLOCK_KEY),
         timing_note=timing_note(bag),
         event_placement=event_placement(bag),
@@ -275,9 +354,23 @@ DEFINITIONS = {
                       'the plant reports it acted after (its /diagnostics; else by receive '
                       'order: in lockstep the state the first command after it answered, '
                       'otherwise the newest state before it); a reset at the end of its hold',
-    'gaps': 'joint_states: a stamp step longer than 1.5 publish periods; commands: consecutive '
-            'controlled states no recorded command answers (none allowed in lockstep, one on a '
-            'timer); command_info: missing state stamps on the same grid',
+    'gaps': 'messages a publisher sent that the bag lacks. joint_states: a stamp step longer '
+            'than 1.5 publish periods; commands: consecutive controlled states no recorded '
+            'command answers (none allowed in lockstep, one in a row when the mode is not '
+            'known), outside latched intervals; a loop known to run on a timer answers the '
+            'newest state, so there only a command_info count that differs from the command '
+            'count is a loss; command_info: missing state stamps on the same grid',
+    'latched_interval': "the controller's /diagnostics report a latched fault: from the state "
+                        'its first 0 V command answered (fault latched) to the state the first '
+                        'command of the re-armed loop answered; a timer loop is silent there '
+                        'on purpose (no gap), and no segment covers it',
+    'missed_cycles': 'loop timing, not recording: command intervals (receive times) longer '
+                     'than 2 x the median count round(interval / mean) - 1 missed cycles '
+                     '(none in lockstep: no timer); '
+                     "the controller's own count is its /diagnostics missed_cycles",
+    'segments': 'a segment of fewer than 2 states is merged into the segment right after it, '
+                'or dropped when a latch, a hold or the end of the bag follows '
+                '(segment_notes)',
     'tilt_recovery': {
         'signal': 'theta (pendulum angle, 0 = upright), reference 0, step theta0 -> 0 where '
                   'theta0 is theta at the segment start',

@@ -27,23 +27,28 @@ holds (docs/metrics.md, "Time base and segments"):
   lockstep at the state answered by the first command recorded after it (the plant takes its
   inbox with that answer and pushes from that state on); otherwise at the newest state
   received before it (the plant takes it at the next period boundary).
+- a latched fault (the controller's /diagnostics, ``latch``): the segment ends at the latching
+  state; a new one (cause ``re-arm``) starts at the re-armed loop's first answered state
+  (named ``hold end`` when the plant's post-reset hold ends there, as it usually does). Events
+  while latched start no segment.
+- a segment of fewer than two states is merged into the segment right after it, or dropped
+  when none follows at once (a latch, a hold or the bag's end comes next); the run's report
+  lists each (``segment_notes``).
 
 A segment that starts with a set-point change is a cart step, one that starts with a push a
 disturbance rejection, any other a tilt recovery. Events on the same state make one segment;
 its kind follows the first of: set-point change, push, gain change, hold end. The gain in use
 at control start is the last gain received before the first command; if none came before,
-the first gain message (the controller's gain file is not in the bag). Every segment lists
-the recording gaps in its window (``gaps``).
+the first gain message (the controller's gain file is not in the bag). Each segment is
+measured by ``segment_report``.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
-import math
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
-from ipc_control.analysis import gaps as gap_check, metrics
-from ipc_control.bag.reader import (
-    BagData, COMMAND_INFO, JOINT_STATES, MOTOR_VOLTAGE, Series, X_REF_EVERY_COMMAND)
+from ipc_control.analysis import latch
+from ipc_control.bag.reader import BagData, Series, X_REF_EVERY_COMMAND
 from ipc_lmi.contract import COMMAND_INFO_GAIN_VERSION, COMMAND_INFO_STAMP, COMMAND_INFO_X_REF
 from ipc_lmi.errors import BagError
 import numpy as np
@@ -53,15 +58,16 @@ CAUSE_GAIN = 'gain change'
 CAUSE_X_REF = 'x_ref change'
 CAUSE_DISTURBANCE = 'disturbance'
 CAUSE_RESET = 'hold end'
+CAUSE_REARM = 're-arm'
 # When events fall on the same state, the first cause here names the segment.
-CAUSE_PRIORITY = (CAUSE_X_REF, CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_RESET, CAUSE_START)
+CAUSE_PRIORITY = (CAUSE_X_REF, CAUSE_DISTURBANCE, CAUSE_GAIN, CAUSE_RESET, CAUSE_REARM,
+                  CAUSE_START)
 KIND_OF_CAUSE = {CAUSE_X_REF: 'cart_step', CAUSE_DISTURBANCE: 'disturbance'}
 GAIN_RTOL = 1.0e-9
 # A gain message and the first command with its version are this many states apart at most
 # (2 s at 200 Hz: far beyond any delivery delay, far below the time between two retunes).
 GAIN_MATCH_STATES = 400
 X_REF_TOL_M = 1.0e-9
-M_PER_MM = 1.0e-3
 # A command_info state stamp (float s) matches the joint_states stamp this close.
 STAMP_MATCH_S = 1.0e-7
 # A segment needs this many states to be measured at all.
@@ -83,6 +89,8 @@ class Segment:
     unrecorded_commands: int = 0
     # force.x (N) of the push that starts a disturbance segment.
     push_force: float | None = None
+    # The latched fault that ends the segment (control ended at its latching state).
+    latched: latch.LatchedInterval | None = None
 
     @property
     def kind(self) -> str:
@@ -283,13 +291,44 @@ class _Bound:
     push: float | None
 
 
+@dataclass(frozen=True)
+class Split:
+    """The run's segments, the latched intervals, and the short segments merged or dropped."""
+
+    segments: tuple[Segment, ...]
+    latched: tuple[latch.LatchedInterval, ...]
+    notes: tuple[str, ...]
+
+
+def latched_intervals(bag: BagData) -> list[latch.LatchedInterval]:
+    """Return the latched faults the controller's reports prove (``latch.find_latched``)."""
+    return latch.find_latched(bag.controller_reports, bag.voltage.t_recv, bag.voltage.values,
+                              command_states(bag), bag.joint_states.t_stamp.size)
+
+
+def silent_ranges(latched: Sequence[latch.LatchedInterval],
+                  n_states: int) -> list[tuple[int, int]]:
+    """State ranges [a, b) after each latch and before the re-armed loop's first state."""
+    return [(iv.i_latch + 1, n_states if iv.i_rearm is None else iv.i_rearm)
+            for iv in latched]
+
+
 def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
     """Split the controlled part of the run at gain and set-point changes, pushes and holds."""
+    return list(split_run(bag, x_ref_default).segments)
+
+
+def split_run(bag: BagData, x_ref_default: float = 0.0) -> Split:
+    """Segments of the run, cut at latched faults, with short ones merged or dropped."""
     t_start = float(bag.voltage.t_recv[0])
     answered = command_states(bag)
     i_command = int(answered[0])
     i_start = hold_end(bag, i_command)
     gain0, x_ref, events, hold_starts = _events(bag, t_start, i_start, x_ref_default)
+    latched = latched_intervals(bag)
+    events += [_Event(iv.i_rearm, CAUSE_REARM, None) for iv in latched
+               if iv.i_rearm is not None and iv.i_rearm > i_start]
+    events.sort(key=lambda e: e.i_state)
     gain = None if gain0 is None else tuple(float(k) for k in gain0)
     bounds = [_Bound(i_start, CAUSE_START, gain, x_ref, x_ref, None)]
     for event in events:
@@ -302,6 +341,8 @@ def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
             x_ref = event.value
         elif event.cause == CAUSE_DISTURBANCE:
             push = event.value
+        if any(iv.contains(event.i_state) for iv in latched):
+            continue  # no control while latched: the change holds from the re-arm on
         cause = event.cause
         if event.i_state == bounds[-1].i_state:
             # Events on the same state: one segment, named by the cause of highest priority.
@@ -312,152 +353,70 @@ def find_segments(bag: BagData, x_ref_default: float = 0.0) -> list[Segment]:
         bounds.append(_Bound(event.i_state, cause, gain, x_ref, before, push))
     # Control ends with the last command: the state it answered is the last one measured.
     i_last = int(answered[-1]) + 1
+    # A hold (a reset) inside a segment ends it, and so does a latch (after its state).
+    cuts = sorted([(a, None) for a in hold_starts] + [(iv.i_latch + 1, iv) for iv in latched],
+                  key=lambda c: c[0])
     segments = []
     for n, bound in enumerate(bounds):
         end = bounds[n + 1].i_state if n + 1 < len(bounds) else max(i_last, bound.i_state + 1)
-        # A hold (a reset) inside the segment ends it: the held stretch is no response.
-        cut = [a for a in hold_starts if bound.i_state < a < end]
-        end = min(cut) if cut else end
+        cut = [c for c in cuts if bound.i_state < c[0] < end or (
+            c[1] is not None and bound.i_state < c[0] <= end)]
+        end, ended_by = (cut[0][0], cut[0][1]) if cut else (end, None)
         segments.append(Segment(
             n, bound.cause, bound.i_state, end, bound.gain, bound.x_ref, bound.x_ref_before,
             max(i_command - i_start, 0) if n == 0 else 0,
-            bound.push if bound.cause == CAUSE_DISTURBANCE else None))
-    return segments
+            bound.push if bound.cause == CAUSE_DISTURBANCE else None, ended_by))
+    kept, notes = _merge_short(bag, segments)
+    return Split(tuple(kept), tuple(latched), tuple(notes))
 
 
-def _increasing(t: np.ndarray) -> np.ndarray:
+def _measurable(bag: BagData, seg: Segment) -> int:
+    """Return the states of a segment whose stamps increase (what its metrics use)."""
+    return int(np.count_nonzero(increasing(bag.joint_states.t_stamp[seg.i_start:seg.i_end])))
+
+
+def _merge_short(bag: BagData, segments: list[Segment]) -> tuple[list[Segment], list[str]]:
+    """
+    Merge a segment of fewer than MIN_SEGMENT_SAMPLES states into the next, or drop it.
+
+    Merged when the next segment starts where it ends (it takes the earlier start and the
+    cause of higher priority); dropped when a latch, a hold or the bag's end follows.
+    """
+    t0 = float(bag.joint_states.t_stamp[0])
+    kept: list[Segment] = []
+    notes: list[str] = []
+    pending: Segment | None = None
+    for n, seg in enumerate(segments):
+        if pending is not None:
+            seg = replace(seg, i_start=pending.i_start, x_ref_before=pending.x_ref_before,
+                          cause=min(seg.cause, pending.cause, key=CAUSE_PRIORITY.index),
+                          unrecorded_commands=pending.unrecorded_commands,
+                          push_force=seg.push_force if seg.push_force is not None
+                          else pending.push_force)
+            pending = None
+        if _measurable(bag, seg) >= MIN_SEGMENT_SAMPLES:
+            kept.append(seg)
+            continue
+        states = seg.i_end - seg.i_start
+        where = (f'{seg.cause} at {bag.joint_states.t_stamp[seg.i_start] - t0:.3f} s '
+                 f'({states} state{"s" if states != 1 else ""})')
+        following = segments[n + 1] if n + 1 < len(segments) else None
+        if following is not None and following.i_start == seg.i_end:
+            pending = seg
+            notes.append(f'{where}: merged into the {following.cause} segment right after it')
+        else:
+            why = ('the fault latched' if seg.latched is not None else
+                   'the bag ends' if following is None else 'a hold follows')
+            notes.append(f'{where}: dropped, too short to measure ({why})')
+    if not kept:  # nothing measurable: keep the run's first segment, reported as such
+        kept, notes = segments[:1], []
+    return [replace(seg, index=index, push_force=seg.push_force
+                    if seg.cause == CAUSE_DISTURBANCE else None)
+            for index, seg in enumerate(kept)], notes
+
+
+def increasing(t: np.ndarray) -> np.ndarray:
     """Mask keeping samples whose time is later than every earlier kept sample."""
     keep = np.ones(t.size, dtype=bool)
     keep[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
     return keep
-
-
-@dataclass(frozen=True)
-class SegmentReport:
-    """The analysis of one segment: where it lies, its metrics, specification rows, verdict."""
-
-    index: int
-    cause: str
-    kind: str
-    t_start_s: float
-    duration_s: float
-    samples: int
-    gain: tuple[float, ...] | None
-    x_ref_m: float
-    x_ref_before_m: float
-    unrecorded_commands: int
-    push_force_n: float | None
-    gaps: tuple[gap_check.Gap, ...] = ()
-    gap_note: str | None = None
-    note: str | None = None
-    response: metrics.Response | None = None
-    effort: metrics.ControlEffort | None = None
-    final: metrics.FinalErrors | None = None
-    spec_table: tuple[metrics.SpecRow, ...] = ()
-    verdict: str = 'not measurable'
-    not_excited_reason: str | None = None
-
-    def metrics_dict(self) -> dict[str, Any] | None:
-        """Return the response, effort and final errors as the report's one ``metrics`` table."""
-        if self.response is None or self.effort is None or self.final is None:
-            return None
-        return {**self.response.to_dict(), **asdict(self.effort), **asdict(self.final)}
-
-    def to_dict(self) -> dict[str, Any]:
-        """Return the segment as the report's JSON holds it."""
-        out = {name: getattr(self, name) for name in (
-            'index', 'cause', 'kind', 't_start_s', 'duration_s', 'samples', 'gain', 'x_ref_m',
-            'x_ref_before_m', 'unrecorded_commands', 'push_force_n')}
-        out['gain'] = list(self.gain) if self.gain is not None else None
-        out.update({'gaps': [asdict(gap) for gap in self.gaps], 'gap_note': self.gap_note,
-                    'note': self.note, 'metrics': self.metrics_dict(),
-                    'spec_table': [asdict(row) for row in self.spec_table],
-                    'verdict': self.verdict, 'not_excited_reason': self.not_excited_reason})
-        return out
-
-
-def analyse_segment(bag: BagData, segment: Segment, spec: metrics.Specification,
-                    recording: gap_check.RecordingCheck | None = None) -> SegmentReport:
-    """Metrics, specification table and verdict of one segment, with the gaps in its window."""
-    js = bag.joint_states
-    sl = slice(segment.i_start, segment.i_end)
-    t_abs = js.t_stamp[sl]
-    keep = _increasing(t_abs)
-    t = t_abs[keep] - t_abs[0]
-    x, theta = js.x[sl][keep], js.theta[sl][keep]
-    t_start = float(js.t_stamp[segment.i_start] - js.t_stamp[0])
-    duration = float(t[-1]) if t.size else 0.0
-    window = recording.in_window(t_start, t_start + duration) if recording is not None else ()
-    note = None
-    if segment.unrecorded_commands:
-        note = (f'the first {segment.unrecorded_commands} commands are not in the bag '
-                '(the recorder matched the controller late): the segment starts at the '
-                "end of the plant's hold; peak |V| and energy omit those commands")
-    where = SegmentReport(
-        index=segment.index, cause=segment.cause, kind=segment.kind, t_start_s=t_start,
-        duration_s=duration, samples=int(t.size), gain=segment.gain, x_ref_m=segment.x_ref,
-        x_ref_before_m=segment.x_ref_before, unrecorded_commands=segment.unrecorded_commands,
-        push_force_n=segment.push_force, gaps=tuple(window),
-        gap_note=gap_note(window) if window else None, note=note)
-    if t.size < MIN_SEGMENT_SAMPLES or not np.all(np.isfinite(np.concatenate([x, theta]))):
-        return replace(where, note='fewer than two states or non-finite values')
-    response: metrics.Response
-    if segment.kind == 'cart_step':
-        response = metrics.cart_step(t, x, theta, segment.x_ref)
-    elif segment.kind == 'disturbance':
-        response = metrics.disturbance_rejection(t, x, theta, segment.x_ref, segment.push_force)
-    else:
-        response = metrics.tilt_recovery(t, x, theta, segment.x_ref)
-    cmd_state = command_states(bag)
-    in_seg = (cmd_state >= segment.i_start) & (cmd_state < segment.i_end)
-    t_cmd = js.t_stamp[cmd_state[in_seg]] - t_abs[0]
-    table = tuple(metrics.specification_table(response, spec))
-    return replace(
-        where, response=response,
-        effort=metrics.control_effort(t_cmd, bag.voltage.values[in_seg], float(t[-1])),
-        final=metrics.final_errors(t, x, theta, segment.x_ref), spec_table=table,
-        verdict=verdict(table), not_excited_reason=not_excited_reason(response))
-
-
-def gap_note(window: Sequence[gap_check.Gap]) -> str:
-    """Say which recording gaps lie in a segment's window (its metrics may be wrong)."""
-    parts = [f'{g.stream} {g.missing} missing ({g.duration_s:.3f} s from {g.start_s:.3f} s)'
-             for g in window]
-    return ('the recording has gaps in this window, so its metrics may be wrong: '
-            + '; '.join(parts))
-
-
-def check_recording(bag: BagData, segments: Sequence[Segment]) -> gap_check.RecordingCheck:
-    """Check every recorded stream of the controlled part of the run for gaps."""
-    js = bag.joint_states
-    commands = command_states(bag)
-    i_last = int(commands[-1])
-    return gap_check.check_recording(
-        js.t_stamp, commands, bag.command_info_stamps, bool(bag.lockstep),
-        segments[0].i_start, i_last, tuple(bag.topic_names.get(key, key) for key in (
-            JOINT_STATES, MOTOR_VOLTAGE, COMMAND_INFO)))
-
-
-def not_excited_reason(response: metrics.Response) -> str | None:
-    """Say why a response has nothing to judge (None when it was excited)."""
-    if response.excited:
-        return None
-    if isinstance(response, metrics.CartStep):
-        return (f'|x_ref - x0| = {abs(response.step_m) / M_PER_MM:.2f} mm < '
-                f'{metrics.MIN_CART_STEP_M / M_PER_MM:g} mm: no set-point step')
-    if isinstance(response, metrics.DisturbanceRejection):
-        return (f'theta moved at most {response.max_theta_change_deg:.3f} deg from its value '
-                f'at the push (< {math.degrees(metrics.MIN_PUSH_TILT_RAD):g} deg)')
-    return (f'|theta0| = {abs(response.initial_theta_deg):.3f} deg < '
-            f'{math.degrees(metrics.MIN_TILT_STEP_RAD):g} deg: no tilt to recover from')
-
-
-def verdict(table: Sequence[metrics.SpecRow]) -> str:
-    """Summarise a specification table; rows that do not apply are named."""
-    results = {row.result for row in table}
-    if results == {'n/a'}:
-        return 'not excited'
-    if 'fail' in results:
-        return 'fails: ' + ', '.join(r.metric for r in table if r.result == 'fail')
-    skipped = [r.metric for r in table if r.result == 'n/a']
-    return 'meets the specification' + (f' ({", ".join(skipped)}: n/a)' if skipped else '')

@@ -38,6 +38,14 @@ READ_ERRORS = (ReaderError, AnyReaderError, SerdeError, TypesysError, ZstdError,
                AssertionError, RuntimeError)
 
 
+class UndecodableMessage(BagError):
+    """A message whose bytes do not fit its type; ``stream`` names its topic's last part."""
+
+    def __init__(self, text: str, stream: str) -> None:
+        super().__init__(text)
+        self.stream = basename(stream)
+
+
 @dataclass(frozen=True)
 class JointStates:
     """
@@ -136,11 +144,13 @@ class _JointStateColumns:
         try:
             i_cart, i_pend = names.index(CART_JOINT), names.index(PENDULUM_JOINT)
         except ValueError:
-            raise BagError(f'joint_states lacks the joints {CART_JOINT!r} and '
-                           f'{PENDULUM_JOINT!r} (it has {list(names)})') from None
+            raise UndecodableMessage(f'joint_states lacks the joints {CART_JOINT!r} and '
+                                     f'{PENDULUM_JOINT!r} (it has {list(names)[:4]})',
+                                     JOINT_STATES) from None
         n = len(names)
         if np.shape(position)[-1] != n:
-            raise BagError(f'joint_states has {np.shape(position)[-1]} positions for {n} names')
+            raise UndecodableMessage(f'joint_states has {np.shape(position)[-1]} positions for '
+                                     f'{n} names', JOINT_STATES)
         self.t_stamp[idx] = stamp
         self.columns['x'][idx] = np.asarray(position)[..., i_cart]
         self.columns['theta'][idx] = np.asarray(position)[..., i_pend]
@@ -226,5 +236,13 @@ def deserialize_checked(deserialize: Callable[[bytes, str], Any], raw: bytes, ms
     try:
         return deserialize(raw, msgtype)
     except READ_ERRORS as err:
-        raise BagError(f'cannot decode a {label} message as {msgtype}: its bytes do not fit '
-                       'the type (a damaged message, or another definition of the type)') from err
+        raise UndecodableMessage(
+            f'cannot decode a {label} message as {msgtype}: its bytes do not fit the type (a '
+            'damaged message, or another definition of the type)', label) from err
+
+
+def joint_state_usable(msg: Any) -> bool:
+    """Whether a decoded JointState has the cart and pendulum joints and a position each."""
+    names = list(msg.name)
+    return (CART_JOINT in names and PENDULUM_JOINT in names
+            and len(msg.position) == len(names))

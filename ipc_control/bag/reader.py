@@ -20,13 +20,15 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from ipc_control.bag.cdr import (
-    decode_float64, decode_joint_states, deserialize_checked, JointStates, NS_PER_S,
-    READ_ERRORS)
+    decode_float64, decode_joint_states, deserialize_checked, joint_state_usable, JointStates,
+    NS_PER_S, READ_ERRORS, UndecodableMessage)
+from ipc_control.bag.damage import check_storage_files, SQLITE_MAGIC
+from ipc_control.bag.diagnostics import (
+    ControllerReport, DiagnosticEvent, read_diagnostics, topic_namespace)
 from ipc_lmi.contract import (
     basename, COMMAND_INFO_FIELDS, COMMAND_INFO_STAMP, COMMAND_INFO_TOPIC, COMMAND_INFO_X_REF,
-    CONTROLLER_NODE, DIAG_LAST_PUSH_FORCE, DIAG_LAST_PUSH_STAMP, DIAG_MODE, DIAG_X_REF,
-    DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_SIZE, GAIN_TOPIC, JOINT_STATES_TOPIC,
-    LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC, resolved_name, TOPIC_TYPES)
+    CONTROLLER_NODE, DIAG_X_REF, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC, GAIN_SIZE, GAIN_TOPIC,
+    JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, resolved_name, TOPIC_TYPES)
 from ipc_lmi.errors import BagError
 import numpy as np
 from rosbags.highlevel import AnyReader
@@ -52,6 +54,8 @@ STORAGE_SUFFIXES = ('.mcap', '.db3')
 METADATA_ROOT = 'rosbag2_bagfile_information'
 METADATA_KEYS = ('version', 'storage_identifier', 'relative_file_paths',
                  'topics_with_message_count')
+# The metadata versions rosbags (and so this reader) reads: rosbag2 up to Jazzy's 9.
+METADATA_VERSIONS = range(1, 10)
 
 
 @dataclass(frozen=True)
@@ -89,17 +93,6 @@ class Series:
     values: np.ndarray
 
 
-@dataclass(frozen=True)
-class DiagnosticEvent:
-    """One non-OK DiagnosticStatus: first time seen, how often, worst level."""
-
-    name: str
-    level: int
-    message: str
-    first_t_recv: float
-    count: int
-
-
 @dataclass
 class BagData:
     """Everything the analysis needs from one bag."""
@@ -129,6 +122,15 @@ class BagData:
     command_info: np.ndarray | None = None
     # Whether /diagnostics reported a lockstep loop (None: no loop mode in the bag).
     lockstep: bool | None = None
+    # The robot's namespace (its joint_states'), the namespaces of every status in
+    # /diagnostics, and how many statuses of other robots were left out.
+    robot_namespace: str = '/'
+    status_namespaces: tuple[str, ...] = ()
+    statuses_skipped: int = 0
+    # The controller's statuses: latched fault and missed cycles, in receive order.
+    controller_reports: tuple[ControllerReport, ...] = ()
+    # Messages whose bytes do not fit their type, left out: topic -> their receive times (s).
+    undecodable: dict[str, list[float]] = field(default_factory=dict)
 
     @property
     def command_info_stamps(self) -> np.ndarray | None:
@@ -149,6 +151,14 @@ class BagData:
 def _check_path(path: Path) -> None:
     if not path.exists():
         raise BagError(f'no such bag: {path}')
+    if not path.is_dir() and path.suffix not in STORAGE_SUFFIXES:
+        raise BagError(f'{path} is a file, not a bag directory (nor a .mcap or .db3 storage '
+                       'file): give the folder that holds metadata.yaml')
+    if path.suffix == '.db3' and not path.is_dir():
+        with path.open('rb') as bio:
+            if bio.read(len(SQLITE_MAGIC)) != SQLITE_MAGIC:
+                raise BagError(f'{path} is not an sqlite3 database (it does not start with '
+                               'the sqlite3 header)')
     if path.is_dir() and not (path / 'metadata.yaml').exists():
         storage = [p.name for p in sorted(path.iterdir()) if p.suffix in STORAGE_SUFFIXES]
         if storage:
@@ -157,7 +167,7 @@ def _check_path(path: Path) -> None:
         raise BagError(f'{path} is not a rosbag2 bag (no metadata.yaml, no .mcap/.db3 file)')
 
 
-def _check_metadata(path: Path) -> None:
+def check_metadata(path: Path) -> None:
     """Check a bag folder's metadata.yaml before rosbags reads it; BagError in our words."""
     if not path.is_dir():
         return
@@ -182,6 +192,12 @@ def _check_metadata(path: Path) -> None:
     if missing:
         raise BagError(f'{meta} lacks {", ".join(missing)}, which rosbag2 metadata has: a '
                        f'damaged or hand-written file; {advice}')
+    version = body['version']
+    if not isinstance(version, int) or isinstance(version, bool) or (
+            version not in METADATA_VERSIONS):
+        raise BagError(f'{meta} says metadata version {str(version)[:20]}, which is not '
+                       f'supported (versions {METADATA_VERSIONS[0]} to {METADATA_VERSIONS[-1]}: '
+                       f'rosbag2 up to Jazzy); the storage files were not read; {advice}')
     files = body.get('relative_file_paths') or []
     absent = [name for name in files if not (path / str(name)).exists()]
     if absent:
@@ -252,58 +268,6 @@ def _collect(reader: AnyReader, selected: dict[str, list[Any]], progress: bool |
     return buckets
 
 
-@dataclass(frozen=True)
-class _DiagnosticsContent:
-    """What the analysis reads from /diagnostics."""
-
-    x_ref: Series | None
-    events: list[DiagnosticEvent]
-    pushes: list[tuple[float, float]]
-
-
-def _push_taken(values: dict[str, str]) -> tuple[float, float] | None:
-    """Return the plant's last push: (stamp s of the state it acts after, force N), or None."""
-    try:
-        stamp_ns = int(values[DIAG_LAST_PUSH_STAMP])
-        force = float(values[DIAG_LAST_PUSH_FORCE])
-    except (KeyError, ValueError):
-        return None
-    return (stamp_ns / NS_PER_S, force) if math.isfinite(force) else None
-
-
-def _diagnostics(t_recv: np.ndarray, raws: Sequence[bytes],
-                 deserialize: Callable[[bytes, str], Any]) -> _DiagnosticsContent:
-    """Extract the cart set-point (key ``x_ref``), the pushes taken and the non-OK statuses."""
-    x_ref_t, x_ref_v = [], []
-    pushes: dict[float, float] = {}
-    events: dict[tuple[str, int, str], DiagnosticEvent] = {}
-    for t, raw in zip(t_recv, raws):
-        msg = deserialize_checked(
-            deserialize, raw, TOPIC_TYPES[DIAGNOSTICS_TOPIC], DIAGNOSTICS_TOPIC)
-        for status in msg.status:
-            level = int.from_bytes(bytes(status.level), 'little') if isinstance(
-                status.level, (bytes, bytearray)) else int(status.level)
-            values = {item.key: item.value for item in status.values}
-            try:
-                value = float(values.get(DIAG_X_REF, 'nan'))
-            except ValueError:
-                value = math.nan
-            if math.isfinite(value):
-                x_ref_t.append(t)
-                x_ref_v.append(value)
-            push = _push_taken(values)
-            if push is not None:
-                pushes.setdefault(*push)
-            if level:
-                key = (status.name, level, status.message)
-                old = events.get(key)
-                events[key] = DiagnosticEvent(status.name, level, status.message,
-                                              old.first_t_recv if old else float(t),
-                                              old.count + 1 if old else 1)
-    x_ref = Series(np.asarray(x_ref_t), np.asarray(x_ref_v)) if x_ref_t else None
-    return _DiagnosticsContent(x_ref, list(events.values()), sorted(pushes.items()))
-
-
 def _command_info_rows(raws: Sequence[bytes],
                        deserialize: Callable[[bytes, str], Any]) -> np.ndarray:
     """Every command_info record as a row (receive order); records of another size dropped."""
@@ -314,17 +278,6 @@ def _command_info_rows(raws: Sequence[bytes],
         if len(data) == COMMAND_INFO_SIZE:
             rows.append(np.asarray(data, dtype=float))
     return np.vstack(rows) if rows else np.zeros((0, COMMAND_INFO_SIZE))
-
-
-def _loop_mode(raws: Sequence[bytes], deserialize: Callable[[bytes, str], Any]) -> bool | None:
-    """Whether a /diagnostics status reported the lockstep mode (None: no mode reported)."""
-    modes: set[str] = set()
-    for raw in raws:
-        msg = deserialize_checked(
-            deserialize, raw, TOPIC_TYPES[DIAGNOSTICS_TOPIC], DIAGNOSTICS_TOPIC)
-        for status in msg.status:
-            modes.update(item.value for item in status.values if item.key == DIAG_MODE)
-    return (LOCKSTEP_MODE in modes) if modes else None
 
 
 def _command_info_x_ref(t_recv: np.ndarray, raws: Sequence[bytes],
@@ -382,7 +335,11 @@ def read_bag(path: str | Path, *, progress: bool | None = None,
     """
     path = Path(path)
     _check_path(path)
-    _check_metadata(path)
+    check_metadata(path)
+    damage = check_storage_files(path)
+    if damage:
+        raise BagError(f'{damage}; run "record recover {path}" to drop the messages no CRC '
+                       f'verifies and analyse the rest')
     try:
         reader = AnyReader([path])
         reader.open()
@@ -393,9 +350,10 @@ def read_bag(path: str | Path, *, progress: bool | None = None,
         buckets = _collect(reader, selected, progress, path)
         topic_info = {c.topic: {'type': c.msgtype, 'count': c.msgcount}
                       for c in reader.connections}
-        for conns in selected.values():
-            topic_info[conns[0].topic]['count'] = sum(c.msgcount for c in conns)
-        return _decode(path, reader, selected, buckets, topic_info)
+        for key, conns in selected.items():
+            # What was read, not what metadata.yaml says.
+            topic_info[conns[0].topic]['count'] = len(buckets[key][0])
+        return _decode_skipping(path, reader, selected, buckets, topic_info)
     finally:
         try:
             reader.close()
@@ -423,16 +381,24 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
                      decode_float64(raws[MOTOR_VOLTAGE], deserialize, MOTOR_VOLTAGE))
     gain, x_ref, disturbance, events, dropped = None, None, None, [], {}
     pushes: list[tuple[float, float]] = []
-    info_rows, lockstep = None, None
+    info_rows, lockstep, skipped = None, None, 0
+    reports: tuple[ControllerReport, ...] = ()
+    namespaces: tuple[str, ...] = ()
     x_ref_source = 'none'
+    robot = topic_namespace(selected[JOINT_STATES][0].topic)
     if GAIN in raws:
         gain, dropped[GAIN] = _gains(stamps[GAIN] / NS_PER_S, raws[GAIN], deserialize)
     if DIAGNOSTICS in raws:
-        content = _diagnostics(stamps[DIAGNOSTICS] / NS_PER_S, raws[DIAGNOSTICS], deserialize)
-        x_ref, events, pushes = content.x_ref, content.events, content.pushes
-        if x_ref is not None:
+        content = read_diagnostics(
+            ((t, deserialize_checked(deserialize, raw, TOPIC_TYPES[DIAGNOSTICS_TOPIC],
+                                     DIAGNOSTICS_TOPIC))
+             for t, raw in zip(stamps[DIAGNOSTICS] / NS_PER_S, raws[DIAGNOSTICS])), robot)
+        events, pushes = list(content.events), list(content.pushes)
+        if content.x_ref_t:
+            x_ref = Series(np.asarray(content.x_ref_t), np.asarray(content.x_ref_v))
             x_ref_source = f'{selected[DIAGNOSTICS][0].topic} key {DIAG_X_REF}'
-        lockstep = _loop_mode(raws[DIAGNOSTICS], deserialize)
+        lockstep, reports = content.lockstep, content.controller
+        namespaces, skipped = content.namespaces, content.skipped
     if COMMAND_INFO in raws:
         info = _command_info_x_ref(stamps[COMMAND_INFO] / NS_PER_S, raws[COMMAND_INFO],
                                    deserialize)
@@ -452,7 +418,8 @@ def _decode(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
         x_ref_source=x_ref_source, recv_origin_ns=origin,
         diagnostics_count=len(raws.get(DIAGNOSTICS, [])), diagnostic_events=events,
         dropped=dropped, disturbance=disturbance, pushes_taken=pushes, command_info=info_rows,
-        lockstep=lockstep)
+        lockstep=lockstep, robot_namespace=robot, status_namespaces=namespaces,
+        statuses_skipped=skipped, controller_reports=reports)
 
 
 def _storage_files(path: Path) -> list[Path]:
@@ -471,3 +438,52 @@ def _ros_distro(reader: AnyReader) -> str | None:
     distros = {r.ros_distro for r in reader.readers if hasattr(r, 'ros_distro')}
     distros.discard(None)
     return distros.pop() if len(distros) == 1 else None
+
+
+def _decode_skipping(path: Path, reader: AnyReader, selected: dict[str, list[Any]],
+                     buckets: dict[str, tuple[list[int], list[bytes]]],
+                     topic_info: dict[str, dict[str, Any]]) -> BagData:
+    """
+    Decode the messages; leave out, and count, those whose bytes do not fit their type.
+
+    A good bag is decoded once. When a message does not decode, its stream is checked one
+    message at a time, the undecodable ones are set aside (``BagData.undecodable``) and the
+    whole is decoded again; a stream none of whose messages decodes is an error.
+    """
+    left_out: dict[str, list[int]] = {}
+    while True:
+        try:
+            data = _decode(path, reader, selected, buckets, topic_info)
+            break
+        except UndecodableMessage as err:
+            key = err.stream
+            if key in left_out or key not in buckets:
+                raise
+            buckets[key], left_out[key] = _split_decodable(
+                buckets[key], reader.deserialize, selected[key][0].msgtype, key)
+            if not buckets[key][0]:
+                raise
+    data.undecodable = {
+        selected[key][0].topic: [(t - data.recv_origin_ns) / NS_PER_S for t in stamps]
+        for key, stamps in left_out.items()}
+    return data
+
+
+def _split_decodable(bucket: tuple[list[int], list[bytes]],
+                     deserialize: Callable[[bytes, str], Any], msgtype: str,
+                     key: str) -> tuple[tuple[list[int], list[bytes]], list[int]]:
+    """Return the messages of a stream that decode (and, joint states, name our joints)."""
+    keep: tuple[list[int], list[bytes]] = ([], [])
+    bad: list[int] = []
+    for stamp, raw in zip(*bucket):
+        try:
+            msg = deserialize(raw, msgtype)
+            usable = key != JOINT_STATES or joint_state_usable(msg)
+        except READ_ERRORS:
+            usable = False
+        if usable:
+            keep[0].append(stamp)
+            keep[1].append(raw)
+        else:
+            bad.append(stamp)
+    return keep, bad

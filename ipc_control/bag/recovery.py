@@ -6,43 +6,37 @@ Pure (no ROS). ``recover()`` makes a bag that ``ipc_control.bag.writer`` (or a k
 MCAP file from its complete records (the original is kept as ``<file>.damaged``), rolls back /
 checkpoints sqlite3 journals, and rebuilds ``metadata.yaml`` from the storage files. The MCAP
 records are parsed here from the public specification (https://mcap.dev/spec).
+
+Damage: a chunk whose CRC fails (``ipc_control.bag.mcap_check``) is dropped, with its messages,
+and said so; so is a chunk without a CRC in a file whose other chunks have one. A bag is left
+alone only when it opens, every chunk verifies and metadata.yaml's counts are the files' own;
+the counts reported are those of the messages in the storage files, not metadata's sums.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from io import BytesIO
-import os
 from pathlib import Path
 import shutil
 import sqlite3
 import struct
-from typing import Any, BinaryIO, Iterator, Sequence
+from typing import Any, Sequence
 
-from backports.zstd import decompress as zstd_decompress, ZstdError
+from backports.zstd import ZstdError
+from ipc_control.bag.mcap_check import (
+    channel_topic, check_mcap, chunk_records, MCAP_MAGIC, McapCheck, McapWalk, MESSAGE_HEAD,
+    NAMED_DAMAGE, OP_CHANNEL, OP_FOOTER, OP_HEADER, OP_MESSAGE, OP_SCHEMA, open_mcap,
+    RECORD_HEAD)
+from ipc_control.bag.reader import check_metadata
 from ipc_control.bag.writer import METADATA_VERSION, ROS_DISTRO, SUFFIX
 from ipc_lmi.errors import BagError
-from lz4.frame import decompress as lz4_decompress
 from rosbags.interfaces import ConnectionExtRosbag2
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores, TypesysError
 import yaml
 
-MCAP_MAGIC = b'\x89MCAP0\r\n'
 DAMAGED_SUFFIX = '.damaged'
 RECOVERED_BY = 'ipc_lmi record recover'
-
-# MCAP record opcodes (https://mcap.dev/spec).
-OP_HEADER = 0x01
-OP_FOOTER = 0x02
-OP_SCHEMA = 0x03
-OP_CHANNEL = 0x04
-OP_MESSAGE = 0x05
-OP_CHUNK = 0x06
-OP_DATA_END = 0x0F
-RECORD_HEAD = struct.Struct('<BQ')
-MESSAGE_HEAD = struct.Struct('<HIQQ')
-CHUNK_HEAD = struct.Struct('<QQQI')
 
 
 @dataclass
@@ -53,6 +47,8 @@ class RecoveryResult:
     actions: list[str] = field(default_factory=list)
     topics: dict[str, int] = field(default_factory=dict)
     nothing_to_do: bool = False
+    # Messages left out because no CRC verifies their chunk (as the message indexes count).
+    dropped_messages: int = 0
 
     @property
     def message_count(self) -> int:
@@ -89,54 +85,132 @@ def _split_order(path: Path) -> tuple[int, str]:
 
 def recover(path: str | Path) -> RecoveryResult:
     """
-    Make the bag of a killed recorder readable; a bag that opens already is left alone.
+    Make a killed recorder's or a damaged bag readable; a sound bag is left alone.
 
     Raises BagError when there is no storage file or nothing can be salvaged.
     """
     path = Path(path)
-    if not path.is_dir():
+    if not path.exists():
         raise BagError(f'no such bag directory: {path}')
+    if not path.is_dir():
+        raise BagError(f'{path} is a file, not a bag directory: give the folder that holds '
+                       'metadata.yaml and the .mcap or .db3 files')
     result = RecoveryResult(path)
-    if (path / 'metadata.yaml').exists() and _bag_opens(path):
-        result.nothing_to_do = True
-        with Reader(path) as reader:
-            result.topics = {c.topic: c.msgcount for c in reader.connections}
-        return result
     storage, files = _storage_files(path)
+    checks = {file: check_mcap(file) for file in files} if storage == 'mcap' else {}
+    broken = _metadata_problem(path)
+    damaged = {file for file, check in checks.items() if not check.finished or check.problems()}
+    if broken is None and not damaged:
+        counts = _counts(storage, files, checks)
+        broken = _count_problem(path, counts)
+        if broken is None:
+            result.nothing_to_do = True
+            result.topics = counts
+            return result
     for file in files:
-        if storage == 'mcap':
-            if _bag_opens(file):
-                result.actions.append(f'{file.name}: complete, kept')
-            else:
-                count, reason = _rewrite_mcap(file)
-                result.actions.append(f'{file.name}: rebuilt from {count} complete messages '
-                                      f'({reason}); original kept as {file.name}'
-                                      f'{DAMAGED_SUFFIX}')
+        if file in damaged:
+            count, reason = _rewrite_mcap(file, checks[file], result)
+            result.actions.append(f'{file.name}: rebuilt from {count} complete, verified '
+                                  f'messages ({reason}); original kept as {file.name}'
+                                  f'{DAMAGED_SUFFIX}')
+        elif storage == 'mcap':
+            result.actions.append(f'{file.name}: complete, ' + (
+                "every chunk's CRC verified, kept" if checks[file].has_crcs else
+                'kept (its chunks carry no CRC: not verifiable)'))
         else:
             result.actions.append(f'{file.name}: {_repair_sqlite(file)}')
     metadata = _rebuild_metadata(path, storage, files)
     old = path / 'metadata.yaml'
     if old.exists():
         old.replace(path / 'metadata.yaml.broken')
-        result.actions.append('old metadata.yaml did not open; kept as metadata.yaml.broken')
+        result.actions.append(f'old metadata.yaml {broken or "named the damaged files"}; kept '
+                              'as metadata.yaml.broken')
     tmp = path / 'metadata.yaml.tmp'
     tmp.write_text(yaml.safe_dump(metadata, sort_keys=False), encoding='utf8')
     tmp.replace(path / 'metadata.yaml')
     result.actions.append('metadata.yaml rebuilt')
     if not _bag_opens(path):
         raise BagError(f'{path}: the rebuilt bag still does not open')
-    with Reader(path) as reader:
-        result.topics = {c.topic: c.msgcount for c in reader.connections}
+    result.topics = _counts(storage, files, {f: check_mcap(f) for f in checks})
     return result
 
 
-def _read_records(bio: BinaryIO, end: int) -> Iterator[tuple[int, bytes]]:
-    """Yield (opcode, body) of complete MCAP records; stop at the first truncated one."""
-    while bio.tell() + RECORD_HEAD.size <= end:
-        opcode, length = RECORD_HEAD.unpack(bio.read(RECORD_HEAD.size))
-        if bio.tell() + length > end:
-            return
-        yield opcode, bio.read(length)
+def _metadata_problem(path: Path) -> str | None:
+    """Say what is wrong with metadata.yaml, in words (None: it is sound and the bag opens)."""
+    if not (path / 'metadata.yaml').exists():
+        return 'is missing'
+    try:
+        check_metadata(path)
+    except BagError as err:
+        return f'did not do: {str(err).split(";")[0]}'
+    if not _bag_opens(path):
+        return 'did not open with the storage files'
+    return None
+
+
+def _count_problem(path: Path, counts: dict[str, int]) -> str | None:
+    """Say how metadata.yaml's message counts differ from the storage files' (None: agree)."""
+    try:
+        info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        said = {entry['topic_metadata']['name']: int(entry['message_count'])
+                for entry in info['topics_with_message_count']}
+        total = int(info.get('message_count', sum(said.values())))
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+        return 'has unreadable message counts'
+    if ({t: n for t, n in said.items() if n} != {t: n for t, n in counts.items() if n}
+            or total != sum(counts.values())):
+        return (f'says {total} messages, the storage files hold {sum(counts.values())}')
+    return None
+
+
+def _counts(storage: str, files: Sequence[Path], checks: dict[Path, McapCheck]) -> dict[str, int]:
+    """Count the messages the storage files hold per topic (MCAP: in verified chunks)."""
+    counts: dict[str, int] = {}
+    for file in files:
+        if storage == 'mcap':
+            found = _mcap_counts(file, checks[file])
+        else:
+            found = _sqlite_counts(file)
+        for topic, count in found.items():
+            counts[topic] = counts.get(topic, 0) + count
+    return counts
+
+
+def _mcap_counts(file: Path, check: McapCheck) -> dict[str, int]:
+    by_channel: dict[int, int] = {}
+    topics: dict[int, str] = dict(check.topics)
+    view, _ = open_mcap(file)
+    try:
+        for record in McapWalk(file, view):
+            if record.chunk is not None:
+                if record.data is None or not check.trusted(record.chunk):
+                    continue
+                for inner, body in chunk_records(record.data):
+                    if inner == OP_MESSAGE and len(body) >= 2:
+                        cid = struct.unpack_from('<H', body, 0)[0]
+                        by_channel[cid] = by_channel.get(cid, 0) + 1
+            elif record.opcode == OP_MESSAGE and len(record.body) >= 2:
+                cid = struct.unpack_from('<H', record.body, 0)[0]
+                by_channel[cid] = by_channel.get(cid, 0) + 1
+            elif record.opcode == OP_CHANNEL:
+                cid, topic = channel_topic(record.body)
+                topics.setdefault(cid, topic)
+    finally:
+        view.close()
+    return {topic: by_channel.get(cid, 0) for cid, topic in topics.items()}
+
+
+def _sqlite_counts(file: Path) -> dict[str, int]:
+    try:
+        conn = sqlite3.connect(f'file:{file}?mode=ro', uri=True)
+        try:
+            rows = conn.execute('SELECT topics.name, COUNT(messages.id) FROM topics LEFT JOIN '
+                                'messages ON messages.topic_id = topics.id GROUP BY topics.id')
+            return {str(name): int(count) for name, count in rows}
+        finally:
+            conn.close()
+    except sqlite3.Error as err:
+        raise BagError(f'{file}: cannot count its messages: {err}') from err
 
 
 def _string(body: bytes, pos: int) -> tuple[str, int]:
@@ -144,30 +218,17 @@ def _string(body: bytes, pos: int) -> tuple[str, int]:
     return body[pos + 4:pos + 4 + length].decode(), pos + 4 + length
 
 
-def _chunk_records(body: bytes) -> Iterator[tuple[int, bytes]]:
-    _, _, size, _ = CHUNK_HEAD.unpack_from(body, 0)
-    compression, pos = _string(body, CHUNK_HEAD.size)
-    (compressed_size,) = struct.unpack_from('<Q', body, pos)
-    data = body[pos + 8:pos + 8 + compressed_size]
-    if compression == 'zstd':
-        data = zstd_decompress(data)
-    elif compression == 'lz4':
-        data = lz4_decompress(data)
-    elif compression:
-        raise ValueError(f'unknown chunk compression {compression!r}')
-    if len(data) != size:
-        raise ValueError('chunk size mismatch')
-    yield from _read_records(BytesIO(data), size)
-
-
 class _Salvage:
-    """Copy the complete records of a damaged MCAP file into a new rosbags Writer."""
+    """Copy the verified records of a damaged MCAP file into a new rosbags Writer."""
 
-    def __init__(self, writer: Writer) -> None:
+    def __init__(self, writer: Writer, summary: dict[int, dict[int, bytes]]) -> None:
         self.writer = writer
         self.schemas: dict[int, tuple[str, str]] = {}
         self.channels: dict[int, Any] = {}
         self.count = 0
+        # Schemas and channels of the summary, for messages whose definitions were in a
+        # dropped chunk (the summary was compared with every verified definition).
+        self.summary = summary
 
     def record(self, opcode: int, body: bytes) -> None:
         if opcode == OP_SCHEMA:
@@ -175,21 +236,22 @@ class _Salvage:
             name, pos = _string(body, 2)
             _, pos = _string(body, pos)  # encoding: ros2msg
             msgdef, _ = _string(body, pos)
-            self.schemas[schema_id] = (name, msgdef)
+            self.schemas.setdefault(schema_id, (name, msgdef))
         elif opcode == OP_CHANNEL:
             self._channel(body)
         elif opcode == OP_MESSAGE:
             channel_id, _, log_time, _ = MESSAGE_HEAD.unpack_from(body, 0)
+            if channel_id not in self.channels and channel_id in self.summary[OP_CHANNEL]:
+                self._channel(self.summary[OP_CHANNEL][channel_id])
             if channel_id in self.channels:
                 self.writer.write(self.channels[channel_id], log_time,
                                   body[MESSAGE_HEAD.size:])
                 self.count += 1
-        elif opcode == OP_CHUNK:
-            for inner in _chunk_records(body):
-                self.record(*inner)
 
     def _channel(self, body: bytes) -> None:
         channel_id, schema_id = struct.unpack_from('<HH', body, 0)
+        if channel_id in self.channels:
+            return
         topic, pos = _string(body, 4)
         encoding, pos = _string(body, pos)
         (meta_len,) = struct.unpack_from('<I', body, pos)
@@ -200,6 +262,8 @@ class _Salvage:
             meta[key], pos = _string(body, pos)
         if meta.get('offered_qos_profiles'):
             qos = parse_qos(meta['offered_qos_profiles'])
+        if schema_id not in self.schemas and schema_id in self.summary[OP_SCHEMA]:
+            self.record(OP_SCHEMA, self.summary[OP_SCHEMA][schema_id])
         msgtype, msgdef = self.schemas[schema_id]
         store = get_typestore(Stores.EMPTY)
         store.register(get_types_from_msg(msgdef, msgtype))
@@ -208,42 +272,72 @@ class _Salvage:
             serialization_format=encoding, offered_qos_profiles=qos)
 
 
-def _rewrite_mcap(file: Path) -> tuple[int, str]:
-    """Rewrite ``file`` from its complete records; keep the original as ``.damaged``."""
+def _summary_definitions(view: Any, walk: McapWalk,
+                         check: McapCheck) -> dict[int, dict[int, bytes]]:
+    """Return the schemas and channels of a finished file's summary, by id (empty if none)."""
+    found: dict[int, dict[int, bytes]] = {OP_SCHEMA: {}, OP_CHANNEL: {}}
+    if not check.finished or not walk.summary_start:
+        return found
+    pos, end = walk.summary_start, len(view) - len(MCAP_MAGIC)
+    while pos + RECORD_HEAD.size <= end:
+        opcode, length = RECORD_HEAD.unpack_from(view, pos)
+        body = bytes(view[pos + RECORD_HEAD.size:pos + RECORD_HEAD.size + length])
+        if pos + RECORD_HEAD.size + length > end or opcode == OP_FOOTER:
+            break
+        if opcode in found and len(body) >= 2:
+            found[opcode].setdefault(struct.unpack_from('<H', body, 0)[0], body)
+        pos += RECORD_HEAD.size + length
+    return found
+
+
+def _rewrite_mcap(file: Path, check: McapCheck, result: RecoveryResult) -> tuple[int, str]:
+    """Rewrite ``file`` from its verified records; keep the original as ``.damaged``."""
     work = file.parent / f'.recover-{file.stem}'
     if work.exists():
         shutil.rmtree(work)
     work.mkdir()
     out_dir = work / file.stem
-    reason = 'end of file'
     writer = Writer(out_dir, version=METADATA_VERSION, storage_plugin=StoragePlugin.MCAP)
     writer.open()
-    salvage = _Salvage(writer)
+    view, _ = open_mcap(file)
+    walk = McapWalk(file, view)
+    dropped: list[str] = []
+    lost = 0
     try:
-        with file.open('rb') as bio:
-            size = os.fstat(bio.fileno()).st_size
-            if size < len(MCAP_MAGIC):
-                raise BagError(f'{file} is empty: the recorder stopped before its first flush')
-            if bio.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                raise BagError(f'{file} is not an MCAP file (bad magic)')
-            try:
-                for opcode, body in _read_records(bio, size):
-                    if opcode in (OP_DATA_END, OP_FOOTER):
-                        reason = 'data end'
-                        break
-                    if opcode != OP_HEADER:
-                        salvage.record(opcode, body)
-                else:
-                    reason = ('truncated record at the end' if bio.tell() < size
-                              else 'file ends after a complete record')
-            except (ValueError, KeyError, struct.error, ZstdError, RuntimeError,
-                    TypesysError, WriterError) as err:
-                reason = f'stopped at a damaged record: {err}'
+        # Definitions from the summary are read after the walk found where it starts.
+        records = list(walk)
+        salvage = _Salvage(writer, _summary_definitions(view, walk, check))
+        try:
+            for record in records:
+                chunk = record.chunk
+                if chunk is not None:
+                    if record.data is not None and check.trusted(chunk):
+                        for inner in chunk_records(record.data):
+                            salvage.record(*inner)
+                    else:
+                        dropped.append(check.describe(chunk))
+                        lost += chunk.message_count
+                elif record.opcode != OP_HEADER:
+                    salvage.record(record.opcode, record.body)
+            reason = walk.end
+        except (ValueError, KeyError, struct.error, ZstdError, RuntimeError,
+                TypesysError, WriterError) as err:
+            reason = f'stopped at a damaged record: {err}'
         writer.close()
     except BaseException:
         writer.abort()
         shutil.rmtree(work, ignore_errors=True)
         raise
+    finally:
+        view.close()
+    if dropped:
+        result.dropped_messages += lost
+        result.actions.append(
+            f'{file.name}: dropped {lost} messages in {len(dropped)} chunk(s) no CRC verifies: '
+            + '; '.join(dropped[:NAMED_DAMAGE]) + (f'; and {len(dropped) - NAMED_DAMAGE} more'
+                                                   if len(dropped) > NAMED_DAMAGE else ''))
+    for damage in walk.check.damage:
+        result.actions.append(f'{file.name}: skipped {damage.what} at byte {damage.offset}')
     if not salvage.count:
         shutil.rmtree(work, ignore_errors=True)
         raise BagError(f'{file}: no complete message could be salvaged ({reason})')

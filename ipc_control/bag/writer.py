@@ -10,13 +10,26 @@ progress and hands it to the operating system, or commits the sqlite3 transactio
 killed with SIGKILL leaves everything up to its last flush in the storage file, but no
 ``metadata.yaml`` (and an MCAP file without summary and footer); ``ipc_control.bag.recovery``
 makes such a bag readable again.
+
+Integrity: every MCAP chunk carries the CRC-32 of its records (rosbags' writer has no option
+for it and writes 0; ``_add_chunk_crcs`` sets it), so ``ipc_control.bag.mcap_check`` can tell
+a chunk whose bytes changed after recording.
+
+Failures: an output name the file system cannot take is refused before anything is created;
+a write, flush or close that fails (a full disk, a file-size limit, a folder gone) raises one
+BagError saying what failed and that ``record recover`` salvages what was flushed, and the
+recorder writes nothing more (it never half-writes over a failed write).
 """
 from __future__ import annotations
 
+from binascii import crc32
+import os
 from pathlib import Path
 import sqlite3
-from typing import Any, Literal, Sequence
+from typing import Any, Callable, Literal, Sequence
 
+from ipc_control.bag.mcap_check import CRC_OFFSET, OP_CHUNK
+from ipc_lmi.bounded_log import clip
 from ipc_lmi.errors import BagError
 from rosbags.interfaces import (
     Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
@@ -33,6 +46,95 @@ NS_PER_S = 1_000_000_000
 ROS_DISTRO = 'jazzy'
 # The attributes of rosbags' storage writers flush() uses (not public API; see flush()).
 FLUSH_NEEDS = {'mcap': ('chunk', 'close_chunk', 'bio'), 'sqlite3': ('conn',)}
+# What a name component and a whole path may hold where pathconf cannot say (Linux).
+NAME_MAX = 255
+PATH_MAX = 4096
+
+
+def check_output_name(path: Path, storage: str) -> None:
+    """
+    Refuse a bag directory the file system cannot take, before anything is created.
+
+    The directory and its storage file ``<name><suffix>`` must each fit NAME_MAX bytes, the
+    storage file's path PATH_MAX, and no part may hold a NUL byte.
+    """
+    text = str(path)
+    if '\x00' in text:
+        raise BagError(f'the output name {clip(repr(text), 80)} holds a NUL byte')
+    if not path.name or path.name in ('.', '..'):
+        raise BagError(f'the output name {clip(text, 80)} names no new directory')
+    parent = next((p for p in path.absolute().parents if _is_dir(p)), Path('/'))
+    name_max = _pathconf(parent, 'PC_NAME_MAX', NAME_MAX)
+    path_max = _pathconf(parent, 'PC_PATH_MAX', PATH_MAX)
+    storage_file = path.name + SUFFIX[storage]
+    for part in (*path.parts, storage_file):
+        if len(os.fsencode(part)) > name_max:
+            raise BagError(f'the output name {clip(part, 60)!r} is too long: '
+                           f'{len(os.fsencode(part))} bytes (with the storage file suffix), '
+                           f'the file system takes {name_max}')
+    if len(os.fsencode(path.absolute() / storage_file)) >= path_max:
+        raise BagError(f'the output path {clip(text, 60)} is too long for the file system '
+                       f'({path_max} bytes at most)')
+
+
+def _is_dir(path: Path) -> bool:
+    try:
+        return path.is_dir()
+    except OSError:
+        return False
+
+
+def _pathconf(path: Path, name: str, default: int) -> int:
+    try:
+        return int(os.pathconf(path, name))
+    except (OSError, ValueError):
+        return default
+
+
+class _Staging:
+    """Where rosbags' ``close_chunk`` writes one chunk: memory, at the file's own offsets."""
+
+    def __init__(self, base: int) -> None:
+        self.base = base
+        self.buffer = bytearray()
+
+    def write(self, data: bytes | bytearray | memoryview) -> int:
+        self.buffer += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self.base + len(self.buffer)
+
+
+def _add_chunk_crcs(storage: Any) -> None:
+    """
+    Make rosbags' MCAP writer store each chunk's CRC-32 (it writes 0, and has no option).
+
+    ``close_chunk`` (rosbags 0.11.9: the chunk record, then its message indexes) writes into
+    a ``_Staging`` at the file's offsets instead of the file; the CRC of the chunk's
+    uncompressed records goes into the header and the whole goes to the file in one write.
+    ``test_chunks_carry_their_crc`` fails if a rosbags version lays chunks out differently.
+    """
+    close_chunk: Callable[[], None] = storage.close_chunk
+
+    def close_chunk_with_crc() -> None:
+        with storage.chunk.bio.getbuffer() as records:
+            crc = crc32(records)
+        real = storage.bio
+        staging = _Staging(real.tell())
+        storage.bio = staging
+        try:
+            close_chunk()
+        finally:
+            storage.bio = real
+        record = staging.buffer
+        if not record or record[0] != OP_CHUNK:
+            raise BagError('this rosbags version writes MCAP chunks differently; cannot add '
+                           'their CRCs')
+        record[CRC_OFFSET:CRC_OFFSET + 4] = crc.to_bytes(4, 'little')
+        real.write(record)
+
+    storage.close_chunk = close_chunk_with_crc
 
 
 def qos_from_values(history: int, depth: int, reliability: int, durability: int,
@@ -58,7 +160,13 @@ class BagRecorder:
             raise BagError(f'unknown storage {storage!r}; use one of {", ".join(STORAGES)}')
         self.path = Path(path)
         self.storage = storage
-        if self.path.exists():
+        check_output_name(self.path, storage)
+        try:
+            exists = self.path.exists()
+        except OSError as err:
+            raise BagError(f'cannot use {clip(str(self.path), 80)} as the output: '
+                           f'{err.strerror or err}') from err
+        if exists:
             raise BagError(f'{self.path} exists already; choose a new output directory')
         self._typestore = get_typestore(Stores.ROS2_JAZZY)
         self._writer = Writer(self.path, version=METADATA_VERSION,
@@ -68,6 +176,7 @@ class BagRecorder:
         self._connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
         self._open = False
+        self.failure: BagError | None = None
 
     @property
     def is_open(self) -> bool:
@@ -81,16 +190,34 @@ class BagRecorder:
         """Create the bag directory and its storage file."""
         try:
             self._writer.open()
-        except (WriterError, OSError) as err:
+        except WriterError as err:
             raise BagError(f'cannot create bag {self.path}: {err}') from err
+        except OSError as err:
+            raise BagError(f'cannot create bag {clip(str(self.path), 120)}: '
+                           f'{err.strerror or err}') from err
         storage = self._writer.storage
         needed = FLUSH_NEEDS[self.storage]
         if not all(hasattr(storage, name) for name in needed):
             self._writer.abort()
             raise BagError('this rosbags version does not expose what flush() needs; '
                            'crash safety would be lost')
+        if self.storage == 'mcap':
+            _add_chunk_crcs(storage)
         self._open = True
         self.flush()
+
+    def _failed(self, what: str, err: OSError | sqlite3.Error) -> BagError:
+        """Stop writing after a failed write: close the file as it is, say what to do."""
+        self._open = False
+        try:
+            self._writer.abort()
+        except (OSError, sqlite3.Error, WriterError):
+            pass  # the file is closed as far as the failure lets it be
+        reason = getattr(err, 'strerror', None) or str(err) or type(err).__name__
+        self.failure = BagError(
+            f'cannot {what} bag {clip(str(self.path), 120)}: {reason}; what was flushed '
+            f'before is kept: run "record recover {clip(str(self.path), 120)}" to read it')
+        return self.failure
 
     def has_topic(self, topic: str) -> bool:
         return topic in self._connections
@@ -107,17 +234,30 @@ class BagRecorder:
         """Add a topic with its message definition, type hash and offered QoS profiles."""
         rihs01 = self.type_hash(msgtype)
         msgdef, _ = self._typestore.generate_msgdef(msgtype, ros_version=2)
+        self._check_open()
         try:
             self._connections[topic] = self._writer.add_connection(
                 topic, msgtype, msgdef=msgdef, rihs01=rihs01,
                 offered_qos_profiles=list(offered_qos))
         except WriterError as err:
             raise BagError(f'cannot add topic {topic}: {err}') from err
+        except (OSError, sqlite3.Error) as err:
+            raise self._failed('write to', err) from err
         self.counts[topic] = 0
+
+    def _check_open(self) -> None:
+        if self.failure is not None:
+            raise self.failure
+        if not self._open:
+            raise BagError(f'bag {self.path} is not open for writing')
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
         """Store one message's CDR bytes unchanged, stamped with the receive time (ns)."""
-        self._writer.write(self._connections[topic], timestamp_ns, data)
+        self._check_open()
+        try:
+            self._writer.write(self._connections[topic], timestamp_ns, data)
+        except (OSError, sqlite3.Error) as err:
+            raise self._failed('write to', err) from err
         self.counts[topic] += 1
 
     def flush(self) -> None:
@@ -137,21 +277,27 @@ class BagRecorder:
             return
         # The plugins' own attributes (above), which the StorageWriter protocol does not name.
         storage: Any = self._writer.storage
-        if self.storage == 'mcap':
-            if storage.chunk.msgs:
-                storage.close_chunk()
-            storage.bio.flush()
-        else:
-            storage.conn.commit()
+        try:
+            if self.storage == 'mcap':
+                if storage.chunk.msgs:
+                    storage.close_chunk()
+                storage.bio.flush()
+            else:
+                storage.conn.commit()
+        except (OSError, sqlite3.Error) as err:
+            raise self._failed('write to', err) from err
 
     def close(self) -> None:
         """Finish the storage file and write metadata.yaml."""
         if self._open:
-            self._open = False
             try:
                 self._writer.close()
+                self._open = False
                 set_ros_distro(self.path / 'metadata.yaml')
-            except (WriterError, OSError, sqlite3.Error, yaml.YAMLError) as err:
+            except (OSError, sqlite3.Error) as err:
+                raise self._failed('finish', err) from err
+            except (WriterError, yaml.YAMLError) as err:
+                self._open = False
                 raise BagError(f'cannot finish bag {self.path}: {err}') from err
 
 

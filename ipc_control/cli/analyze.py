@@ -6,9 +6,11 @@ Usage::
     analyze BAG [--out DIR] [--x-ref M] [--recover] [--video] [--strict] [--no-progress]
 
 Exit status (the table of ``ipc_lmi.exit_status``): expected problems with the input (missing
-path, unfinished, corrupt or truncated bag, missing topics, undecodable messages, unwritable
-output) print one line on stderr and exit 2; with ``--strict`` a recording with any gap
-(docs/metrics.md, "Gaps") exits 1 after writing the report (the check failed); Ctrl-C 130.
+path, unfinished, corrupt or truncated bag, MCAP chunks that fail their CRC, missing topics, a
+stream none of whose messages decodes, unwritable output) print one line on stderr and exit 2;
+a few undecodable messages are left out, named on stderr and in report.json, and the rest is
+analysed; with ``--strict`` a recording with any gap (docs/metrics.md, "Gaps") exits 1 after
+writing the report (the check failed); Ctrl-C 130.
 """
 from __future__ import annotations
 
@@ -33,6 +35,8 @@ REPORT_JSON = 'report.json'
 REPORT_MD = 'report.md'
 VIDEO_GIF = 'run.gif'
 PHYSICAL_FILE = 'physical.yaml'
+# How many receive times of undecodable messages are named (per topic).
+UNDECODABLE_TIMES = 5
 
 
 def default_out(bag: Path) -> Path:
@@ -74,8 +78,13 @@ def run(bag_path: Path, out: Path, x_ref: float, do_recover: bool,
         for action in result.actions:
             print(f'recover: {action}', file=sys.stderr)
     bag = read_bag(bag_path, progress=progress)
+    if bag.undecodable:
+        print(f'analyze: {undecodable_line(bag.undecodable)}', file=sys.stderr)
     report = analyse(bag, x_ref_default=x_ref)
     document = report.to_dict()
+    document['undecodable_messages'] = {
+        topic: {'count': len(times), 'receive_times_s': times[:UNDECODABLE_TIMES]}
+        for topic, times in bag.undecodable.items()}
     try:
         out.mkdir(parents=True, exist_ok=True)
         plots.response_plot(bag, report, out / RESPONSE_PNG)
@@ -83,7 +92,8 @@ def run(bag_path: Path, out: Path, x_ref: float, do_recover: bool,
         outputs = [REPORT_JSON, REPORT_MD, RESPONSE_PNG, TIMING_PNG]
         if with_video:
             document['video'] = asdict(
-                video.write_video(bag, out / VIDEO_GIF, x_ref, _rod_length()))
+                video.write_video(bag, out / VIDEO_GIF, x_ref, _rod_length(),
+                                  progress=progress))
             outputs.append(VIDEO_GIF)
         document['outputs'] = outputs
         (out / REPORT_JSON).write_text(json.dumps(document, indent=2, allow_nan=False) + '\n')
@@ -91,6 +101,18 @@ def run(bag_path: Path, out: Path, x_ref: float, do_recover: bool,
     except OSError as err:
         raise ConfigError(f'cannot write the report to {out}: {err.strerror or err}') from err
     return report, outputs
+
+
+def undecodable_line(undecodable: dict[str, list[float]]) -> str:
+    """Say which messages did not decode and were left out: count, topic, receive times."""
+    def times(values: list[float]) -> str:
+        shown = ', '.join(f'{t:.3f}' for t in values[:UNDECODABLE_TIMES])
+        return shown + (', ...' if len(values) > UNDECODABLE_TIMES else '')
+    total = sum(len(v) for v in undecodable.values())
+    parts = '; '.join(f'{topic} {len(values)} (receive times {times(values)} s)'
+                      for topic, values in sorted(undecodable.items()))
+    return (f'{total} message(s) whose bytes do not fit their type were left out, the rest '
+            f'analysed: {parts}')
 
 
 def main(args: Sequence[str] | None = None) -> int:

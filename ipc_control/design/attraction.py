@@ -52,6 +52,19 @@ def certified_tilt(a: np.ndarray, b: np.ndarray, gain: np.ndarray, u_max: float,
     the same ellipsoid), and the same on any machine unless the polished optimum lies within
     ``POLISHED_AGREEMENT`` of a multiple of the resolution.
     """
+    tilt, _ = certified_ellipsoid(a, b, gain, u_max, rate_hz)
+    # round(): the floored multiple printed without binary noise (0.524, not 0.52400000001).
+    return round(math.floor(tilt / RESOLUTION_RAD) * RESOLUTION_RAD, 9)
+
+
+def certified_ellipsoid(a: np.ndarray, b: np.ndarray, gain: np.ndarray, u_max: float,
+                        rate_hz: float = 200.0) -> tuple[float, np.ndarray]:
+    """
+    Return (polished tilt, S): the certified set is ``{xi : xi^T S^-1 xi <= 1}``.
+
+    ``xi = [x, xdot, theta, thetadot, u_prev]``; the certificate is for the linear model
+    (the nonlinear one is ``nonlinear_attraction``'s).
+    """
     n = a.shape[0]
     ad, bd = discretise_zoh(a, b, rate_hz)
     f = np.zeros((n + 1, n + 1))
@@ -83,8 +96,7 @@ def certified_tilt(a: np.ndarray, b: np.ndarray, gain: np.ndarray, u_max: float,
         raise SolverFailureError(
             f'region of attraction: the polished passes still differ by {abs(tilt - previous):.1e}'
             f' rad (> {POLISHED_AGREEMENT:g}): the figure would depend on the machine')
-    # round(): the floored multiple printed without binary noise (0.524, not 0.52400000001).
-    return round(math.floor(tilt / RESOLUTION_RAD) * RESOLUTION_RAD, 9)
+    return tilt, s_xi
 
 
 def _solve_in(to_xi: np.ndarray, f: np.ndarray, g: np.ndarray, kbar: np.ndarray,

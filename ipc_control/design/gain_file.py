@@ -14,6 +14,7 @@ from pathlib import Path
 import tempfile
 from typing import Any, Mapping, TYPE_CHECKING
 
+from ipc_lmi.bounded_log import shape_of
 from ipc_lmi.contract import STATE_NAMES
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import read_yaml_file
@@ -99,10 +100,29 @@ def write_gain_file(path: str | Path, result: DesignResult,
                     metadata: Mapping[str, Any] | None = None, digits: int | None = None
                     ) -> Path:
     """Write the gain file atomically; raise ConfigError if the folder is not writable."""
+    return _write_document(Path(path), gain_document(result, metadata, digits))
+
+
+def set_metadata(path: str | Path, key: str, value: Any) -> Path:
+    """
+    Set one metadata entry of an existing gain file (atomically); K itself cannot be set.
+
+    Used to add a certificate computed after the design (``region_of_attraction``); the file
+    is read and checked first, so a bad file is refused and left as it was.
+    """
+    if key == 'K':
+        raise ConfigError('set_metadata does not change the gain K')
     path = Path(path)
+    read_gain_file(path)
+    document = read_yaml_file(path, 'gain file')
+    document[key] = _plain(value)
+    return _write_document(path, document)
+
+
+def _write_document(path: Path, document: Mapping[str, Any]) -> Path:
+    """Write a gain document with the header, atomically."""
     text = HEADER + '# eigenvalues are [real, imaginary] pairs of A + B K.\n' + yaml.safe_dump(
-        gain_document(result, metadata, digits), sort_keys=False, default_flow_style=None,
-        width=99)
+        dict(document), sort_keys=False, default_flow_style=None, width=99)
     temporary = None
     try:
         with tempfile.NamedTemporaryFile('w', dir=path.parent, prefix=f'.{path.name}.',
@@ -124,15 +144,20 @@ def read_gain_file(path: str | Path, n_states: int = len(STATE_NAMES)) -> GainFi
     path = Path(path)
     data = read_yaml_file(path, 'gain file')
     if not isinstance(data, dict):
-        raise ConfigError(f'gain file {path}: expected a mapping with a key K, got {data!r}')
+        raise ConfigError(f'gain file {path}: expected a mapping with a key K, got a '
+                          f'{shape_of(data)}')
     if 'K' not in data:
         raise ConfigError(f'gain file {path}: no key K (the gain [k1, k2, k3, k4])')
     raw = data['K']
     if not isinstance(raw, list) or len(raw) != n_states:
-        raise ConfigError(f'gain file {path}: K must be a list of {n_states} numbers, got {raw!r}')
-    for item in raw:
+        raise ConfigError(f'gain file {path}: K must be a list of {n_states} numbers, got a '
+                          f'{shape_of(raw)}')
+    for index, item in enumerate(raw):
         if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(
                 item):
-            raise ConfigError(f'gain file {path}: K must hold finite numbers, got {raw!r}')
+            # Only the type, or a number: a refusal never echoes the file's text.
+            shown = repr(item) if isinstance(item, float) else f'a {type(item).__name__}'
+            raise ConfigError(f'gain file {path}: K must hold finite numbers, K[{index}] is '
+                              f'{shown}')
     metadata = {key: value for key, value in data.items() if key != 'K'}
     return GainFile(np.array(raw, dtype=float), metadata, path)

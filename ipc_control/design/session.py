@@ -26,12 +26,15 @@ from ipc_control.design.gain_check import (
 from ipc_control.design.gain_file import read_gain_file
 from ipc_control.design.lmi import DesignResult, LmiDesigner
 from ipc_control.design.request import DESIGN_PARAMETERS, DesignRequest
+from ipc_lmi.bounded_log import clip
 from ipc_lmi.errors import DesignInputError, IpcLmiError
 from ipc_lmi.physical import default_config_dir, PhysicalParams
 import numpy as np
 
 # The parameter that switches the published gain to a gain file ('' = the LMI design).
 GAIN_FILE_PARAMETER = 'gain_file'
+# How much of an asked gain file name a refusal repeats (characters).
+NAME_SHOWN = 120
 
 
 @dataclass(frozen=True)
@@ -60,10 +63,18 @@ def resolve_gain_file(name: str) -> Path:
     package's config folder, so ``gain_spec.yaml`` and ``config/gain_spec.yaml`` both work.
     """
     path = Path(os.path.expandvars(os.path.expanduser(name)))
-    if path.is_absolute() or path.exists():
+    if path.is_absolute() or _exists(path):
         return path
     shipped = default_config_dir() / path.name
-    return shipped if shipped.exists() else path
+    return shipped if _exists(shipped) else path
+
+
+def _exists(path: Path) -> bool:
+    """Whether ``path`` exists; False for a name the OS refuses (too long, a NUL byte)."""
+    try:
+        return path.exists()
+    except (OSError, ValueError):
+        return False
 
 
 @dataclass(frozen=True)
@@ -227,7 +238,7 @@ class DesignSession:
 
     def _propose_file(self, name: str, changes: Mapping[str, Any]) -> Proposal:
         """Switch to the gain file ``name`` ('' = back to the design), with other changes."""
-        asked = f'gain_file={name!r}'
+        asked = f'gain_file={clip(repr(name), NAME_SHOWN)}'
         others = {n: v for n, v in changes.items() if n != GAIN_FILE_PARAMETER}
         if not name and self._file is None:
             return self._propose_design(others)   # already on the design: nothing switches

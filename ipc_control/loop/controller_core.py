@@ -19,11 +19,17 @@ from ipc_control.design.gain_check import GainCheck
 from ipc_control.loop.control_law import compute_command, GainHolder
 from ipc_control.loop.safety import (
     FAULT_WATCHDOG, JointStateParser, SafetyMonitor, State, x_ref_violation)
-from ipc_control.loop.sources import PublisherSeries, SourceVerdict
+from ipc_control.loop.set_point import SampledModel, set_point_problem
+from ipc_control.loop.sources import (
+    PublisherSeries, SourceVerdict, UNKNOWN_NAME_GRACE_S, WRITER_BOUND, WRITER_FOREIGN,
+    WRITER_UNIDENTIFIED)
 from ipc_control.loop.stats import LoopSummary
+from ipc_lmi.bounded_log import clip, RateLimitedLog, shape_of
 from ipc_lmi.contract import (
-    DIAG_COMMAND_READERS, DIAG_ERROR, DIAG_GAIN_VERSION, DIAG_INFO_READERS, DIAG_MODE, DIAG_OK,
-    DIAG_WARN, DIAG_X_REF, GAIN_TOPIC, JOINT_STATES_TOPIC, LOCKSTEP_MODE)
+    DIAG_COMMAND_READERS, DIAG_ERROR, DIAG_FAULT, DIAG_FAULT_REASON, DIAG_GAIN_VERSION,
+    DIAG_GAINS_REFUSED, DIAG_INFO_READERS, DIAG_MISSED_CYCLES, DIAG_MODE, DIAG_OK,
+    DIAG_STATES_DROPPED, DIAG_WARN, DIAG_X_REF, GAIN_REFUSAL_CAUSES, GAIN_SIZE, GAIN_TOPIC,
+    JOINT_STATES_TOPIC, LOCKSTEP_MODE, NO_FAULT)
 from ipc_lmi.errors import GainRejectedError, IpcLmiError
 
 LOG_THROTTLE_S = 1.0  # at most one log line a second for repeating warnings
@@ -35,6 +41,14 @@ FAULT_ZERO_COMMANDS = 5
 # third of it after the last state, in both timed modes: the loop alone would add a whole
 # period, and with use_sim_time a stopped plant stops /clock and the control timer with it.
 FAILSAFE_CHECKS_PER_TIMEOUT = 3
+# A message's writer must be identified as the bound node: states from another writer are
+# dropped, by cause; a gain whose writer the graph cannot name waits this long (s) to be named
+# the bound gain service, then is refused (one that published and left is never named).
+WRITER_DROP_CAUSES = {WRITER_FOREIGN: 'foreign_publisher',
+                      WRITER_UNIDENTIFIED: 'unidentified_publisher'}
+GAIN_IDENTIFY_GRACE_S = UNKNOWN_NAME_GRACE_S
+# The writer of one gain: (verdict, node name), asked when the gain is judged.
+WriterVerdict = Callable[[], tuple[str, str]]
 
 
 class Log(Protocol):
@@ -83,6 +97,10 @@ class ControllerCore:
         self._log = log
         # States from one publisher only, by its message numbers; rebound after the watchdog.
         self.series = PublisherSeries(rebind_after_s=watchdog_timeout)
+        # Messages dropped or refused for their writer; one bounded log line per cause.
+        self.writer_drops = {cause: 0 for cause in WRITER_DROP_CAUSES.values()}
+        self.gains_refused = {cause: 0 for cause in GAIN_REFUSAL_CAUSES}
+        self.refusal_log = RateLimitedLog(log.warning)
         # The newest valid state, its arrival time on the loop clock and its header stamp (s).
         self.latest: tuple[State, float, float] | None = None
         self.last_state_wall: float | None = None
@@ -93,10 +111,10 @@ class ControllerCore:
         self.last_gain_rejection = ''
         self.fault_commands_sent = 0
         self.failsafe_sent = False
-        # A gain that came while a publisher on gain had no node name yet: judged at the next
-        # graph check (loop/sources.py); a gain refused for a foreign publisher is asked again
-        # once that publisher is gone.
-        self.deferred_gain: list[float] | None = None
+        # A gain whose writer the graph could not name yet (or beside an unnamed publisher):
+        # judged again at each graph check, refused after GAIN_IDENTIFY_GRACE_S; a gain of the
+        # bound service refused for a foreign publisher is asked again once that one is gone.
+        self.deferred_gain: tuple[list[float], WriterVerdict, float] | None = None
         self.gain_refused_foreign = False
         # Publishers on joint_states and gain other than the bound nodes (graph check).
         self.foreign: dict[str, tuple[str, ...]] = {JOINT_STATES_TOPIC: (), GAIN_TOPIC: ()}
@@ -144,21 +162,39 @@ class ControllerCore:
 
     # ---------------------------------------------------------------- states
     def take_state(self, names: Sequence[str], position: Sequence[float],
-                   velocity: Sequence[float], stamp: float, number: int, wall: float) -> bool:
-        """Store a state if it is the bound publisher's next (loop/sources.py) and valid."""
+                   velocity: Sequence[float], stamp: float, number: int, wall: float,
+                   writer: str) -> bool:
+        """
+        Store a state if its writer is the bound plant, it is its series' next and it is valid.
+
+        ``writer`` is the verdict on the message's writer (loop/sources.py, WRITER_*).
+        """
         # The series rebinds after the same silence that trips the watchdog: latch it first,
         # whichever callback runs first, so no state of a new publisher is used while armed.
         self.trip_on_silence(wall)
-        if not (self.series.admits(number, wall)
-                and self._store_state(names, position, velocity, stamp, wall)):
+        if writer != WRITER_BOUND:
+            cause = WRITER_DROP_CAUSES.get(writer, WRITER_DROP_CAUSES[WRITER_UNIDENTIFIED])
+            self.writer_drops[cause] += 1
+            self.refusal_log(cause, f'dropped joint_states ({cause}): its writer is not '
+                             'state_source_node in this namespace')
+            return False
+        if self.series.unbound(wall):
+            self.parser.forget()  # a new binding: its time may start afresh (a new plant)
+        if not self.series.admits(number, wall):
+            self.refusal_log('other_publisher', 'dropped joint_states (other_publisher): not '
+                             "the next of the bound series' message numbers")
+            return False
+        if not self._store_state(names, position, velocity, stamp, wall):
+            cause = self.parser.last_drop_cause
+            self.refusal_log(cause, f'dropped joint_states ({cause}): '
+                             f'{self.parser.last_drop_reason}')
             return False
         self.series.took(number, wall)
         return True
 
     def _store_state(self, names: Sequence[str], position: Sequence[float],
                      velocity: Sequence[float], stamp: float, wall: float) -> bool:
-        # A zero stamp is an unstamped message (not from the plant): value bounds only.
-        state = self.parser.parse(names, position, velocity, stamp if stamp > 0.0 else None)
+        state = self.parser.parse(names, position, velocity, stamp)
         if state is None:
             return False
         self.last_state_wall = wall
@@ -220,9 +256,21 @@ class ControllerCore:
             self._log.warning(f'rearm refused: {message}')
         return done, message
 
-    def x_ref_refusal(self, x_ref: object) -> str | None:
-        """Return why a new set-point is refused (the old one stays); None if it is taken."""
-        problem = x_ref_violation(x_ref, self.monitor.limits.x_limit)
+    def x_ref_refusal(self, x_ref: object, model: SampledModel,
+                      x_from: float | None = None) -> str | None:
+        """
+        Return why a new set-point is refused (the old one stays); None if it is taken.
+
+        Refused: not a finite double strictly inside x_limit, or a step (from rest at the
+        set-point in force, or at ``x_from``) that the gain in force would take out of the safe
+        travel or tilt (loop/set_point.py).
+        """
+        limits = self.monitor.limits
+        problem = x_ref_violation(x_ref, limits.x_limit)
+        if problem is None and isinstance(x_ref, float):    # x_ref_violation made sure
+            problem = set_point_problem(
+                model, self.holder.snapshot().gain, self.x_ref if x_from is None else x_from,
+                x_ref, self.v_max, limits.x_limit, limits.theta_limit)
         return None if problem is None else f'{problem}; kept x_ref={self.x_ref}'
 
     # ---------------------------------------------------------------- gains
@@ -233,35 +281,69 @@ class ControllerCore:
         self.foreign[topic] = verdict.foreign
         return verdict
 
-    def offer_gain(self, gain: list[float], layout_problem: str | None,
-                   gain_verdict: Callable[[], SourceVerdict]) -> None:
+    def offer_gain(self, data: Sequence[float], layout_problem: str | None,
+                   gain_verdict: Callable[[], SourceVerdict], writer: WriterVerdict,
+                   wall: float) -> None:
         """
         Apply a gain from the gain topic, or refuse it with a reason, or defer it.
 
-        Refused: a garbage layout, a foreign node publishing on gain, a gain the policy refuses
-        (the old gain stays in force). Deferred: a publisher on gain has no node name yet
-        (``gain_verdict`` is asked only once the layout is right).
+        Refused: a garbage layout or size, a writer the graph lists under another node, a
+        foreign node publishing on gain, a gain the policy refuses (the old gain stays in
+        force). Deferred: the writer, or another publisher on gain, has no node name yet;
+        ``retry_deferred_gain`` judges it again, and refuses it once GAIN_IDENTIFY_GRACE_S
+        passed without the writer named as the bound gain service. A newer gain replaces a
+        deferred one. ``writer`` and ``gain_verdict`` are asked only once the layout is right.
         """
+        self.deferred_gain = None
+        if layout_problem is not None:   # the contract's GAIN_LAYOUT, or empty
+            self._refuse_gain('layout', shape_of(data), layout_problem)
+        elif len(data) != GAIN_SIZE:
+            self._refuse_gain('layout', shape_of(data), f'K has {GAIN_SIZE} entries')
+        else:
+            self._judge_gain([float(value) for value in data], gain_verdict, writer, wall, wall)
+
+    def retry_deferred_gain(self, gain_verdict: Callable[[], SourceVerdict],
+                            wall: float) -> None:
+        """Judge a deferred gain again (at a graph check)."""
+        deferred, self.deferred_gain = self.deferred_gain, None
+        if deferred is not None:
+            gain, writer, since = deferred
+            self._judge_gain(gain, gain_verdict, writer, since, wall)
+
+    def _judge_gain(self, gain: list[float], gain_verdict: Callable[[], SourceVerdict],
+                    writer: WriterVerdict, since: float, wall: float) -> None:
+        shape = shape_of(gain)
+        verdict, name = writer()
+        if verdict == WRITER_FOREIGN:
+            self._refuse_gain('foreign_publisher', shape, f'published by {name}, not by '
+                              f'{self.gain_source} (the bound gain service)')
+            return
+        if verdict != WRITER_BOUND:
+            if wall - since < GAIN_IDENTIFY_GRACE_S:
+                self.deferred_gain = (gain, writer, since)
+                return
+            self._refuse_gain(
+                'unidentified_publisher', shape,
+                f'its publisher was not identified as {self.gain_source} within '
+                f'{GAIN_IDENTIFY_GRACE_S:g} s (it left, or it is no ROS node)')
+            return
+        sources = gain_verdict()
+        if sources.foreign:
+            self.gain_refused_foreign = True
+            self._refuse_gain(
+                'foreign_publisher', shape,
+                f'gain has publishers other than {self.gain_source}: '
+                f'{", ".join(sources.foreign)}; a gain is applied only while the bound '
+                'gain service is its sole publisher')
+            return
+        if sources.undecided:
+            self.deferred_gain = (gain, writer, since)
+            return
         keep = self.holder.snapshot()
         try:
-            if layout_problem is not None:   # the contract's GAIN_LAYOUT, or empty
-                raise GainRejectedError(layout_problem)
-            verdict = gain_verdict()
-            if verdict.undecided and not verdict.foreign:
-                self.deferred_gain = gain
-                return
-            if verdict.foreign:
-                self.gain_refused_foreign = True
-                raise GainRejectedError(
-                    f'gain has publishers other than {self.gain_source}: '
-                    f'{", ".join(verdict.foreign)}; a gain is applied only while the bound '
-                    'gain service is its sole publisher')
             check = self._check_gain(gain)
         except GainRejectedError as err:
-            self.gains_rejected += 1
-            self.last_gain_rejection = str(err)
-            self._log.warning(f'rejected gain {gain}: {err}; kept version {keep.version} '
-                              f'K={format_gain(keep.gain)}')
+            self._refuse_gain('policy', shape, str(err))
             return
         new = self.holder.swap(gain, source='gain topic')
         self.gains_accepted += 1
@@ -270,10 +352,14 @@ class ControllerCore:
             f'{format_gain(keep.gain)}); sampled spectral radius '
             f'{check.sampled_spectral_radius:.4f}')
 
-    def take_deferred_gain(self) -> list[float] | None:
-        """Return the deferred gain (to be offered again) and forget it."""
-        deferred, self.deferred_gain = self.deferred_gain, None
-        return deferred
+    def _refuse_gain(self, cause: str, shape: str, reason: str) -> None:
+        """Count a refused gain by cause; log one bounded line (its shape, never its data)."""
+        keep = self.holder.snapshot()
+        self.gains_rejected += 1
+        self.gains_refused[cause] += 1
+        self.last_gain_rejection = clip(reason)
+        self.refusal_log(f'gain {cause}', f'refused gain ({shape}): {reason}; kept version '
+                         f'{keep.version} K={format_gain(keep.gain)}')
 
     # ---------------------------------------------------------------- diagnostics
     def report(self, summary: LoopSummary, nominal_rate_hz: float, loop_running: bool,
@@ -309,7 +395,7 @@ class ControllerCore:
             'lateness_p99_ms': summary.lateness.p99 * ms,
             'lateness_max_ms': summary.lateness.peak * ms,
             'period_jitter_p99_ms': summary.period_jitter.p99 * ms,
-            'missed_cycles': summary.missed_total,
+            DIAG_MISSED_CYCLES: summary.missed_total,
             'missed_cycles_window': summary.window_missed,
             'cycles': summary.cycles_total,
             'compute_p50_us': summary.compute.p50 * 1e6,
@@ -329,15 +415,14 @@ class ControllerCore:
             'stale_holds': self.monitor.stale_holds,
             'plant_time_gaps': self.monitor.stamp_gaps,
             'largest_plant_time_gap_ms': self.monitor.largest_stamp_gap * 1e3,
-            'fault': fault.kind if fault is not None else 'none',
-            'fault_reason': fault.message if fault is not None else '',
+            DIAG_FAULT: fault.kind if fault is not None else NO_FAULT,
+            DIAG_FAULT_REASON: fault.message if fault is not None else '',
             'faults_total': self.monitor.faults_total,
             'states_received': self.states_received,
-            'states_dropped_malformed': drops.malformed,
-            'states_dropped_non_finite': drops.non_finite,
-            'states_dropped_implausible': drops.implausible,
-            'states_dropped_out_of_order': drops.out_of_order,
-            'states_dropped_other_publisher': self.series.dropped,
+            **{DIAG_STATES_DROPPED[cause]: count for cause, count in drops.as_dict().items()},
+            DIAG_STATES_DROPPED['other_publisher']: self.series.dropped,
+            **{DIAG_STATES_DROPPED[cause]: count for cause, count in self.writer_drops.items()},
+            **{DIAG_GAINS_REFUSED[cause]: count for cause, count in self.gains_refused.items()},
             'foreign_state_publishers': ', '.join(self.foreign[JOINT_STATES_TOPIC]) or 'none',
             'foreign_gain_publishers': ', '.join(self.foreign[GAIN_TOPIC]) or 'none',
             'last_drop_reason': self.parser.last_drop_reason,

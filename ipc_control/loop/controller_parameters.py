@@ -60,11 +60,13 @@ PARAMETER_TABLE = parameter_table((
         'x_limit', 1.0, DOUBLE, 'm',
         'cart travel (m, |x|) beyond which the loop commands 0 V and latches a fault',
         read_only=True, bounds=(MIN_X_LIMIT, MAX_X_LIMIT)),
-    # No range on x_ref: rclpy's range is inclusive, the limit is strict; the one check is
-    # x_ref_violation (at start-up and on every set).
+    # No range on x_ref: rclpy's range is inclusive, the limit is strict, and the reachable
+    # range depends on the gain in force; the one check is ControllerCore.x_ref_refusal.
     ParameterSpec(
         'x_ref', 0.0, DOUBLE, 'm',
-        'cart set-point (m), changeable at run time; |x_ref| < x_limit (strict)'),
+        'cart set-point (m), changeable at run time; |x_ref| < x_limit (strict), and the '
+        'step to it must keep the predicted cart within 90 % of x_limit and the rod within '
+        '90 % of theta_limit (docs/controller.md)'),
     # Safety: docs/controller.md and docs/reliability.md promise the first 0 V within 20 ms
     # of the last valid state with this default, and the shipped file keeps it.
     ParameterSpec(
@@ -82,12 +84,14 @@ PARAMETER_TABLE = parameter_table((
     *GAIN_POLICY_PARAMETERS,
     ParameterSpec(
         'gain_source_node', GAIN_SERVICE_NODE, STRING, '',
-        'name of the node (in this namespace) whose gains are applied; a gain while any '
-        'other node publishes on gain is refused', read_only=True),
+        'name of the node (in this namespace) whose gains are applied (by the writer GID '
+        'each message carries); a gain from any other writer, or while any other node '
+        'publishes on gain, is refused', read_only=True),
     ParameterSpec(
         'state_source_node', PLANT_NODE, STRING, '',
-        'name of the node (in this namespace) expected on joint_states; any other publisher '
-        'there is a diagnostics warning naming it', read_only=True),
+        'name of the node (in this namespace) whose joint_states are used (by the writer '
+        "GID each message carries); any other publisher's states are dropped and it is "
+        'named in diagnostics', read_only=True),
     ParameterSpec(
         'watchdog_timeout', 1.0, DOUBLE, 's (wall)',
         'wall-clock seconds without joint_states after which a fault is latched in every '

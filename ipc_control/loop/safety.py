@@ -14,11 +14,12 @@ when states stay away).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 import math
 import threading
 from typing import Sequence
 
+from ipc_lmi.bounded_log import clip, shape_of
 from ipc_lmi.contract import CART_JOINT, PENDULUM_JOINT
 from ipc_lmi.errors import ConfigError
 # The limit latch (theta_limit, x_limit) is the one the offline simulator runs too.
@@ -97,10 +98,13 @@ DEFAULT_MAX_PUSH = 30.0
 BOUND_SAFETY_FACTOR = 2.0
 # Absolute allowance on every consistency test (float rounding of stamps and states).
 CONSISTENCY_SLACK = 1.0e-6
-# A stamp this much older than the last one means the plant's time restarted (a new plant, a
-# run from zero): the state is checked against the value bounds only and becomes the new
-# reference. Far beyond any reordering on a link (the relay holds a message back 7.5 ms).
-RESTART_BACKSTEP_S = 0.1
+# A state stamped more than this many plant periods after the last good one is not used on its
+# own: the dynamics bound (a h^2 / 4) grows with the interval h and soon no longer tells a
+# forged jump from the robot's motion; the next state, at most this far after it, confirms it.
+CONFIRM_AFTER_PERIODS = 2
+# A stamp within this of a whole number of plant periods is on the grid (the plant stamps
+# integer nanoseconds of its physics steps; sec + nanosec as a float loses far less).
+GRID_TOLERANCE_S = 1.0e-6
 
 
 @dataclass(frozen=True)
@@ -179,17 +183,28 @@ def derive_state_bounds(params: PhysicalParams, supply_voltage: float = DEFAULT_
 
 @dataclass
 class DropCounters:
-    """State messages dropped, by cause."""
+    """State messages the parser dropped, by cause (names as in ipc_lmi.contract)."""
 
-    malformed: int = 0
+    malformed: int = 0        # a joint missing, array lengths wrong
+    duplicate_joint: int = 0  # a joint name listed more than once
     non_finite: int = 0
-    implausible: int = 0      # outside the bounds or inconsistent with the previous state
-    out_of_order: int = 0     # a stamp not after the previous one (duplicate, reordered)
+    implausible: int = 0      # outside the bounds or inconsistent with the last good state
+    out_of_order: int = 0     # a stamp not after the last good one (duplicate, reordered)
+    off_grid: int = 0         # a stamp not a whole number of plant periods after it, or < 0
+    far_ahead: int = 0        # a stamp more than max_ahead after it
+    unconfirmed: int = 0      # after a gap of over CONFIRM_AFTER_PERIODS, not yet confirmed
 
     @property
     def total(self) -> int:
         """Return the number of dropped messages."""
-        return self.malformed + self.non_finite + self.implausible + self.out_of_order
+        return sum(self.as_dict().values())
+
+    def as_dict(self) -> dict[str, int]:
+        """Return cause -> count."""
+        return {item.name: getattr(self, item.name) for item in fields(self)}
+
+
+Verdict = tuple[str, str]  # (cause, reason) of a dropped state
 
 
 class JointStateParser:
@@ -197,67 +212,130 @@ class JointStateParser:
     Turn the name, position and velocity arrays of a joint state into ``[x, xdot, th, thdot]``.
 
     ``parse`` returns None for a message it cannot use and counts why (``drops``), with the
-    reason of the last drop in ``last_drop_reason``. With ``bounds`` and a stamp, a state must
-    also be plausible on its own and after the previous well-formed one (the reference is the
-    previous well-formed state even when that one was dropped: one spike costs two states, and
-    after a reset the first state is dropped and the next one accepted).
+    reason of the last drop in ``last_drop_reason``. Each of the two joints must be named
+    exactly once. With ``bounds`` a state must be inside the value bounds; with a stamp it must
+    also come as the plant makes states: stamped after the last good (used) state, by a whole
+    number of plant periods (``period``, when given), at most ``max_ahead`` s after it, and
+    consistent with it under the robot's accelerations. A state more than
+    ``CONFIRM_AFTER_PERIODS`` periods after the last good one is used only when the next state
+    confirms it. A well-formed state that failed only the dynamics is kept as the candidate:
+    the next state consistent with it is used (after a plant ``reset`` the first state is
+    dropped, the next one used). The reference is never moved by a state stamped before it,
+    off the grid or far ahead; only :meth:`forget` (a new binding of the publisher, after the
+    watchdog) lets the time start afresh, e.g. for a restarted plant.
     """
 
-    def __init__(self, bounds: StateBounds | None = None) -> None:
+    def __init__(self, bounds: StateBounds | None = None, period: float | None = None,
+                 max_ahead: float = math.inf) -> None:
         self.drops = DropCounters()
         self.last_drop_reason = ''
+        self.last_drop_cause = ''
         self.bounds = bounds
-        self._names: Sequence[str] = ()
-        self._indices = (0, 0)
-        self._reference: tuple[State, float] | None = None
-        self.restarts = 0  # times the plant's time went back by more than RESTART_BACKSTEP_S
+        self.period = period
+        self.max_ahead = max_ahead
+        self._names: list[str] = []
+        self._indices: tuple[int, int] | str = ''
+        self._good: tuple[State, float] | None = None
+        self._candidate: tuple[State, float] | None = None
+        self.restarts = 0  # times the reference was forgotten after a state was used
+
+    def forget(self) -> None:
+        """Drop the reference: the next state is checked against the value bounds only."""
+        if self._good is not None:
+            self.restarts += 1
+        self._good = self._candidate = None
 
     def _drop(self, reason: str, counter: str = 'malformed') -> None:
         setattr(self.drops, counter, getattr(self.drops, counter) + 1)
-        self.last_drop_reason = reason
+        self.last_drop_reason = clip(reason)
+        self.last_drop_cause = counter
 
-    def _implausible(self, state: State, stamp: float | None) -> tuple[str, str] | None:
-        """Return (counter, reason) if the state is not plausible; update the reference."""
-        bounds = self.bounds
-        if bounds is None:
-            return None
-        found = bounds.violation(state)
-        if found is not None:
-            return 'implausible', f'implausible state {_short(state)}: {found}'
-        if stamp is None:
-            return None  # unstamped: only the value bounds can be checked
-        reference, self._reference = self._reference, (state, stamp)
-        if reference is None:
-            return None
-        step = stamp - reference[1]
+    def _on_grid(self, step: float) -> bool:
+        period = self.period
+        if period is None:
+            return True
+        periods = round(step / period)
+        return periods >= 1 and abs(step - periods * period) <= GRID_TOLERANCE_S
+
+    def _stamp_problem(self, stamp: float, good: tuple[State, float]) -> Verdict | None:
+        step = stamp - good[1]
         if step <= 0.0:
-            if step < -RESTART_BACKSTEP_S:
-                self.restarts += 1
-                return None  # the plant's time restarted: nothing to compare with
-            self._reference = reference  # a late duplicate must not become the reference
-            return 'out_of_order', (f'stamp {stamp:.6f} s not after the previous '
-                                    f'{reference[1]:.6f} s (duplicate or reordered)')
-        found = bounds.inconsistency(reference[0], state, step)
+            return 'out_of_order', (f'stamp {stamp:.6f} s not after the last good '
+                                    f'{good[1]:.6f} s (duplicate, reordered or forged)')
+        if step > self.max_ahead:
+            return 'far_ahead', (f'stamp {stamp:.6g} s is {step:.3g} s after the last good '
+                                 f'state, more than {self.max_ahead:g} s')
+        if not self._on_grid(step):
+            return 'off_grid', (f'stamp {stamp:.6f} s is {step * 1e3:.3f} ms after the last good '
+                                f'state, not a whole number of plant periods')
+        return None
+
+    def _follows(self, reference: tuple[State, float], state: State,
+                 stamp: float) -> Verdict | None:
+        """Return why ``state`` cannot be used right after ``reference``, None if it can."""
+        step = stamp - reference[1]
+        if self.period is not None and step > (
+                CONFIRM_AFTER_PERIODS * self.period + GRID_TOLERANCE_S):
+            return 'unconfirmed', (f'{step * 1e3:.1f} ms after the last good state: used only '
+                                   'once the next state confirms it')
+        assert self.bounds is not None
+        found = self.bounds.inconsistency(reference[0], state, step)
         if found is not None:
             return 'implausible', f'implausible state {_short(state)}: {found}'
         return None
 
-    def _lookup(self, names: Sequence[str]) -> tuple[int, int] | None:
+    def _implausible(self, state: State, stamp: float | None) -> Verdict | None:
+        """Return (cause, reason) if the state is not usable; move the reference if it is."""
+        bounds = self.bounds
+        if bounds is not None:
+            found = bounds.violation(state)
+            if found is not None:
+                return 'implausible', f'implausible state {_short(state)}: {found}'
+        if stamp is None:
+            return None  # unstamped (offline probes): only the value bounds can be checked
+        if stamp < 0.0 or not math.isfinite(stamp):
+            return 'off_grid', f'stamp {stamp:.6g} s: a plant stamps its time from 0'
+        good = self._good
+        if good is None:
+            self._good = (state, stamp)
+            return None
+        problem = self._stamp_problem(stamp, good)
+        if problem is not None:
+            return problem
+        problem = None if bounds is None else self._follows(good, state, stamp)
+        candidate = self._candidate
+        if problem is not None and candidate is not None and stamp > candidate[1] and (
+                self._on_grid(stamp - candidate[1])):
+            if self._follows(candidate, state, stamp) is None:
+                problem = None  # confirms the candidate: the robot really is there now
+        if problem is not None:
+            self._candidate = (state, stamp)
+            return problem
+        self._good, self._candidate = (state, stamp), None
+        return None
+
+    def _lookup(self, names: Sequence[str]) -> tuple[int, int] | str:
+        """Return the indices of the two joints, or why the names cannot be used."""
         if names == self._names:
             return self._indices
-        try:
-            indices = (list(names).index(CART_JOINT), list(names).index(PENDULUM_JOINT))
-        except ValueError:
-            return None
-        self._names, self._indices = list(names), indices
-        return indices
+        listed = list(names)
+        found: tuple[int, int] | str
+        if len(set(listed)) != len(listed):
+            found = (f'joint names: {len(listed)} names with duplicates '
+                     f'(each joint must be named once)')
+        elif CART_JOINT not in listed or PENDULUM_JOINT not in listed:
+            found = f'joint names lack {CART_JOINT} or {PENDULUM_JOINT} ({shape_of(listed)})'
+        else:
+            found = (listed.index(CART_JOINT), listed.index(PENDULUM_JOINT))
+        self._names, self._indices = listed, found
+        return found
 
     def parse(self, names: Sequence[str], position: Sequence[float],
               velocity: Sequence[float], stamp: float | None = None) -> State | None:
-        """Return the state, or None (counted) if it is malformed, non-finite or implausible."""
+        """Return the state, or None (counted by cause) if it is not usable."""
         indices = self._lookup(names)
-        if indices is None:
-            self._drop(f'joint names {list(names)} lack {CART_JOINT} or {PENDULUM_JOINT}')
+        if isinstance(indices, str):
+            self._drop(indices, 'duplicate_joint' if 'duplicates' in indices else 'malformed')
             return None
         if len(position) != len(names) or len(velocity) != len(names):
             self._drop(f'{len(names)} names but {len(position)} positions and '

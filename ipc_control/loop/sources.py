@@ -12,7 +12,8 @@ graph was still learning its name (seen under load).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable
+import math
+from typing import Callable, Iterable
 
 UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
 UNKNOWN_NODE_NAMESPACE = '_NODE_NAMESPACE_UNKNOWN_'
@@ -93,12 +94,13 @@ class PublisherSeries:
         self._last: int | None = None
         self._last_time = 0.0
 
-    def _unbound(self, now: float) -> bool:
+    def unbound(self, now: float) -> bool:
+        """Tell whether the next valid state binds afresh (none taken for rebind_after_s)."""
         return self._last is None or now - self._last_time > self.rebind_after_s
 
     def admits(self, number: int, now: float) -> bool:
         """Tell whether message ``number``, received at ``now`` (s), may be the series' next."""
-        if number == SEQUENCE_UNSUPPORTED or self._unbound(now):
+        if number == SEQUENCE_UNSUPPORTED or self.unbound(now):
             return True
         assert self._last is not None
         if self._last < number <= self._last + self.window:
@@ -110,6 +112,63 @@ class PublisherSeries:
         """Note that message ``number`` gave the state in use: the series goes on from it."""
         if number == SEQUENCE_UNSUPPORTED:
             return
-        if self._unbound(now):
+        if self.unbound(now):
             self.binds += 1
         self._last, self._last_time = number, now
+
+
+# What the graph says about the writer (publisher GID) of one message.
+WRITER_BOUND = 'bound'                # listed under the bound node's name and namespace
+WRITER_FOREIGN = 'foreign'            # listed under another node
+WRITER_UNIDENTIFIED = 'unidentified'  # not listed, or listed without a node name yet
+# A writer the graph cannot name yet is asked about again at most this often (s): a flood from
+# an unnamed writer costs one graph query per interval, not one per message.
+GRAPH_RETRY_S = 0.01
+# Writers remembered at most (a bound on memory whatever joins and leaves the domain).
+MAX_WRITERS = 256
+
+GraphEntry = tuple[bytes, str, str]  # (endpoint GID, node name, node namespace)
+
+
+class WriterJudge:
+    """
+    Tell from the ROS graph whether a message's writer (its GID) is the bound node.
+
+    The GID of each message comes with it (ipc_lmi/ros/gid_subscription.py); the graph
+    (``get_publishers_info_by_topic``) lists each writer's GID with its node's name. A writer
+    is judged when its message is: a writer the graph does not list under the bound node at
+    that moment is not the bound node, whatever happens later (one that published and left is
+    never taken for it). A named verdict is kept (a writer never changes its node); an
+    unidentified one is asked again at most every ``retry_s``.
+    """
+
+    def __init__(self, bound_name: str, bound_namespace: str,
+                 retry_s: float = GRAPH_RETRY_S) -> None:
+        self.bound_name = bound_name
+        self.bound_namespace = bound_namespace
+        self.retry_s = retry_s
+        self._named: dict[bytes, tuple[str, str]] = {}   # GID -> (verdict, full node name)
+        self._asked_at = -math.inf
+
+    def learn(self, graph: Iterable[GraphEntry], now: float) -> None:
+        """Take the graph's current writers; forget the writers it no longer lists."""
+        named: dict[bytes, tuple[str, str]] = {}
+        for gid, name, namespace in graph:
+            if name == UNKNOWN_NODE_NAME or namespace == UNKNOWN_NODE_NAMESPACE:
+                continue
+            bound = name == self.bound_name and namespace == self.bound_namespace
+            named[bytes(gid)] = (WRITER_BOUND if bound else WRITER_FOREIGN,
+                                 namespace.rstrip('/') + '/' + name)
+            if len(named) >= MAX_WRITERS:
+                break
+        self._named = named
+        self._asked_at = now
+
+    def judge(self, gid: bytes, now: float,
+              graph: Callable[[], Iterable[GraphEntry]]) -> tuple[str, str]:
+        """Return (verdict, node name or '') of the writer ``gid``, asking ``graph`` if need be."""
+        known = self._named.get(gid)
+        if known is None and now - self._asked_at >= self.retry_s:
+            self.learn(graph(), now)
+            known = self._named.get(gid)
+        return known if known is not None else (WRITER_UNIDENTIFIED, '')

@@ -14,7 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 import sys
 import time
-from typing import Any, Callable, cast
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ipc_control.design.gain_check import check_gain, gain_policy_from, GainCheck
@@ -26,15 +26,17 @@ from ipc_control.loop.controller_core import (
 from ipc_control.loop.controller_parameters import PARAMETER_TABLE
 from ipc_control.loop.periodic import PeriodicLoop
 from ipc_control.loop.safety import (
-    derive_state_bounds, JointStateParser, SafetyLimits, SafetyMonitor, x_ref_violation)
-from ipc_control.loop.sources import SourceCheck, SourceVerdict
+    derive_state_bounds, JointStateParser, SafetyLimits, SafetyMonitor)
+from ipc_control.loop.set_point import SampledModel
 from ipc_control.loop.stats import DeadlineGrid, LoopStats
+from ipc_control.nodes.controller_sources import ControllerSources
 from ipc_lmi.contract import (
     COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_COMMAND_READERS, DIAG_INFO_READERS,
     DIAGNOSTICS_TOPIC, GAIN_TOPIC, JOINT_STATES_TOPIC, LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC,
-    REARM_SERVICE)
+    REARM_SERVICE, STATUS_CONTROL_LOOP, status_name)
 from ipc_lmi.errors import ConfigError, GainRejectedError
 from ipc_lmi.physical import default_config_dir, load_physical_params
+from ipc_lmi.ros.gid_subscription import GidSubscription, PUBLISHER_GID, SEQUENCE_NUMBER
 from ipc_lmi.ros.parameter_services import declare_spec, ParameterServices
 from ipc_lmi.ros.runner import run_node, signals_deferred, spin_node
 from ipc_lmi.ros.wire import (
@@ -73,9 +75,6 @@ class ControllerNode(Node):
         # The latch limit is at least the 0 V one (a larger stale_timeout raises both).
         limits = SafetyLimits(value('theta_limit'), value('x_limit'), value('stale_timeout'),
                               max(value('stale_latch_timeout'), value('stale_timeout')))
-        problem = x_ref_violation(value('x_ref'), limits.x_limit)
-        if problem is not None:
-            raise ConfigError(problem)
         # The gain service checks every design with the same policy (ipc_control/design/
         # gain_check.py): a gain it publishes is not refused here for a margin.
         self._policy = gain_policy_from(value)
@@ -83,6 +82,7 @@ class ControllerNode(Node):
             default_config_dir() / PHYSICAL_FILE_NAME)
         physical = load_physical_params(physical_path)
         self._a, self._b = linearise(physical)
+        self._model = SampledModel(self._a, self._b, self._rate_hz)
         gain_path = Path(value('gain_file') or default_config_dir() / GAIN_FILE_NAME)
         gain_file = read_gain_file(gain_path)
         try:
@@ -105,13 +105,16 @@ class ControllerNode(Node):
         # Only a loop on the plant's own clock knows that an old state means the plant ran on.
         self._core = ControllerCore(
             holder=holder, monitor=SafetyMonitor(limits, latch_stale=self._mode == 'ros_timer'),
-            parser=JointStateParser(derive_state_bounds(physical)), check_gain=self._check_gain,
+            parser=JointStateParser(derive_state_bounds(physical), 1.0 / self._rate_hz,
+                                    value('watchdog_timeout')), check_gain=self._check_gain,
             mode=self._mode, x_ref=value('x_ref'), v_max=v_max,
             watchdog_timeout=value('watchdog_timeout'), gain_source=value('gain_source_node'),
             loop_now=self._loop_now, log=self.get_logger())
-        self._sources = {
-            JOINT_STATES_TOPIC: SourceCheck(value('state_source_node'), self.get_namespace()),
-            GAIN_TOPIC: SourceCheck(value('gain_source_node'), self.get_namespace())}
+        # The start-up set-point is a step from rest at 0 (where the plant starts).
+        if problem := self._core.x_ref_refusal(self._core.x_ref, self._model, x_from=0.0):
+            raise ConfigError(problem)
+        self._sources = ControllerSources(self, self._core, value('state_source_node'),
+                                          value('gain_source_node'))
         self._grid: DeadlineGrid | None = None
         self._loop: PeriodicLoop | None = None
         self._create_interfaces(limits.stale_timeout)
@@ -128,14 +131,13 @@ class ControllerNode(Node):
         state_callback = self._on_state_lockstep if self._lockstep else self._take_state
         # Best effort with a few samples for the timed loops: a lost state is not resent late,
         # and a burst of bad messages cannot push the last good one out of a depth-1 queue
-        # before it is taken. Lockstep answers every state, so it stays reliable.
-        # rclpy annotates the callback as message-only, but a callback of (msg, info) is taken
-        # too (rclpy/subscription.py binds the signature and passes the MessageInfo).
-        self.create_subscription(JointState, JOINT_STATES_TOPIC,
-                                 cast(Callable[[JointState], None], state_callback),
-                                 CONTROL_QOS if self._lockstep else CONTROLLER_STATE_QOS)
-        self._gain_sub = self.create_subscription(
-            Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
+        # before it is taken. Lockstep answers every state, so it stays reliable. Both
+        # subscriptions give each message's writer GID, judged against the graph.
+        self._state_sub = GidSubscription(
+            self, JointState, JOINT_STATES_TOPIC, state_callback,
+            CONTROL_QOS if self._lockstep else CONTROLLER_STATE_QOS)
+        self._gain_sub = GidSubscription(self, Float64MultiArray, GAIN_TOPIC, self._on_gain,
+                                         LATCHED_QOS)
         self.create_service(Trigger, REARM_SERVICE, self._on_rearm)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(value('watchdog_timeout') / WATCHDOG_CHECKS_PER_TIMEOUT,
@@ -159,7 +161,8 @@ class ControllerNode(Node):
 
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         for param in parameters:
-            problem = self._core.x_ref_refusal(param.value) if param.name == 'x_ref' else None
+            is_x_ref = param.name == 'x_ref'
+            problem = self._core.x_ref_refusal(param.value, self._model) if is_x_ref else None
             if problem is not None:
                 return SetParametersResult(successful=False, reason=problem)
         return SetParametersResult(successful=True)
@@ -187,9 +190,11 @@ class ControllerNode(Node):
                 self.get_logger().info(f'loop thread: {scheduling}; other threads: normal')
 
     def stop(self) -> None:
-        """Stop the loop thread before the node is destroyed."""
+        """Stop the loop thread and free the subscriptions before the node is destroyed."""
         if self._loop is not None:
             self._loop.stop()
+        self._state_sub.destroy()
+        self._gain_sub.destroy()
 
     def _loop_now(self) -> float:
         if self._mode == 'ros_timer':
@@ -223,9 +228,10 @@ class ControllerNode(Node):
     # ---------------------------------------------------------------- callbacks
     def _take_state(self, msg: JointState, info: dict[str, Any]) -> bool:
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        wall = time.monotonic()
         return self._core.take_state(msg.name, msg.position, msg.velocity, stamp,
-                                     int(info.get('publication_sequence_number', 0)),
-                                     time.monotonic())
+                                     info[SEQUENCE_NUMBER], wall,
+                                     self._sources.state_writer(info[PUBLISHER_GID], wall))
 
     def _on_state_lockstep(self, msg: JointState, info: dict[str, Any]) -> None:
         # A dropped message is not answered: the plant then holds its last command and counts
@@ -235,29 +241,23 @@ class ControllerNode(Node):
             self._cycle(wall)
             self._stats.record(None, wall, time.monotonic() - wall)
 
-    def _on_gain(self, msg: Float64MultiArray) -> None:
-        self._core.offer_gain(list(msg.data), gain_layout_problem(msg),
-                              lambda: self._source_verdict(GAIN_TOPIC))
-
-    def _source_verdict(self, topic: str) -> SourceVerdict:
-        """Judge the publishers on ``topic`` against its bound node; note the foreign ones."""
-        infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
-        return self._core.note_foreign(topic, self._sources[topic].check(
-            ((info.node_name, info.node_namespace) for info in infos), time.monotonic()))
+    def _on_gain(self, msg: Float64MultiArray, info: dict[str, Any]) -> None:
+        self._core.offer_gain(msg.data, gain_layout_problem(msg),
+                              lambda: self._sources.verdict(GAIN_TOPIC),
+                              self._sources.gain_writer(info[PUBLISHER_GID]), time.monotonic())
 
     def _check_graph(self) -> None:
         """Name foreign publishers; re-read the latched gain once the foreign ones are gone."""
-        self._source_verdict(JOINT_STATES_TOPIC)
-        gain = self._source_verdict(GAIN_TOPIC)
-        deferred = self._core.take_deferred_gain()
-        if deferred is not None:
-            self._core.offer_gain(deferred, None, lambda: self._source_verdict(GAIN_TOPIC))
+        self._sources.verdict(JOINT_STATES_TOPIC)
+        gain = self._sources.verdict(GAIN_TOPIC)
+        self._core.retry_deferred_gain(lambda: self._sources.verdict(GAIN_TOPIC),
+                                       time.monotonic())
         if self._core.gain_refused_foreign and not gain.foreign and not gain.undecided:
             # A new subscription gets the bound service's latched gain again.
             self._core.gain_refused_foreign = False
-            self.destroy_subscription(self._gain_sub)
-            self._gain_sub = self.create_subscription(
-                Float64MultiArray, GAIN_TOPIC, self._on_gain, LATCHED_QOS)
+            self._gain_sub.destroy()
+            self._gain_sub = GidSubscription(self, Float64MultiArray, GAIN_TOPIC,
+                                             self._on_gain, LATCHED_QOS)
 
     def _on_failsafe(self) -> None:
         """Send 0 V once when states stop on the wall clock, between (or without) cycles."""
@@ -284,8 +284,8 @@ class ControllerNode(Node):
         level, message, values = self._core.report(
             self._stats.summary(), self._rate_hz,
             self._loop is None or self._loop.is_running(), readers)
-        status = DiagnosticStatus(level=DIAGNOSTIC_LEVELS[level],
-                                  name=f'{self.get_name()}: control loop', message=message,
+        name = status_name(self.get_fully_qualified_name(), STATUS_CONTROL_LOOP)
+        status = DiagnosticStatus(level=DIAGNOSTIC_LEVELS[level], name=name, message=message,
                                   hardware_id='ipc_lmi', values=key_values(values))
         self._diag_pub.publish(DiagnosticArray(
             header=Header(stamp=self.get_clock().now().to_msg()), status=[status]))

@@ -31,7 +31,10 @@ from ipc_control.design.request import DESIGN_PARAMETERS, ROBUST_FIELDS, ROBUST_
 from ipc_control.design.session import (
     DesignSession, format_gain, GAIN_FILE_PARAMETER, poles_text, summary)
 from ipc_control.loop.controller_parameters import MAX_RATE_HZ
-from ipc_lmi.contract import DIAG_GAIN_READERS, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC
+from ipc_lmi.bounded_log import RateLimitedLog
+from ipc_lmi.contract import (
+    DIAG_GAIN_READERS, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC, STATUS_DESIGN,
+    status_name)
 from ipc_lmi.errors import ConfigError, IpcLmiError
 from ipc_lmi.parameters import DOUBLE, DOUBLE_ARRAY, parameter_table, ParameterSpec, STRING
 from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
@@ -120,6 +123,7 @@ class GainServiceNode(Node):
         super().__init__(NODE_NAME, start_parameter_services=False)
         self._declare_parameters()
         self._parameter_services = ParameterServices(self)
+        self._log_refusal = RateLimitedLog(self.get_logger().warning)
         self._rate_hz = self.get_parameter('rate_hz').value
         self._policy = gain_policy_from(lambda name: self.get_parameter(name).value)
         physical_path = self.get_parameter('physical_params_file').value or str(
@@ -215,7 +219,8 @@ class GainServiceNode(Node):
     def _propose(self, parameters: list[Parameter]) -> SetParametersResult:
         proposal = self._session.propose({p.name: p.value for p in parameters})
         if not proposal.accepted:
-            self.get_logger().warning(proposal.message)
+            # The whole reason goes back to the caller; the log gets one bounded line.
+            self._log_refusal(','.join(sorted(p.name for p in parameters)), proposal.message)
             return SetParametersResult(successful=False, reason=proposal.message)
         if proposal.solved:
             self.get_logger().info(proposal.message)
@@ -253,7 +258,8 @@ class GainServiceNode(Node):
             # the earlier ones, so a script waits for this count before its run starts.
             DIAG_GAIN_READERS: self._gain_pub.get_subscription_count(),
         }
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=f'{self.get_name()}: design',
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=status_name(
+                                      self.get_fully_qualified_name(), STATUS_DESIGN),
                                   message=f'{result.status}, gamma {result.gamma:.4g}',
                                   hardware_id='ipc_lmi', values=key_values(values))
         self._diag_pub.publish(DiagnosticArray(

@@ -7,11 +7,15 @@ Usage::
     record recover DIR
 
 Default topics: everything the analysis uses: joint_states, motor_voltage, gain,
-/diagnostics, controller/command_info and disturbance (and /clock with --clock).
+/diagnostics, controller/command_info and disturbance, and what a viewer replays:
+robot_description and robot_markers (and /clock with --clock).
 Receive timestamps are this node's clock: wall time by default (the middleware's arrival stamp
 of each message, on the same system clock), sim time with ``--ros-args -p use_sim_time:=true``
 (the node clock at the callback). The bag is flushed every 0.5 s, so a SIGKILL loses at
 most the messages of the last 0.5 s; SIGINT or SIGTERM closes the bag with every message.
+A bag that cannot be written (a full disk, a name the file system refuses, a folder that
+cannot be created) ends the node with one FATAL line and exit 1 (docs/recording.md); what was
+flushed before stays readable with ``record recover``.
 """
 from __future__ import annotations
 
@@ -25,14 +29,16 @@ from ipc_control.bag.recovery import recover
 from ipc_control.bag.writer import BagRecorder, FLUSH_PERIOD_S, qos_from_values, STORAGES
 from ipc_lmi.contract import (
     basename as _basename, CLOCK_TOPIC, COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAGNOSTICS_TOPIC,
-    DISTURBANCE_TOPIC, GAIN_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, RECORD_DEPTH,
-    RECORD_NODE, TOPIC_TYPES)
+    DISTURBANCE_TOPIC, GAIN_TOPIC, JOINT_STATES_TOPIC, MARKERS_TOPIC, MOTOR_VOLTAGE_TOPIC,
+    RECORD_DEPTH, RECORD_NODE, ROBOT_DESCRIPTION_TOPIC, TOPIC_TYPES)
 from ipc_lmi.errors import BagError
 from ipc_lmi.ros.parameter_services import ParameterServices
-from ipc_lmi.ros.runner import run_node
-from ipc_lmi.ros.wire import LATCHED_QOS, message_class, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS
+from ipc_lmi.ros.runner import run_node, spin_until_signal
+from ipc_lmi.ros.wire import (
+    LATCHED_QOS, message_class, RECORD_BEST_EFFORT_QOS, RECORD_STREAM_QOS, ROBOT_DESCRIPTION_QOS)
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
@@ -42,15 +48,17 @@ CONTROLLER_COMMAND_INFO = f'{CONTROLLER_NODE}/{_basename(COMMAND_INFO_TOPIC)}'
 # Everything the analysis uses: states, commands, gains, diagnostics, the controller's
 # per-command records (set-point, gain version, the state each command answered) and pushes.
 DEFAULT_TOPICS = (JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, GAIN_TOPIC, DIAGNOSTICS_TOPIC,
-                  CONTROLLER_COMMAND_INFO, DISTURBANCE_TOPIC)
+                  CONTROLLER_COMMAND_INFO, DISTURBANCE_TOPIC, ROBOT_DESCRIPTION_TOPIC,
+                  MARKERS_TOPIC)
 # Types of the project's topics, by the last component of the topic name, so each is
 # subscribed at once (before its publisher exists) and loses nothing of its start.
 KNOWN_TYPES = {_basename(topic): TOPIC_TYPES[topic] for topic in (
     JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, GAIN_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC,
-    DISTURBANCE_TOPIC, COMMAND_INFO_TOPIC)}
+    DISTURBANCE_TOPIC, COMMAND_INFO_TOPIC, ROBOT_DESCRIPTION_TOPIC, MARKERS_TOPIC)}
 STREAM_DEPTH = RECORD_DEPTH
-# The gain is latched (contract): match it, or a late recorder misses the current gain.
+# The gain and the URDF are latched (contract): match them, or a late recorder misses them.
 DEFAULT_QOS = {_basename(GAIN_TOPIC): LATCHED_QOS,
+               _basename(ROBOT_DESCRIPTION_TOPIC): ROBOT_DESCRIPTION_QOS,
                _basename(CLOCK_TOPIC): RECORD_BEST_EFFORT_QOS}
 DISCOVERY_PERIOD_S = 0.5
 
@@ -70,13 +78,31 @@ class RecordNode(Node):
         self._subscriptions_by_topic: dict[str, Any] = {}
         self._pending: dict[str, str | None] = {}
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        # The first write that failed; the node stops spinning and raises it (never from a
+        # callback: an exception out of the executor is a traceback).
+        self.failure: BagError | None = None
         for topic in topics:
             resolved = self.resolve_topic_name(topic)
             self._pending[resolved] = KNOWN_TYPES.get(_basename(resolved))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._discover()
         self.create_timer(DISCOVERY_PERIOD_S, self._discover, clock=steady)
-        self.create_timer(FLUSH_PERIOD_S, recorder.flush, clock=steady)
+        self.create_timer(FLUSH_PERIOD_S, self._flush, clock=steady)
+
+    def _flush(self) -> None:
+        if self.failure is None:
+            try:
+                self._recorder.flush()
+            except BagError as err:
+                self.failure = err
+
+    def spin(self) -> None:
+        """Spin until a signal or a failed write; raise the failure outside the executor."""
+        executor = SingleThreadedExecutor()
+        executor.add_node(self)
+        spin_until_signal(executor, until=lambda: self.failure is not None)
+        if self.failure is not None:
+            raise self.failure
 
     @property
     def clock_description(self) -> str:
@@ -167,12 +193,17 @@ class RecordNode(Node):
         # Wall time: the middleware's arrival stamp (the same system clock as the node's, but
         # not delayed by the executor serving other subscriptions first). Sim time: the node
         # clock now, which /clock drives.
+        if self.failure is not None:
+            return
         stamp = info.get('received_timestamp') if not self._sim_time else None
         if not stamp:
             stamp = self.get_clock().now().nanoseconds
-        if not self._recorder.has_topic(topic):
-            self._recorder.add_topic(topic, msgtype, self._offered_qos(topic, msgtype))
-        self._recorder.write(topic, stamp, data)
+        try:
+            if not self._recorder.has_topic(topic):
+                self._recorder.add_topic(topic, msgtype, self._offered_qos(topic, msgtype))
+            self._recorder.write(topic, stamp, data)
+        except BagError as err:
+            self.failure = err
 
 
 def _record_parser() -> argparse.ArgumentParser:
@@ -228,7 +259,8 @@ def _record_main(argv: Sequence[str], ros_args: Sequence[str]) -> int:
         return node
 
     # A bag that cannot be finished is an error (exit 1), not a clean stop.
-    return run_node(RECORD_NODE, ros_args, make_node, close=RecordNode.finish)
+    return run_node(RECORD_NODE, ros_args, make_node, run=RecordNode.spin,
+                    close=RecordNode.finish)
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -19,7 +19,8 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from ipc_lmi.contract import DIAGNOSTICS_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC
+from ipc_lmi.contract import (
+    DIAGNOSTICS_TOPIC, JOINT_STATE_TYPE, JOINT_STATES_TOPIC, STATUS_LINK, status_name)
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.link import LinkEmulator, LinkFaults
 from ipc_lmi.ros.parameter_services import descriptor, ParameterServices
@@ -129,7 +130,8 @@ class RelayNode(Node):
     def _publish_diagnostics(self) -> None:
         counters = self._link.counters
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f'{self.get_name()}: link',
+            level=DiagnosticStatus.OK,
+            name=status_name(self.get_fully_qualified_name(), STATUS_LINK),
             message=self._link.faults.describe(), hardware_id='ipc_lmi',
             values=key_values({'received': counters.received, 'dropped': counters.dropped,
                                'duplicated': counters.duplicated,

@@ -17,12 +17,15 @@ from typing import Any, Mapping
 from ipc_control.design.attraction import ATTRACTION_LOOP, certified_tilt
 from ipc_control.design.config import load_design_config
 from ipc_control.design.discrete import certify_sampled
+from ipc_control.design.gain_file import read_gain_file
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_Q, PAPER_R
 from ipc_control.design.spec import measure_lines, parse_spec, spec_search, Specification
 from ipc_control.study.spec_verify import describe_loop, robot_verifier, spec_loop
 from ipc_lmi.errors import IpcLmiError
 from ipc_lmi.physical import default_config_dir, PhysicalParams
 from ipc_sim.closed_loop import ClosedLoopSimulator, LoopSettings
+from ipc_sim.plant.core import LIMIT_TOLERANCE
+from ipc_sim.robot_description import DEFAULT_TRAVEL_LIMIT
 import numpy as np
 
 SPEC_CONFIG = 'design_spec.yaml'
@@ -32,6 +35,10 @@ LIFTED_THETA_LIMIT_RAD = 10.0
 LIFTED_X_LIMIT_M = 10.0
 # The measured region of attraction runs the loop the certified one speaks about.
 CERTIFIED_DELAY_SAMPLES = 1
+# The shipped gain files whose nonlinear region of attraction the report shows, for the gain
+# they hold (K written to 10 significant digits: the same gain within this).
+CERTIFIED_GAIN_FILES = ('gain.yaml', 'gain_spec.yaml')
+SAME_GAIN_RELATIVE = 1.0e-9
 
 
 def paper_spec() -> tuple[Specification, Any]:
@@ -114,5 +121,42 @@ def _attraction(gain: np.ndarray, lifted: ClosedLoopSimulator, loop: LoopSetting
     measured = lifted.largest_recoverable_tilt(gain, duration_s, upper_rad, tolerance_rad)
     return {'certified_rad': certified,
             'certified_on': ATTRACTION_LOOP.format(rate=rate_hz, u_max=loop.v_max),
+            'certified_limit': 'saturation (Hu-Lin polytope), linear model',
             'measured_rad': measured,
-            'measured_on': describe_loop(lifted_loop(loop)) + ' (safety limit lifted)'}
+            'measured_on': describe_loop(lifted_loop(loop)) + ' (safety limit lifted)',
+            'measured_limit': _measured_limit(gain, lifted, measured, duration_s, upper_rad,
+                                              tolerance_rad),
+            'nonlinear': stored_region(gain)}
+
+
+def _measured_limit(gain: np.ndarray, lifted: ClosedLoopSimulator, measured: float,
+                    duration_s: float, upper_rad: float, tolerance_rad: float) -> str:
+    """Name what ends the run one bisection step beyond the measured tilt."""
+    if measured >= upper_rad:
+        return 'the bisection range (recovers at its top)'
+    run = lifted.run(gain, [0.0, 0.0, measured + tolerance_rad, 0.0], duration_s)
+    if run.fell:
+        at_rail = abs(run.states[-1, 0]) >= DEFAULT_TRAVEL_LIMIT - LIMIT_TOLERANCE
+        return 'the rail (the cart reaches its stop)' if at_rail else 'balance (the rod falls)'
+    return 'balance (not settled within the run)'
+
+
+def stored_region(gain: np.ndarray) -> dict[str, Any] | None:
+    """Return the shipped gain file's nonlinear certificate of this gain (same K), if any."""
+    for name in CERTIFIED_GAIN_FILES:
+        try:
+            stored = read_gain_file(default_config_dir() / name)
+        except IpcLmiError:
+            continue
+        region = stored.metadata.get('region_of_attraction')
+        same = np.max(np.abs(stored.K - gain) / np.abs(stored.K)) <= SAME_GAIN_RELATIVE
+        if same and isinstance(region, dict):
+            check = region.get('boundary_check', {})
+            return {'file': f'config/{name}', 'certified_rad': region['tilt_from_rest'],
+                    'theta_max': region['theta_max'], 'thetadot_max': region['thetadot_max'],
+                    'contraction': region['contraction_per_sample'],
+                    'limited_by': region['limited_by'], 'boundary_runs': check.get('runs'),
+                    'boundary_failures': max(check.get('failures', {}).values(), default=None),
+                    'linear_failures': check.get('linear_certificate', {}).get(
+                        'failures_on_nonlinear')}
+    return None

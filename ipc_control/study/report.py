@@ -375,15 +375,44 @@ def _beyond(summary: dict[str, Any]) -> list[str]:
     lines += _table(['gain', 'loop', 'certified'], cert_rows)
     attraction = extra['attraction']
     some = attraction[names[0]]
-    lines += ['**Regions of attraction** (largest tilt from rest, rad): certified = an '
-              f'invariant ellipsoid under saturation on the {some["certified_on"]} (polytopic '
-              'model of the saturation, Hu & Lin); measured = bisection on the '
-              f'{some["measured_on"]}. The certificate is for the linear model; the robot\'s '
-              'own nonlinearity is what the measured column adds.', '']
-    lines += _table(['gain', 'certified (rad)', 'measured (rad)'],
+    lines += ['**Regions of attraction** (largest tilt from rest, rad), each figure with the '
+              'model it is valid for and what limits it ([maths.md](maths.md) section 9):', '',
+              f'- *certified, linear model*: an invariant ellipsoid under saturation on the '
+              f'{some["certified_on"]} (Hu & Lin). Valid for the linear model only; limited by '
+              'the saturation.',
+              '- *certified, nonlinear model*: the `region_of_attraction` of the shipped gain '
+              'file holding that gain (the nonlinear equations, 200 Hz, zero-order hold, one '
+              'sample of delay, saturation, the latch and the rail; an LMI over a polytope of '
+              'the nonlinearity on a slab of theta and thetadot). Limited by the slab. Beside '
+              'it: how many nonlinear runs (10 s, from `make gains`) started on its boundary '
+              "fail, and how many started on the linear certificate's boundary fail; '—' where "
+              'no shipped gain file holds the gain.',
+              f'- *measured*: bisection on the {some["measured_on"]}; limited by what ends the '
+              'run one bisection step beyond it.', '']
+    lines += _table(['gain', 'certified, linear model', 'certified, nonlinear model',
+                     'boundary runs failing: nonlinear / linear certificate', 'measured',
+                     'measured: limited by'],
                     [[designs[name]['label'], _num(attraction[name]['certified_rad']),
-                      _num(attraction[name]['measured_rad'])] for name in names])
+                      _nonlinear_cell(attraction[name].get('nonlinear')),
+                      _boundary_cell(attraction[name].get('nonlinear')),
+                      _num(attraction[name]['measured_rad']),
+                      attraction[name].get('measured_limit', '—')] for name in names])
     return lines
+
+
+def _nonlinear_cell(region: dict[str, Any] | None) -> str:
+    if not region:
+        return '—'
+    return (f"{region['certified_rad']:.3f} (|theta| <= {region['theta_max']:.3g}, "
+            f"|thetadot| <= {region['thetadot_max']:.3g}, rho {region['contraction']:.6f}; "
+            f"{region['file']})")
+
+
+def _boundary_cell(region: dict[str, Any] | None) -> str:
+    if not region or region.get('boundary_runs') is None:
+        return '—'
+    return (f"{region['boundary_failures']} / {region['linear_failures']} of "
+            f"{region['boundary_runs']}")
 
 
 def render_markdown(summary: dict[str, Any]) -> str:

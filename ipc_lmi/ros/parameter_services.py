@@ -6,6 +6,9 @@ request with a reason instead of dying.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
+from ipc_lmi.bounded_log import clip, RateLimitedLog
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.parameters import BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, ParameterSpec, STRING
 from rcl_interfaces.msg import (
@@ -44,6 +47,14 @@ _ARRAY_TYPES = frozenset((
 _KNOWN_TYPES = frozenset(kind.value for kind in Parameter.Type)
 
 
+# rclpy's own parameters that every node declares live, whose change is refused here once the
+# node runs: why.
+START_UP_ONLY = {
+    'use_sim_time': 'a live switch would move the loop, its deadlines and the staleness '
+                    'checks to another clock under a running robot',
+}
+
+
 class MalformedParameter(ValueError):
     """A parameter of a request that cannot even be read (unknown type, no or unknown name)."""
 
@@ -71,7 +82,9 @@ class ParameterServices:
 
     def __init__(self, node: Node) -> None:
         self._node = node
+        self._log = RateLimitedLog(node.get_logger().error)
         node.add_pre_set_parameters_callback(self._type_empty_arrays)
+        node.add_on_set_parameters_callback(self._refuse_start_up_only)
         services = (
             (DescribeParameters, 'describe_parameters', self._describe),
             (GetParameters, 'get_parameters', self._get),
@@ -92,13 +105,13 @@ class ParameterServices:
         """Return the Parameter of ``msg``; raise MalformedParameter with a reason."""
         if msg.value.type not in _KNOWN_TYPES:
             raise MalformedParameter(
-                f"parameter '{msg.name}': unknown ParameterValue type {msg.value.type} "
+                f"parameter '{clip(msg.name, 120)}': unknown ParameterValue type {msg.value.type} "
                 f'(known: 0..{max(_KNOWN_TYPES)}, rcl_interfaces/msg/ParameterType)')
         if not msg.name:
             raise MalformedParameter('a parameter name must not be empty')
         if not self._node.has_parameter(msg.name):
             raise MalformedParameter(
-                f"Invalid access to undeclared parameter(s): ['{msg.name}'] (node "
+                f"Invalid access to undeclared parameter(s): ['{clip(msg.name, 120)}'] (node "
                 f'{self._node.get_fully_qualified_name()}; `ros2 param list` shows its '
                 'parameters)')
         return Parameter.from_parameter_msg(msg)
@@ -114,27 +127,47 @@ class ParameterServices:
             typed.append(param)
         return typed
 
+    def _refuse_start_up_only(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Refuse a change (not a re-set to the same value, as a dump loaded back) of these."""
+        for param in parameters:
+            if (param.name in START_UP_ONLY
+                    and param.value != self._node.get_parameter(param.name).value):
+                return SetParametersResult(successful=False, reason=(
+                    f'{param.name} is start-up only in ipc_lmi nodes (set it with --ros-args '
+                    f'-p {param.name}:=...): {START_UP_ONLY[param.name]}'))
+        return SetParametersResult(successful=True)
+
     # -- the services -----------------------------------------------------------------------
     def _set(self, request: SetParameters.Request,
              response: SetParameters.Response) -> SetParameters.Response:
         for msg in request.parameters:
-            try:
-                result = self._node.set_parameters_atomically([self._parameter(msg)])
-            except (MalformedParameter, ParameterException) as err:
-                result = SetParametersResult(successful=False, reason=str(err))
-            response.results.append(result)
+            response.results.append(self._apply(lambda: [self._parameter(msg)], ''))
         return response
 
     def _set_atomically(self, request: SetParametersAtomically.Request,
                         response: SetParametersAtomically.Response) -> (
             SetParametersAtomically.Response):
-        try:
-            parameters = [self._parameter(msg) for msg in request.parameters]
-            response.result = self._node.set_parameters_atomically(parameters)
-        except (MalformedParameter, ParameterException) as err:
-            response.result = SetParametersResult(
-                successful=False, reason=f'{err}; nothing was set')
+        response.result = self._apply(
+            lambda: [self._parameter(msg) for msg in request.parameters], '; nothing was set')
         return response
+
+    def _apply(self, parameters: Callable[[], list[Parameter]],
+               refused: str) -> SetParametersResult:
+        """
+        Set the parameters as one; a refusal, never an exception, leaves this service.
+
+        An unexpected exception in a node's callback (a bug, or an input nobody foresaw) is
+        answered as a refusal and logged in one bounded line: the node keeps running.
+        """
+        try:
+            return self._node.set_parameters_atomically(parameters())
+        except (MalformedParameter, ParameterException) as err:
+            return SetParametersResult(successful=False, reason=f'{err}{refused}')
+        except Exception as err:    # noqa: B902 - the service boundary: refuse, never die
+            reason = clip(f'the request could not be checked ({type(err).__name__}: {err})'
+                          f'{refused}')
+            self._log('unexpected', f'parameter request refused: {reason}')
+            return SetParametersResult(successful=False, reason=reason)
 
     def _get(self, request: GetParameters.Request,
              response: GetParameters.Response) -> GetParameters.Response:

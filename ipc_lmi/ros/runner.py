@@ -87,24 +87,31 @@ def install_shutdown_signals() -> None:
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
 
 
-def spin_until_signal(executor: Executor) -> None:
+def spin_until_signal(executor: Executor, until: Callable[[], bool] | None = None) -> None:
     """
     Spin ``executor`` until the context shuts down or a signal raises KeyboardInterrupt.
 
     A Python signal handler runs only when the main thread returns from C; ``executor.spin()``
     may sit in one wait until the next timer (e.g. 30 s of diagnostics_period), so this spins
     in waits of at most ``SIGNAL_POLL_S`` and a signal ends the node within that time.
+    ``until``: also stop once it returns True (read after each wait), e.g. a node whose
+    callback recorded a failure that the caller raises outside the executor.
     """
-    while executor.context.ok():
+    while executor.context.ok() and not (until is not None and until()):
         try:
             executor.spin_once(timeout_sec=SIGNAL_POLL_S)
-        except RuntimeError:
-            # A KeyboardInterrupt raised in Python code that rclpy's C++ calls (converting a
-            # message it takes) comes out of pybind11 as "RuntimeError: Unable to convert
-            # call argument" (seen: a controller stopped with SIGINT exited 1, traceback).
+        except Exception:  # noqa: B902 - re-raised unless a signal caused it
+            # A KeyboardInterrupt raised in Python code that C calls (rclpy converting a
+            # message it takes or deserializes) comes out as another error, e.g. pybind11's
+            # "RuntimeError: Unable to convert call argument" (seen: a controller stopped with
+            # SIGINT exited 1, traceback).
             if _SignalDeferral.received is None:
                 raise
             raise KeyboardInterrupt(_SignalDeferral.received) from None
+        if _SignalDeferral.received is not None and not _SignalDeferral.depth:
+            # The C code may also have swallowed it (seen: a controller that went on after
+            # SIGINT, taking states through ipc_lmi/ros/gid_subscription.py).
+            raise KeyboardInterrupt(_SignalDeferral.received)
 
 
 def spin_node(node: Node, start: Callable[[], None] | None = None) -> None:

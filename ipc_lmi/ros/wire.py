@@ -38,6 +38,9 @@ PLANT_CLOCK_QOS = qos_profile(contract.PLANT_CLOCK_QOS)
 PLANT_INPUT_QOS = qos_profile(contract.PLANT_INPUT_QOS)
 RECORD_STREAM_QOS = qos_profile(contract.RECORD_STREAM_QOS)
 RECORD_BEST_EFFORT_QOS = qos_profile(contract.RECORD_BEST_EFFORT_QOS)
+ROBOT_DESCRIPTION_QOS = qos_profile(contract.ROBOT_DESCRIPTION_QOS)
+MARKERS_QOS = qos_profile(contract.MARKERS_QOS)
+VIEWER_STREAM_QOS = qos_profile(contract.VIEWER_STREAM_QOS)
 
 
 def message_class(type_name: str) -> Any:

@@ -220,6 +220,11 @@ class PlantCore:
         return self._step < self._disturbance_end
 
     @property
+    def push_force(self) -> float:
+        """Return the push acting now (N, at the rod's centre of mass); 0 when none."""
+        return self._disturbance if self.disturbance_active else 0.0
+
+    @property
     def motor(self) -> Motor:
         """Return the motor model in use (with the current supply limit)."""
         return self._motor

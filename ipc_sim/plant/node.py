@@ -1,9 +1,10 @@
 """
 The ``plant`` node: the pybullet robot on ROS, driving simulation time.
 
-Publishes ``joint_states`` (stamped with sim time) and ``/clock`` every publish period and
-``/diagnostics`` about once a wall second; takes ``motor_voltage`` (zero-order hold),
-``disturbance`` (``force.x`` N at the rod's centre of mass) and the ``reset`` service.
+Publishes ``joint_states`` (stamped with sim time) and ``/clock`` every publish period,
+``/diagnostics`` about once a wall second, ``robot_description`` (latched) and the viewer's
+markers (``plant/scene.py``); takes ``motor_voltage`` (zero-order hold), ``disturbance``
+(``force.x`` N at the rod's centre of mass) and the ``reset`` service.
 
 Threads: an executor thread runs every ROS callback; callbacks only put what they received in
 the loop's ``Inbox``. The main thread runs the simulation loop (``plant/stepper.py``: publish,
@@ -15,6 +16,7 @@ docs/plant.md for the modes, the parameters and the diagnostics.
 from __future__ import annotations
 
 from dataclasses import replace
+import functools
 import math
 from pathlib import Path
 import sys
@@ -25,9 +27,11 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Wrench
 from ipc_lmi.contract import (
     CLOCK_TOPIC, DIAG_PAUSED, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC,
-    JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE)
+    JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE, status_name,
+    STATUS_SIMULATION)
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import default_config_dir, load_physical_params
+from ipc_lmi.ros.markers import RobotViewer
 from ipc_lmi.ros.parameter_services import declare_spec, ParameterServices
 from ipc_lmi.ros.runner import run_node
 from ipc_lmi.ros.wire import (
@@ -36,6 +40,7 @@ from ipc_sim.plant.core import check_settings, PlantCore, PlantSettings
 from ipc_sim.plant.health import mode_name, plant_health
 from ipc_sim.plant.inbox import Kind
 from ipc_sim.plant.parameters import CORE_PARAMETERS, PARAMETER_TABLE
+from ipc_sim.plant.scene import robot_markers, SceneGeometry
 from ipc_sim.plant.stepper import PlantIo, Stepper
 from ipc_sim.robot import Robot
 from rcl_interfaces.msg import SetParametersResult
@@ -91,6 +96,9 @@ class PlantNode(Node):
                                                     event_callbacks=quiet)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                       DIAGNOSTICS_QOS, event_callbacks=quiet)
+        # What a viewer needs: the latched URDF and the robot as markers (docs/plant.md).
+        self._viewer = RobotViewer(self, self._robot.urdf, functools.partial(
+            robot_markers, SceneGeometry.of(params, value('travel_limit'))), quiet)
         self._command_sub = self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC,
                                                      self._on_voltage, PLANT_INPUT_QOS)
         self._stepper = Stepper(
@@ -190,6 +198,7 @@ class PlantNode(Node):
         self._clock_msg.clock = stamp
         if self._clock_pub is not None:
             self._clock_pub.publish(self._clock_msg)
+        self._viewer.publish(nanoseconds, x, theta, core.push_force)
 
     def _publish_diagnostics(self, paused: bool = False) -> None:
         stepper = self._stepper
@@ -209,7 +218,8 @@ class PlantNode(Node):
             health.values.append(('commands ignored waiting for subscribers',
                                   str(stepper.ignored_in_hold)))
         status = DiagnosticStatus(level=DIAGNOSTIC_LEVELS[health.level],
-                                  name=f'{self.get_name()}: simulation',
+                                  name=status_name(self.get_fully_qualified_name(),
+                                                   STATUS_SIMULATION),
                                   message=health.message, hardware_id=HARDWARE_ID,
                                   values=[KeyValue(key=k, value=v) for k, v in health.values])
         array = DiagnosticArray(status=[status])

@@ -31,8 +31,9 @@ PARAMETER_TABLE = parameter_table((
         'real_time_factor', 1.0, DOUBLE, '',
         'sim seconds per wall second: 1.0 = wall clock, larger = faster, '
         f'0 or negative = as fast as possible; from -{MAX_REAL_TIME_FACTOR:g} to '
-        f'{MAX_REAL_TIME_FACTOR:g}. Ignored in lockstep. Live.',
-        bounds=(-MAX_REAL_TIME_FACTOR, MAX_REAL_TIME_FACTOR)),
+        f'{MAX_REAL_TIME_FACTOR:g}. Ignored in lockstep. Start-up only: a controller on '
+        'the wall clock cannot follow a plant sped up under it (a live 1000 toppled it).',
+        read_only=True, bounds=(-MAX_REAL_TIME_FACTOR, MAX_REAL_TIME_FACTOR)),
     ParameterSpec(
         'wait_for_command', True, BOOL, '',
         'hold the robot at initial_state (still publishing, sim time running) until '
@@ -61,7 +62,8 @@ PARAMETER_TABLE = parameter_table((
     ParameterSpec(
         'publish_rate_hz', 200.0, DOUBLE, 'Hz',
         'joint_states and /clock per sim second (Hz); must divide physics_rate_hz '
-        'into a whole number of steps. Live.', bounds=(1.0, 10000.0)),
+        'into a whole number of steps. Start-up only: the controller judges states on this '
+        'grid, and a live 1 Hz latched its watchdog.', read_only=True, bounds=(1.0, 10000.0)),
     ParameterSpec(
         'physics_rate_hz', 1000.0, DOUBLE, 'Hz',
         'physics steps per sim second (Hz).', read_only=True,
@@ -69,12 +71,14 @@ PARAMETER_TABLE = parameter_table((
     ParameterSpec(
         'supply_voltage', 12.0, DOUBLE, 'V',
         'supply limit (V): commands beyond +-supply_voltage are clipped and '
-        'counted. Live.', bounds=(0.1, 100.0)),
+        'counted. Start-up only: a safety limit no other node may raise.', read_only=True,
+        bounds=(0.1, 100.0)),
     # Safety: the plant's own 0 V after a silent controller (docs/plant.md, reliability.md).
     ParameterSpec(
         'command_timeout', 0.05, DOUBLE, 'sim s',
         'sim seconds without a good motor_voltage after which 0 V is applied '
-        '(counted) until commands return. Live.', bounds=(0.001, 10.0)),
+        '(counted) until commands return. Start-up only: a safety limit no other node may '
+        'weaken.', read_only=True, bounds=(0.001, 10.0)),
     ParameterSpec(
         'disturbance_duration', 0.1, DOUBLE, 'sim s',
         'sim seconds a disturbance force (topic disturbance, force.x N at the '

@@ -215,7 +215,6 @@ class Stepper:
         core = {k: v for k, v in changes.items() if k in CORE_PARAMETERS}
         if core:
             self.core.update(**core)
-        self.real_time_factor = changes.get('real_time_factor', self.real_time_factor)
         self.lockstep = changes.get('lockstep', self.lockstep)
         self.lockstep_timeout = changes.get('lockstep_timeout', self.lockstep_timeout)
         self.pause_at = changes.get('pause_at', self.pause_at)
