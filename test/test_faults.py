@@ -374,7 +374,11 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
     # depends on the load (best effort, depth 5): those that did were dropped as another
     # writer's (by GID, or by message number), none by the value checks, which they would pass.
     assert len(used) > 100 and not off_grid(used), (len(used), off_grid(used)[:5])
-    assert dropped > 0 and dropped_as_other_writer(before) == 0, (dropped, sent)
+    # Before the rogue: only the plant's own first states, dropped while the graph could not
+    # name their writer yet (unidentified), never as a foreign writer's.
+    foreign_before = sum(int(before[DIAG_STATES_DROPPED[cause]])
+                         for cause in ('foreign_publisher', 'other_publisher'))
+    assert dropped > dropped_as_other_writer(before) and foreign_before == 0, (dropped, sent)
     assert diag['foreign_state_publishers'] != 'none'
 
 
