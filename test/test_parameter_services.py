@@ -40,6 +40,9 @@ NODES = {
 }
 READY = {'gain_service': 'initial design', 'controller': 'control loop mode',
          'plant': 'plant ready'}
+# How long the param tool looks for a node in the graph (ros2param's --timeout, default 1 s):
+# a node started just now on a loaded machine may take seconds to be discovered by a new process.
+FIND = ('--timeout', '20')
 # Read-only in every rclpy 7.1 node (Jazzy), besides each node's own.
 RCLPY_READ_ONLY = {'start_type_description_service'}
 
@@ -65,7 +68,7 @@ def raw_set(node: Node, target: str, parameters: list[ParameterMsg], atomic: boo
 
 
 def dump(name: str) -> dict[str, object]:
-    result = run_executable('param', ['dump', f'/{name}'], timeout=START_TIMEOUT)
+    result = run_executable('param', ['dump', f'/{name}', *FIND], timeout=START_TIMEOUT)
     assert result.returncode == 0, result.stderr
     return yaml.safe_load(result.stdout)
 
@@ -158,12 +161,12 @@ def test_gain_service_entries_apply_one_by_one_and_equal_values_do_not_solve(
         Parameter('q', value=[200.0, 1.0, 2000.0, 1.0]), Parameter('r', value=0.0)])).result
     assert not result.successful and 'r out of range' in result.reason
     # `ros2 param set robust_rod_mass "[]"` sends an empty bool array: typed as doubles.
-    set_empty = run_executable('param', ['set', '/gain_service', 'robust_rod_mass', '[]'])
+    set_empty = run_executable('param', ['set', '/gain_service', 'robust_rod_mass', '[]', *FIND])
     assert set_empty.returncode == 0 and 'Set parameter successful' in set_empty.stdout
-    got = run_executable('param', ['get', '/gain_service', 'robust_rod_mass'])
+    got = run_executable('param', ['get', '/gain_service', 'robust_rod_mass', *FIND])
     assert got.stdout.startswith('Double values are: []'), got.stdout
     # A string for a double array, and deleting (NOT_SET), are refused by type.
-    refused = run_executable('param', ['set', '/gain_service', 'q_full', "''"])
+    refused = run_executable('param', ['set', '/gain_service', 'q_full', "''", *FIND])
     assert refused.returncode == 1
     assert "expected 'Type.DOUBLE_ARRAY' got 'Type.STRING'" in refused.stderr
     for name in ('q_full', 'robust_rod_mass', 'r'):
@@ -189,12 +192,13 @@ def test_dump_load_round_trip_and_dump_as_params_file(name, start_node, ros_node
     assert None not in values.values(), values   # every parameter has a type and a value
     path = tmp_path / f'{name}.yaml'
     path.write_text(yaml.dump(dumped, default_flow_style=False))
-    loaded = run_executable('param', ['load', f'/{name}', str(path)], timeout=START_TIMEOUT)
+    loaded = run_executable('param', ['load', f'/{name}', str(path), *FIND],
+                            timeout=START_TIMEOUT)
     refused = {line.split()[2] for line in loaded.stderr.splitlines()
                if line.startswith('Set parameter ') and ' failed: ' in line}
     accepted = {line.split()[2] for line in loaded.stdout.splitlines()
                 if line.startswith('Set parameter ') and line.endswith(' successful')}
-    descriptors = run_executable('param', ['describe', f'/{name}', *sorted(values)])
+    descriptors = run_executable('param', ['describe', f'/{name}', *sorted(values), *FIND])
     read_only, current = set(), None
     for line in descriptors.stdout.splitlines():
         if line.startswith('Parameter name: '):
