@@ -18,6 +18,7 @@ import tempfile
 import time
 from typing import Any
 
+from bench.common import PROBE_LOG_ENV
 from ipc_control.design.gain_check import check_gain
 from ipc_control.design.model import linearise, PAPER_K
 from ipc_control.loop.control_law import GainHolder
@@ -30,7 +31,6 @@ from ipc_lmi.physical import default_config_dir, load_physical_params
 
 ROOT = Path(__file__).resolve().parent.parent
 PROCESS_TESTS = ROOT / 'test' / 'test_foreign_inputs.py'
-PROBE_LOG_ENV = 'IPC_LMI_PROBE_LOG'
 PERIOD = 0.005
 HUGE = 1_000_000
 HUGE_OFFERS = 25   # 5 s at 5 Hz

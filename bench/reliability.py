@@ -21,6 +21,7 @@ import tempfile
 from typing import Any, Callable
 
 from bench import probes_bags, probes_controller, probes_inputs
+from bench.common import PROBE_LOG_ENV
 from ipc_control.design.gain_check import check_gain
 from ipc_control.design.lmi import LmiDesigner
 from ipc_control.design.model import linearise
@@ -33,7 +34,6 @@ from ipc_lmi.physical import default_config_dir, load_physical_params
 ROOT = Path(__file__).resolve().parent.parent
 REPORT = ROOT / 'docs' / 'reliability.md'
 FAULT_TESTS = ROOT / 'test' / 'test_faults.py'
-PROBE_LOG_ENV = 'IPC_LMI_PROBE_LOG'
 FAULT_TIMEOUT_S = 900.0
 RANDOM_STATES = 8000     # as many malformed states as the attack
 PERIOD = 0.005           # s, the plant's state period

@@ -8,13 +8,13 @@ own delay to what is measured.
 """
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 import signal
 import time
 from typing import Callable
 
+from bench.common import record_probe as record
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3, Wrench
 from ipc_control.analysis.report import analyse
@@ -52,7 +52,6 @@ FLOOD_SLICE_S = 0.005
 TRIGGER_TIMEOUT = 5.0  # s per call
 PUSH_TO_FALL_N = 30.0   # issue 10: a 30 N push topples the robot
 SMALL_PUSH_N = 1.0      # issue 14: the lossy link must carry the robot through 1 N pushes
-PROBE_LOG_ENV = 'IPC_LMI_PROBE_LOG'
 # The longest wait for an event a test asserts on: a loaded machine (load average 14 on two
 # cores) delays it by a second or two, a broken controller forever.
 EVENT_TIMEOUT = 30.0
@@ -74,14 +73,6 @@ def dropped_as_other_writer(diag: dict[str, str]) -> int:
     """Return the states the controller dropped for their writer (GID or message number)."""
     return sum(int(diag[DIAG_STATES_DROPPED[cause]]) for cause in (
         'foreign_publisher', 'unidentified_publisher', 'other_publisher'))
-
-
-def record(probe: str, **values: object) -> None:
-    """Append a measurement for ``make reliability`` (bench/reliability.py) when it asks."""
-    path = os.environ.get(PROBE_LOG_ENV)
-    if path:
-        with open(path, 'a') as stream:
-            stream.write(json.dumps({'probe': probe, **values}) + '\n')
 
 
 class Probe:

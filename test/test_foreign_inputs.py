@@ -9,14 +9,13 @@ test fails on one command answering a foreign gain or a forged state.
 """
 from __future__ import annotations
 
-import json
 import math
-import os
 import subprocess
 import sys
 import time
 from typing import Callable
 
+from bench.common import record_probe as record
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.design.gain_check import check_gain
@@ -64,15 +63,6 @@ EARLY_HZ, FAST_HZ = 1000.0, 4400.0
 PHASE_S = 3.0
 HUGE_GAIN = 1_000_000
 HUGE_GAIN_HZ, HUGE_GAIN_S = 5.0, 5.0
-PROBE_LOG_ENV = 'IPC_LMI_PROBE_LOG'  # bench/probes_controller.py reads what is recorded
-
-
-def record(probe: str, **values: object) -> None:
-    """Append a measurement for bench/probes_controller.py when it asks (PROBE_LOG_ENV)."""
-    path = os.environ.get(PROBE_LOG_ENV)
-    if path:
-        with open(path, 'a') as stream:
-            stream.write(json.dumps({'probe': probe, **values}) + '\n')
 
 
 class Probe:
