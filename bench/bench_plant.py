@@ -10,19 +10,25 @@ then measures over ``--seconds`` of wall time:
 - ``free_running_subscribed``: the same with this process subscribed to ``joint_states``
   (DDS delivers every state; counts what arrived);
 - ``lockstep``: ``lockstep:=true``, this process answering every state with one 0 V
-  ``motor_voltage`` (a trivial responder, the cheapest possible controller);
+  ``motor_voltage`` from an events executor (a trivial responder, the cheapest possible
+  controller);
 - ``lockstep_controller``: ``lockstep:=true`` with the real ``controller`` process
   (``lockstep:=true``) answering, tilted 0.1 rad: the speed of the deterministic mode that
   the tests, the demo and the benchmarks use;
 - ``real_time``: the defaults (``real_time_factor:=1.0``, 1 kHz physics, 200 Hz publish), this
   process answering every state with 0 V: CPU use at the default rates.
 
+Each runs with both ends on the default executor (``events``); the cases ending in
+``_plant_single_threaded`` run the plant with ``executor:=single_threaded``, and
+``lockstep_controller_single_threaded`` runs both the plant and the controller so (the
+round trip before issue 24), in the same run for comparison.
+
 The achieved real-time factor and publish rate come from the plant's own ``/diagnostics``
 (sim seconds and states per wall second over its 1 s windows, median of the windows); CPU is
 the plant process's user + system time from ``/proc/<pid>/stat`` over the span, as a fraction
 of one core (all its threads). Targets: free-running >= 20x real time at 1 kHz physics and
-200 Hz publish (issue 3); lockstep with the real controller >= 15x (issue 11). Saves
-``bench/results/plant.json``.
+200 Hz publish (issue 3); lockstep with the real controller >= 12x and the plant at real time
+<= 10 % of a core (issue 24). Saves ``bench/results/plant.json``.
 """
 from __future__ import annotations
 
@@ -41,9 +47,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.demo.processes import claim_domain, NodeProcess
 from ipc_lmi.arguments import positive_float
 from ipc_lmi.contract import (
-    DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, status_node)
+    DEFAULT_EXECUTOR, DIAGNOSTICS_TOPIC, EXECUTOR_SINGLE_THREADED, JOINT_STATES_TOPIC,
+    MOTOR_VOLTAGE_TOPIC, PLANT_NODE, status_node)
 from ipc_lmi.errors import ProcessError
-from ipc_lmi.ros.runner import init_ros
+from ipc_lmi.ros.runner import EXECUTOR_PARAMETER, init_ros, make_executor
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -53,22 +60,35 @@ from std_msgs.msg import Float64
 DEFAULT_OUTPUT = RESULTS / 'plant.json'
 PHYSICAL = Path(__file__).resolve().parent.parent / 'config' / 'physical.yaml'
 TARGET_FREE_RUNNING = 20.0
-TARGET_LOCKSTEP_CONTROLLER = 15.0
+TARGET_LOCKSTEP_CONTROLLER = 12.0
+TARGET_REAL_TIME_CPU = 0.10   # of one core, at the defaults
 DEFAULT_SECONDS = 5.0
 SETTLE_S = 2.0
 START_TIMEOUT_S = 60.0
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 QUEUE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
+LOCKSTEP = ['lockstep:=true']
+TILTED = ['lockstep:=true', 'initial_state:=[0.0, 0.0, 0.1, 0.0]']
+CONTROLLER = ['--ros-args', '-p', 'lockstep:=true']
+PLANT_SINGLE = [f'{EXECUTOR_PARAMETER}:={EXECUTOR_SINGLE_THREADED}']
+CONTROLLER_SINGLE = [*CONTROLLER, '-p', f'{EXECUTOR_PARAMETER}:={EXECUTOR_SINGLE_THREADED}']
+
 # name: (plant parameters, this process subscribes, this process answers, controller args)
 CASES = {
     'free_running': (['real_time_factor:=0.0', 'wait_for_command:=false'], False, False, None),
     'free_running_subscribed': (['real_time_factor:=0.0', 'wait_for_command:=false'],
                                 True, False, None),
-    'lockstep': (['lockstep:=true'], True, True, None),
-    'lockstep_controller': (['lockstep:=true', 'initial_state:=[0.0, 0.0, 0.1, 0.0]'],
-                            False, False, ['--ros-args', '-p', 'lockstep:=true']),
+    'lockstep': (LOCKSTEP, True, True, None),
+    'lockstep_plant_single_threaded': (LOCKSTEP + PLANT_SINGLE, True, True, None),
+    'lockstep_controller': (TILTED, False, False, CONTROLLER),
+    'lockstep_controller_plant_single_threaded': (TILTED + PLANT_SINGLE, False, False,
+                                                  CONTROLLER),
+    'lockstep_controller_single_threaded': (TILTED + PLANT_SINGLE, False, False,
+                                            CONTROLLER_SINGLE),
     'real_time': (['real_time_factor:=1.0'], True, True, None),
+    'real_time_plant_single_threaded': (['real_time_factor:=1.0'] + PLANT_SINGLE, True, True,
+                                        None),
 }
 
 
@@ -86,6 +106,8 @@ class Bench(Node):
         self.reports: list[dict[str, str]] = []
         self.states = 0
         self._answer = answer
+        self._executor = make_executor(DEFAULT_EXECUTOR)
+        self._executor.add_node(self)
         self._voltage = self.create_publisher(Float64, MOTOR_VOLTAGE_TOPIC, QUEUE)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, 10)
         if subscribe:
@@ -101,10 +123,16 @@ class Bench(Node):
             if status_node(status.name)[1] == PLANT_NODE:
                 self.reports.append({kv.key: kv.value for kv in status.values})
 
+    def close(self) -> None:
+        """Leave the executor and go."""
+        self._executor.remove_node(self)
+        self._executor.shutdown()
+        self.destroy_node()
+
     def spin_for(self, seconds: float, until: Callable[[], bool] | None = None) -> bool:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            rclpy.spin_once(self, timeout_sec=0.01)
+            self._executor.spin_once(timeout_sec=0.01)
             if until is not None and until():
                 return True
         return until is None
@@ -150,7 +178,7 @@ def run_case(name: str, seconds: float, log_dir: Path) -> dict[str, Any]:
             'command_timeouts': int(last['timeouts']),
         }
     finally:
-        node.destroy_node()
+        node.close()
         if controller is not None:
             controller.stop()
         plant.stop()
@@ -175,7 +203,7 @@ def main() -> int:
         with tempfile.TemporaryDirectory(prefix='bench_plant_') as logs:
             for name in args.cases:
                 results[name] = run_case(name, args.seconds, Path(logs))
-                print(f'{name:>24}: x{results[name]["real_time_factor"]:7.2f} real time, '
+                print(f'{name:>41}: x{results[name]["real_time_factor"]:7.2f} real time, '
                       f'{results[name]["publish_rate_hz"]:8.0f} states/s, '
                       f'CPU {100.0 * results[name]["cpu_cores"]:5.1f}% of a core')
     finally:
@@ -183,6 +211,7 @@ def main() -> int:
         claim.release()
     free = results.get('free_running', {}).get('real_time_factor', float('nan'))
     paired = results.get('lockstep_controller', {}).get('real_time_factor', float('nan'))
+    real_time_cpu = results.get('real_time', {}).get('cpu_cores', float('nan'))
     summary = {
         'benchmark': 'plant',
         'command': (f'python -m bench.bench_plant --seconds {args.seconds:g} --cases '
@@ -196,11 +225,19 @@ def main() -> int:
         'target': {'free_running_real_time_factor_min': TARGET_FREE_RUNNING,
                    'met': free >= TARGET_FREE_RUNNING,
                    'lockstep_controller_real_time_factor_min': TARGET_LOCKSTEP_CONTROLLER,
-                   'lockstep_controller_met': paired >= TARGET_LOCKSTEP_CONTROLLER},
+                   'lockstep_controller_met': paired >= TARGET_LOCKSTEP_CONTROLLER,
+                   'real_time_cpu_cores_max': TARGET_REAL_TIME_CPU,
+                   'real_time_cpu_met': real_time_cpu <= TARGET_REAL_TIME_CPU},
     }
     save_json(args.output, summary)
+    verdict = {True: 'met', False: 'NOT met'}
     print(f'free-running x{free:.1f} real time (target >= x{TARGET_FREE_RUNNING:g}): '
-          f'{"met" if free >= TARGET_FREE_RUNNING else "NOT met"}; saved {args.output}')
+          f'{verdict[free >= TARGET_FREE_RUNNING]}; lockstep with the controller x{paired:.1f} '
+          f'(>= x{TARGET_LOCKSTEP_CONTROLLER:g}): {verdict[paired >= TARGET_LOCKSTEP_CONTROLLER]}'
+          f'; real time {100 * real_time_cpu:.1f} % of a core (<= '
+          f'{100 * TARGET_REAL_TIME_CPU:g} %): {verdict[real_time_cpu <= TARGET_REAL_TIME_CPU]}'
+          f'; load average {os.getloadavg()[0]:.2f} (before {load_before[0]:.2f}); saved '
+          f'{args.output}')
     return 0
 
 

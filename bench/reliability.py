@@ -267,11 +267,12 @@ states, and with `use_sim_time` a plant that ran on 0.1 s (`stale_latch_timeout`
 valid state latches. In lockstep a stopped plant stops the physics with it, and the controller
 sends nothing unsolicited.
 
-**State QoS.** The timed controller subscribes to `joint_states` best effort, depth 5
-(`CONTROLLER_STATE_QOS`): a lost state is never resent late, and a burst of bad messages
-cannot push the last good one out of a depth-1 queue before it is taken; every message costs
-one parse and a few comparisons. Lockstep keeps reliable, depth 1: every state is answered.
-The recorder must record every message: reliable, depth 1000 (the recorder is not changed here).
+**State QoS.** The timed controller subscribes to `joint_states` best effort, depth 64
+(`CONTROLLER_STATE_QOS`): a lost state is never resent late, and a flood of bad messages
+cannot push the last good one out before it is taken (19 ms of a 3.4 kHz flood); every
+message costs one parse and a few comparisons. Lockstep keeps reliable, depth 1: every state
+is answered. The recorder must record every message: reliable, depth 1000 (the recorder is
+not changed here).
 
 **Recovery after a fall** (issue 10): `reset` the plant, then `rearm` the controller:
 

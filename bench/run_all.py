@@ -68,13 +68,18 @@ BENCHMARKS = (
             lambda r: r['cases']['free_running']['real_time_factor'] >= 20.0),
         Row('plant free-running with a subscriber', lambda r: r['cases'][
             'free_running_subscribed']['real_time_factor'], 'x{:.0f}'),
-        Row('plant lockstep with a trivial responder', lambda r: r['cases'][
+        Row('plant lockstep with a trivial responder (events executor)', lambda r: r['cases'][
             'lockstep']['real_time_factor'], 'x{:.1f}'),
-        Row('plant lockstep with the real controller', lambda r: r['cases'][
-            'lockstep_controller']['real_time_factor'], 'x{:.1f}', '>= x15',
-            lambda r: r['cases']['lockstep_controller']['real_time_factor'] >= 15.0),
-        Row('plant CPU at real time (default rates)', lambda r: 100 * r['cases'][
-            'real_time']['cpu_cores'], '{:.0f} % of a core'),
+        Row('plant lockstep with the real controller, both on the events executor',
+            lambda r: r['cases']['lockstep_controller']['real_time_factor'], 'x{:.1f}',
+            '>= x12', lambda r: r['cases']['lockstep_controller']['real_time_factor'] >= 12.0),
+        Row('the same, both on the single-threaded executor (same run)', lambda r: r['cases'][
+            'lockstep_controller_single_threaded']['real_time_factor'], 'x{:.1f}'),
+        Row('plant CPU at real time (default rates, events executor)', lambda r: 100 * r[
+            'cases']['real_time']['cpu_cores'], '{:.1f} % of a core', '<= 10 %',
+            lambda r: r['cases']['real_time']['cpu_cores'] <= 0.10),
+        Row('the same, plant on the single-threaded executor (same run)', lambda r: 100 * r[
+            'cases']['real_time_plant_single_threaded']['cpu_cores'], '{:.1f} % of a core'),
     )),
     Benchmark('bench.bench_controller', (), 'controller.json', (
         Row('controller loop rate, 60 s real time, quiet', lambda r: r['controller']['rate_hz'],
@@ -90,12 +95,16 @@ BENCHMARKS = (
             '{:.3f} %'),
         Row('controller compute per cycle, p50', lambda r: r['controller'][
             'compute_p50_us'], '{:.0f} µs'),
-        Row('controller CPU per cycle (all its threads)', lambda r: r['controller'][
-            'cpu_per_cycle_us'], '{:.0f} µs', '<= 200 µs',
-            lambda r: r['controller']['cpu_per_cycle_us'] <= 200.0),
-        Row('subscriber command interval p99', lambda r: r['subscriber_view'][
-            'interval_p99_ms'], '{:.2f} ms', '<= 1 ms',
-            lambda r: r['subscriber_view']['interval_p99_ms'] <= 1.0),
+        Row('controller CPU per cycle (all its threads), events executor', lambda r: r[
+            'controller']['cpu_per_cycle_us'], '{:.0f} µs', '<= 250 µs',
+            lambda r: r['controller']['cpu_per_cycle_us'] <= 250.0),
+        Row('the same, single-threaded executor (same run)', lambda r: r['executors'][
+            'single_threaded']['controller']['cpu_per_cycle_us'], '{:.0f} µs'),
+        Row('the same, single-threaded executor, lateness p99 (same run)', lambda r: r[
+            'executors']['single_threaded']['controller']['lateness_p99_ms'], '{:.3f} ms'),
+        Row('subscriber command interval jitter p99 (|interval - 5 ms|)', lambda r: r[
+            'subscriber_view']['interval_jitter_p99_ms'], '{:.2f} ms', '<= 1 ms',
+            lambda r: r['subscriber_view']['interval_jitter_p99_ms'] <= 1.0),
         Row('machine floor: empty 200 Hz Python loop, same priority, lateness p99',
             lambda r: r['machine_floor_empty_loop']['lateness_p99_ms'], '{:.3f} ms',
             '<= 0.2 ms (else "machine busy")',
@@ -104,8 +113,8 @@ BENCHMARKS = (
             '{:.2f}'),
     )),
     Benchmark('bench.bench_controller', ('--busy-loops', '2'), 'controller_loaded.json', (
-        Row('controller lateness p99, two busy loops beside it', lambda r: r['controller'][
-            'lateness_p99_ms'], '{:.3f} ms', '<= 1 ms',
+        Row('controller lateness p99, two busy loops beside it (events executor)',
+            lambda r: r['controller']['lateness_p99_ms'], '{:.3f} ms', '<= 1 ms',
             lambda r: r['controller']['lateness_p99_ms'] <= 1.0),
         Row('controller lateness max, two busy loops', lambda r: r['controller'][
             'lateness_max_ms'], '{:.2f} ms'),

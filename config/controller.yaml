@@ -27,3 +27,4 @@
     stats_window: 2000          # cycles in the timing statistics (10 s at 200 Hz)
     realtime_priority: 50       # SCHED_FIFO of the loop thread only (0 = normal scheduling)
     publish_command_info: false # also publish ~/command_info with each command
+    executor: events            # events (rclpy EventsExecutor) or single_threaded; read-only

@@ -27,3 +27,4 @@
     rate_hz: 200.0                # controller loop rate the design is checked at (read-only)
     persist_file: ''              # '' = off; a path saves accepted retunes, one file per node (read-only)
     diagnostics_period: 1.0       # /diagnostics period (wall s)
+    executor: events              # events (rclpy EventsExecutor) or single_threaded (read-only)

@@ -22,3 +22,4 @@
     physical_params_file: ''   # '' = share/ipc_lmi/config/physical.yaml (read-only)
     publish_clock: true        # sim time on /clock; false on all but one plant per domain (read-only)
     gui: false                 # pybullet GUI window (read-only; needs a display)
+    executor: events           # events or single_threaded: what runs the callbacks in the loop's waits (read-only)

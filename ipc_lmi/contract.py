@@ -79,6 +79,13 @@ TOPIC_TYPES = {
     MARKERS_TOPIC: MARKER_ARRAY_TYPE,
 }
 
+# -- how a node's callbacks are run (the start-up parameter ``executor`` of the controller, the
+# plant and the gain service; docs/controller.md, "Executors") ---------------------------------
+EXECUTOR_EVENTS = 'events'                    # rclpy.experimental.EventsExecutor
+EXECUTOR_SINGLE_THREADED = 'single_threaded'  # rclpy.executors.SingleThreadedExecutor
+EXECUTORS = (EXECUTOR_EVENTS, EXECUTOR_SINGLE_THREADED)
+DEFAULT_EXECUTOR = EXECUTOR_EVENTS
+
 # -- the gain message on gain (Float64MultiArray): K as a 1 x GAIN_SIZE row --------------------
 # Its layout, as (label, size, stride) per dimension of MultiArrayLayout.dim (data_offset 0):
 # one dimension 'K' of GAIN_SIZE entries. The gain service writes it; the controller accepts
@@ -218,11 +225,14 @@ GAIN_QOS = QosSpec(depth=1, durability='transient_local')
 RECORDED_DEPTH = 10000
 # The controller reads the newest state only (depth 1); its commands are recorded.
 CONTROL_QOS = QosSpec(depth=1)
-# joint_states at a timed controller: best effort (a lost state is not worth a late resend), a
-# few samples deep so a burst of bad messages cannot push the last good one out before it is
-# taken. It matches the plant's reliable publisher. (Lockstep keeps CONTROL_QOS: every state
-# is answered.)
-CONTROLLER_STATE_QOS = QosSpec(depth=5, reliability='best_effort')
+# joint_states at a timed controller: best effort (a lost state is not worth a late resend),
+# deep enough that a flood from another writer cannot push the plant's last state out before
+# it is taken while the controller is descheduled: 64 samples are 19 ms of the 3.4 kHz NaN
+# flood of test_faults.py (at depth 5, 1.5 ms: on a loaded 2-core machine the plant's states
+# were lost and the robot fell, once in a full suite run). Nothing queues in normal running.
+# It matches the plant's reliable publisher. (Lockstep keeps CONTROL_QOS: every state is
+# answered.)
+CONTROLLER_STATE_QOS = QosSpec(depth=64, reliability='best_effort')
 COMMAND_QOS = QosSpec(depth=RECORDED_DEPTH)
 # Per-command records (~/command_info): a reader that wants every record must not lose any.
 COMMAND_INFO_QOS = QosSpec(depth=RECORDED_DEPTH)

@@ -20,6 +20,7 @@ import math
 import re
 from typing import Any, Iterable, Mapping, Sequence
 
+from ipc_lmi.contract import DEFAULT_EXECUTOR, EXECUTORS
 from ipc_lmi.errors import ConfigError
 import yaml
 
@@ -55,6 +56,7 @@ class ParameterSpec:
     description: str
     read_only: bool = False
     bounds: tuple[float, float] | None = None
+    choices: tuple[str, ...] | None = None   # the values a string may take, None for any
 
     def __post_init__(self) -> None:
         """Refuse an entry whose default does not fit its own type and range."""
@@ -69,10 +71,27 @@ class ParameterSpec:
             low, high = self.bounds
             if not low <= self.default <= high:
                 raise ConfigError(f'{self.name}: default {self.default!r} outside [{low}, {high}]')
+        if self.choices is not None:
+            # Checked once, at declaration (``declare_spec``): a live choice would need the
+            # same check on every set, which no parameter needs yet.
+            if self.kind != STRING or not self.read_only:
+                raise ConfigError(f'{self.name}: choices need a read-only string')
+            if (problem := self.choice_problem(self.default)) is not None:
+                raise ConfigError(f'{self.name}: default {problem}')
+
+    def choice_problem(self, value: Any) -> str | None:
+        """Return why ``value`` is not one of ``choices``; None if it is (or any is allowed)."""
+        if self.choices is None or value in self.choices:
+            return None
+        shown = value if len(str(value)) <= 40 else f'{str(value)[:40]}...'
+        return f'{shown!r} is not one of {", ".join(self.choices)}'
 
     def descriptor_args(self) -> dict[str, Any]:
         """Return the keyword arguments of ``parameter_services.descriptor`` for this entry."""
-        args: dict[str, Any] = {'description': self.description, 'read_only': self.read_only}
+        description = self.description
+        if self.choices is not None:
+            description += f' (one of: {", ".join(self.choices)})'
+        args: dict[str, Any] = {'description': description, 'read_only': self.read_only}
         if self.bounds is not None:
             key = 'float_range' if self.kind == DOUBLE else 'integer_range'
             args[key] = self.bounds
@@ -263,3 +282,12 @@ def docs_table_problems(text: str, table: Mapping[str, ParameterSpec],
             problems.append(f'{name}: the row must say "read-only" exactly when it is '
                             f'(declared read_only={spec.read_only})')
     return problems
+
+
+# The one entry the controller, the plant and the gain service share: which executor runs the
+# node's callbacks (ipc_lmi/ros/runner.py ``make_executor``; docs/controller.md, "Executors").
+EXECUTOR_SPEC = ParameterSpec(
+    'executor', DEFAULT_EXECUTOR, STRING, '',
+    'how the node runs its callbacks, from its main thread: events = '
+    'rclpy.experimental.EventsExecutor, single_threaded = rclpy SingleThreadedExecutor',
+    read_only=True, choices=EXECUTORS)

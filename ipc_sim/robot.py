@@ -135,14 +135,14 @@ class Robot:
         pybullet.setJointMotorControl2(self._body, self._cart, pybullet.TORQUE_CONTROL,
                                        force=cart_force, physicsClientId=client)
         if rod_force:
-            theta = pybullet.getJointState(self._body, self._pendulum,
-                                           physicsClientId=client)[0]
-            # The rod's link frame is its centre-of-mass frame, turned by theta about +y:
-            # the horizontal world force (f, 0, 0) is (f cos theta, 0, f sin theta) in it.
-            pybullet.applyExternalForce(
-                self._body, self._rod, [rod_force * math.cos(theta), 0.0,
-                                        rod_force * math.sin(theta)],
-                [0.0, 0.0, 0.0], pybullet.LINK_FRAME, physicsClientId=client)
+            # World frame, at the rod's centre of mass as pybullet's cached link transform has
+            # it: the moment arm from that centre is 0, so this is a pure horizontal force at
+            # the centre of mass. LINK_FRAME would turn the force with that cached transform,
+            # which dates from the start of the previous step (angle theta - thetadot dt): a
+            # vertical part of about f thetadot dt (docs/maths.md, section 10).
+            centre = pybullet.getLinkState(self._body, self._rod, physicsClientId=client)[0]
+            pybullet.applyExternalForce(self._body, self._rod, [rod_force, 0.0, 0.0], centre,
+                                        pybullet.WORLD_FRAME, physicsClientId=client)
         pybullet.stepSimulation(physicsClientId=client)
 
     def state(self) -> np.ndarray:

@@ -9,10 +9,12 @@ saturation, one sample of delay or none, the x latch, a fall, and a push on the 
 
 Tolerance: the batch integrates pybullet's own scheme (semi-implicit Euler at the physics
 rate), so the two differ by round-off only (measured: at most 1.2e-9 in any state entry over
-5 s, 8e-9 V). The integrator's own error is five orders larger: the same runs by Runge-Kutta
-differ from pybullet by 1e-3 .. 4e-2 (``test_integrator_error_is_far_above_the_tolerance``).
-``STATE_TOLERANCE = 1e-6`` sits between: a batch on another integrator, or a parameter 1e-4
-off, fails it.
+5 s, 8e-9 V; 1.5e-9 with a push). The integrator's own error is five orders larger: the same
+runs by Runge-Kutta differ from pybullet by 1e-3 .. 4e-2
+(``test_integrator_error_is_far_above_the_tolerance``). ``STATE_TOLERANCE = 1e-6`` sits
+between: a batch on another integrator, a parameter 1e-4 off, or a push on the rod that is
+not horizontal at its centre of mass (turned by pybullet's one-step-old link transform: 5.5e-3
+off in the swinging case of ``PUSHES``) fails it.
 """
 from __future__ import annotations
 
@@ -27,7 +29,6 @@ from ipc_sim.closed_loop import ClosedLoopSimulator, LoopSettings
 from ipc_sim.motor import Motor
 from ipc_sim.robot import Robot
 import numpy as np
-import pybullet
 import pytest
 
 CONFIG = default_config_dir()
@@ -77,33 +78,18 @@ def test_batch_runs_each_row_as_alone() -> None:
         assert np.array_equal(together.states[row], alone.states[0])
 
 
-def _push_step(robot: Robot, cart_force: float, rod_force: float) -> None:
-    """One physics step with a horizontal world-frame force at the rod's centre of mass."""
-    # Robot.step's rod force goes through LINK_FRAME, which pybullet turns with the rod's
-    # angle of another moment than the step's start: 4 N for 0.1 s then moves theta 1.6e-3
-    # rad away from a horizontal push (reported); the world frame is the push as documented.
-    body, client = robot._body, robot._client  # noqa: SLF001 (the test's own force path)
-    pybullet.setJointMotorControl2(body, robot._cart, pybullet.TORQUE_CONTROL,
-                                   force=cart_force, physicsClientId=client)
-    if rod_force:
-        pybullet.applyExternalForce(body, robot._rod, [rod_force, 0.0, 0.0],
-                                    robot.rod_centre_of_mass().tolist(), pybullet.WORLD_FRAME,
-                                    physicsClientId=client)
-    pybullet.stepSimulation(physicsClientId=client)
-
-
-def test_push_matches_pybullet() -> None:
-    """A push on the rod's centre of mass: the batch's against pybullet's, in the loop."""
-    settings, force, first, steps = LoopSettings(delay_samples=1), 4.0, 300, 100
-    n = int(SECONDS * settings.control_rate_hz) + 1
+def _pushed_loop(gain: np.ndarray, start: list[float], force: float, first: int,
+                 steps: int, seconds: float, settings: LoopSettings) -> np.ndarray:
+    """Run the loop on pybullet with a push through ``Robot.step`` (the plant's own path)."""
+    n = int(seconds * settings.control_rate_hz) + 1
     motor = Motor.from_params(PARAMS, settings.supply_voltage)
-    states, pending, latched = [], [0.0], False
+    states, pending, latched = [], [0.0] * settings.delay_samples, False
     with Robot(PARAMS, settings.physics_rate_hz) as robot:
-        robot.reset([0.0, 0.0, 0.05, 0.0])
+        robot.reset(start)
         for i in range(n):
             state = robot.state()
             states.append(state)
-            decision = loop_law.cycle(GAIN, state.tolist(), 0.0, settings.v_max,
+            decision = loop_law.cycle(gain, state.tolist(), 0.0, settings.v_max,
                                       settings.theta_limit, settings.x_limit, latched)
             latched = decision.latched
             pending.append(decision.voltage)
@@ -111,12 +97,31 @@ def test_push_matches_pybullet() -> None:
             for sub in range(settings.substeps()):
                 step = i * settings.substeps() + sub
                 rod = force if first <= step < first + steps else 0.0
-                _push_step(robot, motor.force(applied, robot.cart_velocity()), rod)
+                robot.step(motor.force(applied, robot.cart_velocity()), rod)
+    return np.array(states)
+
+
+# (gain, start, force N, first physics step, steps, seconds): in the loop, 4 N for 0.1 s
+# (theta to 0.4 rad, saturating); open loop (0 V, the motor's back-EMF only), 10 N for 0.1 s
+# on a rod swinging at -3 rad/s. A push turned by pybullet's one-step-old link transform
+# (LINK_FRAME, what Robot.step did before) is 2e-6 and 5.5e-3 off respectively.
+PUSHES = [(GAIN, [0.0, 0.0, 0.05, 0.0], 4.0, 300, 100, SECONDS),
+          (np.zeros(4), [0.0, 0.0, 0.1, -3.0], 10.0, 0, 100, 0.2)]
+
+
+@pytest.mark.parametrize('case', range(len(PUSHES)))
+def test_push_matches_pybullet(case: int) -> None:
+    """A push on the rod's centre of mass: the batch's against pybullet's, same runs."""
+    gain, start, force, first, steps, seconds = PUSHES[case]
+    settings = LoopSettings(delay_samples=1)
+    reference = _pushed_loop(gain, start, force, first, steps, seconds, settings)
     pushes = Pushes(np.array([force]), np.array([first]), np.array([steps]))
-    out = simulate(GAIN, BatchPlants.repeat(PARAMS, 1), np.array([[0.0, 0.0, 0.05, 0.0]]),
-                   SECONDS, settings, pushes=pushes, record=True)
-    reference = np.array(states)
-    assert np.max(np.abs(reference[:, 2])) > 0.1  # the push tilted the rod
+    out = simulate(gain, BatchPlants.repeat(PARAMS, 1), np.array([start]), seconds, settings,
+                   pushes=pushes, record=True)
+    unpushed = simulate(gain, BatchPlants.repeat(PARAMS, 1), np.array([start]), seconds,
+                        settings, record=True)
+    assert not out.fell[0]
+    assert np.max(np.abs(out.states[0] - unpushed.states[0])) > 0.1   # the push mattered
     assert np.max(np.abs(out.states[0] - reference)) <= STATE_TOLERANCE
 
 

@@ -602,6 +602,8 @@ def test_signals_end_the_nodes_whatever_their_timer_periods(start_node, ros_node
     (['-p', 'rate_hz:=5000.0'], 'rate_hz'),
     (['-p', 'watchdog_timeout:=0.0'], 'watchdog_timeout out of range'),
     (['-p', 'stale_timeout:=0.0'], 'stale_timeout out of range'),
+    (['-p', 'executor:=multi_threaded'],
+     "executor: 'multi_threaded' is not one of events, single_threaded"),
 ])
 def test_controller_refuses_a_bad_configuration(args, message, ros_node) -> None:
     volts = []

@@ -18,6 +18,8 @@ from ipc_lmi.contract import (
 from ipc_lmi.physical import default_config_dir, load_physical_params
 import numpy as np
 import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
 
 NAMES = [CART_JOINT, PENDULUM_JOINT]
 A, B = linearise(load_physical_params(default_config_dir() / 'physical.yaml'))
@@ -90,12 +92,23 @@ def test_lockstep_answers_every_state_even_when_latched() -> None:
 
 def test_the_failsafe_fires_once_per_silence() -> None:
     core = make_core()
+    assert core.failsafe_at() is None   # no state yet: nothing to go stale
     assert take(core, 0.05, number=1, wall=0.0)
+    assert core.failsafe_at() == pytest.approx(0.01)   # stale_timeout after the state
     assert not core.failsafe_due(0.005)
     assert core.failsafe_due(0.02) and not core.failsafe_due(0.03)
+    assert core.failsafe_at() is None   # sent: the loop thread need not wake for it again
     assert core.zero_between_cycles().voltage == 0.0
     assert take(core, 0.05, number=2, wall=0.04, stamp=1.005)
+    assert core.failsafe_at() == pytest.approx(0.05)
     assert core.failsafe_due(0.06)  # a new silence, a new 0 V
+
+
+def test_no_failsafe_is_due_while_latched() -> None:
+    core = make_core()
+    assert take(core, 0.6, number=1, wall=0.0)   # beyond theta_limit: latches at the cycle
+    core.cycle(0.0)
+    assert core.failsafe_at() is None and not core.failsafe_due(1.0)
 
 
 def test_silence_trips_the_watchdog_before_a_new_publisher_is_taken() -> None:
@@ -217,3 +230,19 @@ def test_the_report_level_follows_the_worst_condition() -> None:
     level, message, values = core.report(summary, 200.0, False, READERS)
     assert level == DIAG_ERROR and 'loop thread stopped' in message
     assert values['foreign_gain_publishers'] == '/rogue' and values['fault'] == 'none'
+
+
+def test_serialized_states_are_read_and_undecodable_bytes_dropped_as_malformed() -> None:
+    core = make_core()
+    msg = JointState(name=NAMES, position=[0.0, 0.05], velocity=[0.0, 0.0])
+    msg.header.stamp.sec = 1
+    assert core.take_serialized_state(serialize_message(msg), 1, 0.0, WRITER_BOUND)
+    assert core.latest is not None and core.latest[0] == (0.0, 0.0, 0.05, 0.0)
+    assert core.latest[2] == 1.0
+    garbage = b'\x00\x01\x00\x00' + b'\xff' * 12
+    assert not core.take_serialized_state(garbage, 2, 0.005, WRITER_BOUND)
+    assert core.parser.drops.malformed == 1
+    assert 'undecodable JointState' in core.parser.last_drop_reason
+    # The writer is judged first: a foreign writer's garbage is a foreign drop.
+    assert not core.take_serialized_state(garbage, 3, 0.006, WRITER_FOREIGN)
+    assert core.parser.drops.malformed == 1 and core.writer_drops['foreign_publisher'] == 1

@@ -1,6 +1,7 @@
 """Design to a specification: the lines' measures, the regional LMI, the search, the CLI."""
 from __future__ import annotations
 
+from contextlib import nullcontext
 import math
 from pathlib import Path
 
@@ -93,7 +94,8 @@ def test_search_picks_the_candidate_with_the_largest_margin() -> None:
     def verify(gain: np.ndarray) -> tuple[Run, Run]:
         seen.append(float(gain[0]))
         return _exponential_runs(3.0 * len(seen))   # the second candidate is faster
-    outcome = spec_search(spec, PAPER_A, PAPER_B, np.diag(PAPER_Q), 1.0, verify)
+    outcome = spec_search(spec, PAPER_A, PAPER_B, np.diag(PAPER_Q), 1.0,
+                          lambda: nullcontext(verify))
     assert len(seen) == 2 and outcome.met
     assert outcome.chosen.region.decay_rate == 3.0
 
@@ -102,7 +104,7 @@ def test_nothing_met_names_the_lines_and_the_best_compromise() -> None:
     spec = parse_spec({'cart_step': {'rise_time_s': 0.01},
                        'search': {'decay_rates': [2.0, 15.0], 'sector_degs': [60.0]}}, 'test')
     outcome = spec_search(spec, PAPER_A, PAPER_B, np.diag(PAPER_Q), 1.0,
-                          lambda gain: _exponential_runs(6.0))
+                          lambda: nullcontext(lambda gain: _exponential_runs(6.0)))
     assert not outcome.met
     assert [line.metric for line in outcome.unmet] == ['rise time']
     assert 'cart step' in outcome.explanation and 'rise time' in outcome.explanation

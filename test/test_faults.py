@@ -362,8 +362,9 @@ def test_plausible_states_from_a_second_publisher_are_dropped_one_by_one(
            dropped_by_checks=checks, fault=diag['fault'])
     assert diag['fault'] == 'none', diag['fault_reason']
     # No command used a rogue state. How many rogue messages reached the controller's queue
-    # depends on the load (best effort, depth 5): those that did were dropped as another
-    # writer's (by GID, or by message number), none by the value checks, which they would pass.
+    # depends on the load (best effort, CONTROLLER_STATE_QOS's depth): those that did were
+    # dropped as another writer's (by GID, or by message number), none by the value checks,
+    # which they would pass.
     assert len(used) > 100 and not off_grid(used), (len(used), off_grid(used)[:5])
     # Before the rogue: only the plant's own first states, dropped while the graph could not
     # name their writer yet (unidentified), never as a foreign writer's.

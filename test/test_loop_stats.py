@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from ipc_control.loop.periodic import PeriodicLoop
+from ipc_control.loop.periodic import Between, PeriodicLoop
 from ipc_control.loop.stats import DeadlineGrid, LoopStats
 import numpy as np
 import pytest
@@ -106,3 +106,40 @@ def test_periodic_loop_sleeps_to_absolute_deadlines_and_skips_missed() -> None:
     assert summary.missed_total == 1
     assert summary.lateness.peak == pytest.approx(1.5 * PERIOD)
     assert summary.compute.peak == pytest.approx(2.5 * PERIOD)
+
+
+def test_the_loop_wakes_between_cycles_only_when_something_falls_due_before_its_deadline(
+        ) -> None:
+    clock = FakeClock()
+    stats = LoopStats(PERIOD)
+    starts: list[float] = []
+    between: list[float] = []
+    due: list[float | None] = [None]
+
+    def step(now: float) -> None:
+        starts.append(now)
+        if len(starts) == 2:
+            due[0] = now + 0.4 * PERIOD   # falls due before the next deadline
+
+    def run_between(now: float) -> None:
+        between.append(now)
+        due[0] = now + 3 * PERIOD if len(between) == 1 else None   # after the next deadline
+
+    loop = PeriodicLoop(PERIOD, step, stats, clock=clock, sleep=clock.sleep,
+                        between=Between(lambda: due[0], run_between))
+    loop.run_cycles(6)
+    offsets = np.array(starts) - starts[0]
+    assert offsets == pytest.approx(np.arange(6) * PERIOD)   # the deadlines never move
+    assert len(between) == 2
+    assert between[0] - starts[0] == pytest.approx(1.4 * PERIOD)
+    assert between[1] - starts[0] == pytest.approx(4.4 * PERIOD)
+    assert stats.summary().missed_total == 0 and stats.cycles_total == 6
+
+
+def test_a_between_step_that_does_not_move_its_time_waits_for_the_cycle() -> None:
+    clock = FakeClock()
+    calls: list[float] = []
+    loop = PeriodicLoop(PERIOD, lambda now: None, LoopStats(PERIOD), clock=clock,
+                        sleep=clock.sleep, between=Between(lambda: 0.0, calls.append))
+    loop.run_cycles(3)   # due at 0.0 for ever: once per cycle, never a busy loop
+    assert len(calls) == 3

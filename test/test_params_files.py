@@ -128,7 +128,14 @@ def test_every_table_entry_gives_its_ros_descriptor() -> None:
         for name, spec in table.items():
             descriptor = spec_descriptor(spec)
             assert descriptor.read_only == spec.read_only, name
-            assert descriptor.description == spec.description, name
+            # A choice list is named in the description (the one place `ros2 param describe`
+            # shows it), after the entry's own words.
+            assert descriptor.description.startswith(spec.description), name
+            if spec.choices is not None:
+                assert descriptor.description.endswith(
+                    f'(one of: {", ".join(spec.choices)})'), name
+            else:
+                assert descriptor.description == spec.description, name
             assert descriptor.type == ROS_TYPES[spec.kind], name
 
 

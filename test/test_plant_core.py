@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-import threading
 from typing import Iterator
 
 from ipc_lmi.errors import ConfigError
@@ -309,20 +308,16 @@ def test_rate_window_measures_publish_rate_and_real_time_factor() -> None:
     assert rates.real_time_factor == pytest.approx(2.0)
 
 
-def test_inbox_keeps_order_counts_commands_and_wakes_a_waiter() -> None:
+def test_inbox_keeps_order_and_counts_commands() -> None:
     inbox = Inbox()
-    assert not inbox.wait(0.01)
+    assert not inbox
     inbox.put(Kind.COMMAND, 1.0)
     inbox.put(Kind.DISTURBANCE, 2.0)
     inbox.put(Kind.COMMAND, 3.0)
-    assert inbox.commands_received == 2
+    assert inbox.commands_received == 2 and inbox.received == 3
     assert [(i.kind, i.payload) for i in inbox.take_all()] == [
         (Kind.COMMAND, 1.0), (Kind.DISTURBANCE, 2.0), (Kind.COMMAND, 3.0)]
-    assert inbox.take_all() == []
-    timer = threading.Timer(0.05, inbox.put, args=(Kind.COMMAND, 4.0))
-    timer.start()
-    assert inbox.wait(10.0)
-    timer.join()
+    assert inbox.take_all() == [] and not inbox
 
 
 def test_health_reports_a_slipping_paced_run_and_not_a_lockstep_one() -> None:
@@ -348,17 +343,28 @@ class LockstepPeer:
         self.box = stepper_box
         self.answers = list(answers)
         self.published = 0
+        self.waits = 0
         self.reports: list[bool] = []
 
     def io(self) -> PlantIo:
-        return PlantIo(running=lambda: self.published <= len(self.answers),
-                       publish_state=self.publish, publish_report=self.reports.append,
-                       state_readers=lambda: 1, command_writers=lambda: 1, log=lambda line: None)
+        return PlantIo(running=lambda: self.published <= len(self.answers), wait=self.wait,
+                       poll=self.deliver, publish_state=self.publish,
+                       publish_report=self.reports.append, state_readers=lambda: 1,
+                       command_writers=lambda: 1, log=lambda line: None)
 
     def publish(self) -> None:
-        if self.published < len(self.answers):
-            self.box[0].inbox.put(Kind.COMMAND, self.answers[self.published])
         self.published += 1
+
+    def wait(self, timeout: float) -> None:
+        """Deliver the answer to the last state (the node's wait runs callbacks)."""
+        self.waits += 1
+        self.deliver()
+
+    def deliver(self) -> None:
+        """Put the answer to the last state in the inbox, once."""
+        inbox = self.box[0].inbox
+        if inbox.commands_received < min(self.published, len(self.answers)):
+            inbox.put(Kind.COMMAND, self.answers[inbox.commands_received])
 
 
 def test_the_stepper_advances_one_period_per_answer_with_that_answer() -> None:
@@ -370,8 +376,33 @@ def test_the_stepper_advances_one_period_per_answer_with_that_answer() -> None:
                        lockstep_timeout=5.0, pause_at=-1.0, hold_until_subscribers=0))
     box[0].run()
     assert peer.published == 4 and core.counters.commands == 3
+    assert peer.waits == 3  # one wait per state: the answer is taken the moment it runs
     steps = round(core.period * fake.physics_rate_hz)
     # Each period on the answer to the state before it (the fake robot never moves: the
     # force is alpha V); the last period, run as the context ended, keeps the last command.
+    voltages = [force / core.motor.alpha for force, _ in fake.forces[::steps]]
+    assert voltages[:3] == pytest.approx([1.0, 2.0, 3.0])
+
+
+class PacedPeer(LockstepPeer):
+    """The node's side at real time: an answer arrives while the loop sleeps, not in a wait."""
+
+    def wait(self, timeout: float) -> None:
+        self.waits += 1  # the loop sleeps instead: nothing comes here
+
+
+def test_at_real_time_what_came_while_sleeping_applies_to_the_next_period() -> None:
+    fake = FakeRobot()
+    core = _core(fake, supply_voltage=12.0)
+    box: list[Stepper] = []
+    peer = PacedPeer(box, [1.0, 2.0, 3.0])
+    # 1000x: each period's sleep is 5 us of wall time; the voltages, not the timing, are
+    # checked.
+    box.append(Stepper(core, peer.io(), real_time_factor=1000.0, lockstep=False,
+                       lockstep_timeout=5.0, pause_at=-1.0, hold_until_subscribers=0))
+    box[0].run()
+    assert peer.published == 4 and core.counters.commands == 3
+    assert peer.waits == 0  # every answer was there when the sleep ended
+    steps = round(core.period * fake.physics_rate_hz)
     voltages = [force / core.motor.alpha for force, _ in fake.forces[::steps]]
     assert voltages[:3] == pytest.approx([1.0, 2.0, 3.0])

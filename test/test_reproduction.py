@@ -12,6 +12,7 @@ from typing import Any
 from ipc_control.design.attraction import POLISHED_AGREEMENT, RESOLUTION_RAD
 from ipc_control.design.lmi import lqr_gain
 from ipc_control.design.model import PAPER_A, PAPER_B, PAPER_K, PAPER_Q, PAPER_R
+from ipc_control.study.beyond import CERTIFIED_GAIN_FILES
 from ipc_control.study.figures import FIGURE_NAMES
 from ipc_control.study.report import FIGURES_FOLDER, JSON_NAME, MARKDOWN_NAME, render_markdown
 from ipc_control.study.reproduction import (
@@ -68,6 +69,9 @@ ATTRACTION_KEYS = ('certified_rad',)
 ATTRACTION_ABSOLUTE = RESOLUTION_RAD + POLISHED_AGREEMENT
 BISECTION_DEGREES_KEYS = ('max_recoverable_tilt_deg',)
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
+# The report's fresh boundary runs per certificate (its default is CHECK_RUNS = 10,000; the
+# suite's run checks that they happen and fail as they should, with fewer).
+BOUNDARY_RUNS = 1000
 
 
 @pytest.fixture(scope='module')
@@ -77,7 +81,8 @@ def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # One BLAS thread: the report is many tiny matrices, and threads only fight on 2 cores.
     env = {**os.environ, 'OPENBLAS_NUM_THREADS': '1'}
     done = subprocess.run(
-        [sys.executable, '-m', 'ipc_control.cli.report', '--out', str(out), '--quiet'],
+        [sys.executable, '-m', 'ipc_control.cli.report', '--out', str(out), '--quiet',
+         '--boundary-runs', str(BOUNDARY_RUNS)],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=COMMAND_TIMEOUT_S)
     assert done.returncode == 0, done.stderr[-2000:]
     assert f'report: {out / MARKDOWN_NAME}' in done.stdout
@@ -163,8 +168,19 @@ def test_command_writes_report_json_and_every_figure(generated: Path) -> None:
 @pytest.mark.timeout(REPORT_TEST_TIMEOUT_S)
 def test_generated_numbers_equal_the_committed_report(generated: Path) -> None:
     committed = json.loads((DOCS / JSON_NAME).read_text())
-    _assert_same(json.loads((generated / JSON_NAME).read_text()), committed,
-                 _solved_designs(committed), committed['settings']['sweep_samples'])
+    fresh = json.loads((generated / JSON_NAME).read_text())
+    # The boundary checks are computed in each run (times, executor, run count differ): they
+    # are judged on their own below, everything else against the committed report.
+    checks = fresh['beyond'].pop('boundary_checks')
+    committed['beyond'].pop('boundary_checks')
+    _assert_same(fresh, committed, _solved_designs(committed),
+                 committed['settings']['sweep_samples'])
+    assert sorted(checks) == sorted(f'config/{name}' for name in CERTIFIED_GAIN_FILES)
+    for label, check in checks.items():
+        assert check['runs'] == BOUNDARY_RUNS and check['computed'] == 'in this run', label
+        assert check['nonlinear']['failures'] == 0, (label, check['nonlinear'])
+        # The linear certificate is not valid for the nonlinear robot: its boundary fails.
+        assert check['linear']['failures'] > 0, (label, check['linear'])
 
 
 def test_committed_markdown_and_figures_come_from_the_committed_json() -> None:

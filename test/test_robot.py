@@ -208,6 +208,33 @@ def test_a_force_at_the_rod_centre_of_mass_acts_like_its_generalised_forces(
     assert pushed - free == pytest.approx(expected, rel=1e-6)
 
 
+def test_a_push_on_a_swinging_rod_is_horizontal_at_its_centre_of_mass(robot: Robot) -> None:
+    """
+    The push of ``step`` after a step and with the rod swinging: still horizontal at the COM.
+
+    pybullet's cached link transform lags one step behind a moving rod; a push turned with it
+    (LINK_FRAME) has a vertical part f thetadot dt, here a relative error of about
+    thetadot dt tan(theta) = 1.2e-3 in the pushed acceleration. Both twins take the same
+    first step, so the second starts from the same state and the difference of their
+    velocities over one step is the push alone (round-off, as in the test above).
+    """
+    start, push = [0.0, 0.5, 0.3, 4.0], 2.0
+    after = []
+    for rod_force in (push, 0.0):
+        robot.reset(start)
+        robot.step(1.0)                     # the rod has moved since its transform was cached
+        middle = robot.state()
+        robot.step(1.0, rod_force)
+        after.append(robot.state())
+    theta = middle[2]
+    m, half = PARAMS.rod_mass, PARAMS.rod_half_length
+    mass = np.array([[PARAMS.cart_mass + m, m * half * math.cos(theta)],
+                     [m * half * math.cos(theta), PARAMS.rod_inertia_about_pivot]])
+    expected = np.linalg.solve(mass, [push, push * half * math.cos(theta)])
+    pushed = (after[0] - after[1])[[1, 3]] / robot.time_step
+    assert pushed == pytest.approx(expected, rel=1e-6)
+
+
 def test_the_cart_stops_at_the_travel_limit(robot: Robot) -> None:
     robot.reset([0.9, 1.0, 0.0, 0.0])
     for _ in range(1000):

@@ -16,22 +16,16 @@ import argparse
 import os
 import sys
 
-from ipc_control.design.attraction import certified_ellipsoid
 from ipc_control.design.gain_file import read_gain_file, set_metadata
-from ipc_control.design.model import PAPER_A, PAPER_B
 from ipc_control.design.nonlinear_attraction import certify_nonlinear, verify_document
-from ipc_control.study.attraction_check import boundary_check
-from ipc_control.study.sweep import dask_client
+from ipc_control.study.attraction_check import (
+    boundary_check, CHECK_LOOP, CHECK_RUNS, CHECK_SECONDS, CHECK_SEED, linear_certificate)
 from ipc_lmi.arguments import positive_int
 from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED, run_command
 from ipc_lmi.physical import default_config_dir, load_physical_params
-from ipc_sim.closed_loop import LoopSettings
+from ipc_lmi.task_map import dask_client
 from ipc_sim.plant.core import LIMIT_TOLERANCE
 from ipc_sim.robot_description import DEFAULT_TRAVEL_LIMIT
-import numpy as np
-
-CHECK_SECONDS = 10.0
-CHECK_SEED = 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,8 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='attraction', description=__doc__.split('\n\n')[0])
     parser.add_argument('--gain-file', required=True)
     parser.add_argument('--physical-params', default=None)
-    parser.add_argument('--runs', type=positive_int, default=10_000,
-                        help='boundary runs per certificate (default 10000)')
+    parser.add_argument('--runs', type=positive_int, default=CHECK_RUNS,
+                        help=f'boundary runs per certificate (default {CHECK_RUNS})')
     parser.add_argument('--no-write', action='store_true', help='do not change the gain file')
     parser.add_argument('--workers', type=positive_int, default=os.cpu_count() or 1,
                         help='local processes for the boundary runs (default: every core)')
@@ -52,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         gain = read_gain_file(args.gain_file).K
         params = load_physical_params(args.physical_params
                                       or default_config_dir() / 'physical.yaml')
-        loop = LoopSettings(delay_samples=1)
+        loop = CHECK_LOOP
         x_max = min(loop.x_limit, DEFAULT_TRAVEL_LIMIT - LIMIT_TOLERANCE)
         region = certify_nonlinear(params, gain, loop.v_max, loop.control_rate_hz,
                                    loop.theta_limit, x_max, progress=print)
@@ -70,9 +64,8 @@ def main(argv: list[str] | None = None) -> int:
                     gain, params, region.P, region.level, args.runs, loop, CHECK_SECONDS,
                     seed=CHECK_SEED, integrator=integrator, contraction=region.contraction,
                     **where)
-            linear_tilt, s = certified_ellipsoid(PAPER_A, PAPER_B, gain, loop.v_max,
-                                                 loop.control_rate_hz)
-            linear = boundary_check(gain, params, np.linalg.inv(s), 1.0, args.runs, loop,
+            linear_tilt, linear_p = linear_certificate(gain, loop)
+            linear = boundary_check(gain, params, linear_p, 1.0, args.runs, loop,
                                     CHECK_SECONDS, seed=CHECK_SEED, integrator='rk4', **where)
         finally:
             if client is not None:

@@ -1,11 +1,14 @@
 """
 The ``design`` executable: offline LMI design from a YAML configuration to a gain file.
 
-``ros2 run ipc_lmi design [--config FILE] [--output FILE]``. The default configuration is the
-installed ``share/ipc_lmi/config/design.yaml`` (the paper's case); the default output is
+``ros2 run ipc_lmi design [--config FILE] [--output FILE] [--workers K] [--scheduler
+tcp://HOST:PORT]``. The default configuration is the installed
+``share/ipc_lmi/config/design.yaml`` (the paper's case); the default output is
 ``runs/gain.yaml`` under the current folder (``runs/`` is created if need be; it is ignored by
 git in the source tree). The controller's default gain file is the installed
-``config/gain.yaml``; ``make gains`` regenerates the committed ones from the source tree.
+``config/gain.yaml``; ``make gains`` regenerates the committed ones from the source tree. A
+spec design (a ``spec`` section or ``--spec``) runs its candidates on every local core by
+default, or on a Dask cluster with ``--scheduler``: the same gain file on any.
 Prints K, gamma, the closed-loop poles, the sampled-loop check, the solve time and the LQR
 cross-check (SciPy's CARE). Exit status (the table of ``ipc_lmi.exit_status``): 0 done, 1 the
 design failed (infeasible, solver failure, gain rejected), 2 bad configuration or command
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
+import os
 from pathlib import Path
 import sys
 from typing import Sequence
@@ -25,6 +29,7 @@ from ipc_control.design.discrete import (
     certify_sampled, design_sampled_input_bound, SampledCertificate)
 from ipc_control.design.gain_file import FIGURE_DIGITS, significant, write_gain_file
 from ipc_control.design.lmi import CONTINUOUS_LOOP, DesignResult, LmiDesigner, lqr_gain
+from ipc_lmi.arguments import positive_int
 from ipc_lmi.contract import STATE_NAMES
 from ipc_lmi.errors import ConfigError, DesignInputError
 from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED, run_command
@@ -58,6 +63,12 @@ def _parser() -> argparse.ArgumentParser:
                         "`spec` section (or of the paper's specification when it has none), "
                         'e.g. --spec supply_voltage=12.0 --spec cart_step.rise_time_s=0.5; '
                         'repeatable. See config/design_spec.yaml')
+    parser.add_argument('--workers', type=positive_int, default=os.cpu_count() or 1,
+                        help="the spec design's candidates (LMI + robot) on this many local "
+                        'processes (default: every core); the same gain on any number')
+    parser.add_argument('--scheduler', default=None, metavar='tcp://HOST:PORT',
+                        help="run the spec design's candidates on this Dask scheduler's "
+                        'cluster instead (--workers is then ignored: the cluster has its own)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     return parser
 
@@ -155,13 +166,20 @@ def _difference(value: float) -> str:
 
 
 def run(config_path: Path, output: Path, config_label: str | None = None,
-        spec_overrides: Sequence[str] = (), quiet: bool = False) -> tuple[bool, str]:
-    """Design from ``config_path`` and write ``output``; return (done, the report to print)."""
+        spec_overrides: Sequence[str] = (), quiet: bool = False, workers: int = 1,
+        scheduler: str | None = None) -> tuple[bool, str]:
+    """
+    Design from ``config_path`` and write ``output``; return (done, the report to print).
+
+    ``workers`` and ``scheduler`` say where a spec design runs its candidates; the plain
+    design is one solve in this process.
+    """
     config = load_design_config(config_path)
     if config.spec is not None or spec_overrides:
         # Only the spec design needs the robot (pybullet): imported when asked for.
         from ipc_control.cli.design_spec import run_spec
-        return run_spec(config, spec_overrides, output, config_label, quiet)
+        return run_spec(config, spec_overrides, output, config_label, quiet, workers,
+                        scheduler)
     try:
         designer = LmiDesigner(config.a, config.b, config.options, config.rate_hz)
     except DesignInputError as err:
@@ -213,7 +231,8 @@ def main(args: Sequence[str] | None = None) -> int:
         output.parent.mkdir(exist_ok=True)
 
     def body() -> int:
-        done, text = run(config_path, output, label, parsed.spec, parsed.quiet)
+        done, text = run(config_path, output, label, parsed.spec, parsed.quiet,
+                         parsed.workers, parsed.scheduler)
         print(text)
         return EXIT_DONE if done else EXIT_FAILED
     return run_command('design', body, note='nothing written')

@@ -3,7 +3,8 @@
 
 Called by ``ipc_control.cli.design`` when the configuration has a ``spec`` section or the
 command line gives ``--spec KEY=VALUE``. Thin: the search is ``design.spec.spec_search``, the
-verifier ``study.spec_verify.robot_verifier``; this module formats and writes.
+verifier ``study.spec_verify.robot_verifier`` (one robot per candidate, in the process that
+runs it), the executors ``ipc_lmi.task_map``; this module formats and writes.
 """
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ from ipc_control.design.spec import (
 from ipc_control.study.spec_verify import describe_loop, robot_verifier, spec_loop
 from ipc_lmi.contract import STATE_NAMES
 from ipc_lmi.errors import IpcLmiError
-from ipc_lmi.physical import default_config_dir, load_physical_params
+from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
+from ipc_lmi.task_map import dask_client
 import numpy as np
 from tqdm import tqdm
 
@@ -75,23 +77,44 @@ def _table(outcome: SpecOutcome) -> list[str]:
     return lines
 
 
+def _search(config: DesignConfig, spec: Specification, params: PhysicalParams, workers: int,
+            scheduler: str | None, quiet: bool) -> SpecOutcome:
+    """Run the candidates on ``workers`` local processes or the Dask cluster at ``scheduler``."""
+    # Each candidate opens its own pybullet robot (DIRECT) and closes it when verified.
+    verifier = functools.partial(robot_verifier, params, spec, config.rate_hz)
+    client = dask_client(scheduler) if scheduler else None
+    try:
+        with tqdm(total=len(spec.grid.regions()), desc='spec search (LMI + nonlinear robot)',
+                  file=sys.stderr, leave=False, disable=quiet) as bar:
+            return spec_search(spec, config.a, config.b, config.q, config.r, verifier,
+                               config.rate_hz, workers=workers, client=client,
+                               progress=lambda candidate: bar.update())
+    finally:
+        if client is not None:
+            client.close()
+
+
 def run_spec(config: DesignConfig, overrides: Sequence[str], output: Path,
-             config_label: str | None, quiet: bool = False) -> tuple[bool, str]:
-    """Search, verify and (when every line is met) write; return (met, text to print)."""
+             config_label: str | None, quiet: bool = False, workers: int = 1,
+             scheduler: str | None = None) -> tuple[bool, str]:
+    """
+    Search, verify and (when every line is met) write; return (met, text to print).
+
+    The candidates run on ``workers`` local processes, or on the Dask cluster at
+    ``scheduler`` (``tcp://HOST:PORT``); the outcome and the file are the same on any.
+    """
     spec = parse_spec(spec_with_overrides(config.spec, overrides), config.source)
     params = config.params or load_physical_params(default_config_dir() / PARAMS_NAME)
-    progress = functools.partial(tqdm, file=sys.stderr, leave=False, disable=quiet)
     start = time.perf_counter()
-    with robot_verifier(params, spec, config.rate_hz) as verify:
-        outcome = spec_search(spec, config.a, config.b, config.q, config.r, verify,
-                              config.rate_hz, progress)
+    outcome = _search(config, spec, params, workers, scheduler, quiet)
     elapsed = time.perf_counter() - start
     loop_text = describe_loop(spec_loop(spec, config.rate_hz))
+    where = f'Dask {scheduler}' if scheduler else f'{workers} local process(es)'
     text = [f'design to a specification, config {config.source}',
             f'plant (design): {config.plant}; verified on: {loop_text}',
             f'searched {len(outcome.candidates)} pole regions (LMI: decay rate x damping '
             f'sector inside |s| < {spec.grid.max_pole_magnitude:g}, |V| <= '
-            f'{spec.supply_voltage:g} V, gamma cost) in {elapsed:.1f} s; '
+            f'{spec.supply_voltage:g} V, gamma cost) in {elapsed:.1f} s on {where}; '
             f'{sum(c.dropped is None for c in outcome.candidates)} certified and verified']
     if outcome.chosen is None:
         return False, '\n'.join(text + [f'NOT MET: {outcome.explanation}'])

@@ -20,12 +20,13 @@ import sys
 import time
 
 from ipc_control.design.gain_file import read_gain_file
-from ipc_control.study.sweep import dask_client, run_sweep
+from ipc_control.study.sweep import run_sweep
 from ipc_control.study.sweep_config import load_config, SweepConfig
 from ipc_control.study.sweep_report import summarise, table, write_outputs
 from ipc_lmi.arguments import positive_int
 from ipc_lmi.exit_status import EXIT_DONE, run_command
 from ipc_lmi.physical import default_config_dir, load_physical_params
+from ipc_lmi.task_map import dask_client
 from tqdm import tqdm
 
 DEFAULT_OUT = 'runs/sweep'

@@ -7,25 +7,26 @@ rise time, and the supply limit on the applied voltage). :func:`spec_search` wal
 pole regions (decay rate x damping sector, inside a disk), designs one certified gain per
 region by LMI (``regional.RegionalDesigner``: D-stability, the gamma cost and |V| <= supply on
 an ellipsoid holding both test states), checks it like every gain (``gain_check``), and has
-the caller's ``verify`` run it on the robot; the lines are measured on what ``verify``
-returns. The chosen gain meets every line with the largest smallest margin; when none does,
-the best compromise is the one whose worst line misses least. No ROS, no simulator here: the
-CLI passes a verifier that runs ``ipc_sim.closed_loop`` (the nonlinear pybullet robot).
+a verifier of the caller's run it on the robot; the lines are measured on what it returns.
+The regions are independent tasks, run in this process, on local processes or on a Dask
+cluster (``ipc_lmi.task_map``), with the same candidates on any of them. The chosen gain meets
+every line with the largest smallest margin; when none does, the best compromise is the one
+whose worst line misses least. No ROS, no simulator here: the CLI passes a verifier that runs
+``ipc_sim.closed_loop`` (the nonlinear pybullet robot).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 import itertools
 import math
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, ContextManager, Mapping, Sequence
 
 from ipc_control.analysis import metrics
 from ipc_control.design.gain_check import check_gain
 from ipc_control.design.regional import Region, RegionalDesigner, RegionalResult
 from ipc_lmi.errors import ConfigError, GainRejectedError, IpcLmiError
+from ipc_lmi.task_map import map_chunks
 import numpy as np
-
-Progress = Callable[..., Iterable]
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,9 @@ class Run:
 
 # verify(K) -> (tilt recovery from tilt_rad, cart step of step_m from rest)
 Verifier = Callable[[np.ndarray], tuple[Run, Run]]
+# verifier() -> a context that yields a Verifier and frees what it holds (a simulator) on exit;
+# it must pickle to run on other processes (e.g. functools.partial of a module function).
+VerifierFactory = Callable[[], ContextManager[Verifier]]
 
 
 @dataclass(frozen=True)
@@ -194,25 +198,30 @@ def measure_lines(spec: Specification, tilt: Run, cart: Run) -> tuple[SpecLine, 
     )
 
 
-def _no_progress(iterable: Iterable, **_: Any) -> Iterable:
-    return iterable
-
-
 def spec_search(spec: Specification, a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float,
-                verify: Verifier, rate_hz: float = 200.0,
-                progress: Progress = _no_progress) -> SpecOutcome:
-    """Try every region of the grid; return the gain meeting every line with most margin."""
-    designer = RegionalDesigner(a, b, q, r, spec.test_states(), spec.supply_voltage)
-    candidates = []
-    regions = spec.grid.regions()
-    for region in progress(regions, desc='spec search (LMI + nonlinear robot)',
-                           total=len(regions)):
-        candidates.append(_candidate(spec, designer, region, a, b, verify, rate_hz))
+                verifier: VerifierFactory, rate_hz: float = 200.0, *, workers: int = 1,
+                client: Any = None,
+                progress: Callable[[Candidate], None] = lambda candidate: None) -> SpecOutcome:
+    """
+    Try every region of the grid; return the gain meeting every line with most margin.
+
+    Each region is one task (``design_candidate``: its own LMI designer and its own verifier),
+    mapped like the sweep's chunks (``workers`` local processes or a Dask ``client``) and put
+    back in grid order: the candidates, and so the choice, are the same wherever they ran.
+    ``progress`` gets each candidate as it is done.
+    """
+    tasks = [(spec, a, b, q, r, region, verifier, rate_hz) for region in spec.grid.regions()]
+    candidates = map_chunks(design_candidate, tasks, workers=workers, client=client,
+                            progress=progress)
     return choose(spec, tuple(candidates))
 
 
-def _candidate(spec: Specification, designer: RegionalDesigner, region: Region,
-               a: np.ndarray, b: np.ndarray, verify: Verifier, rate_hz: float) -> Candidate:
+def design_candidate(spec: Specification, a: np.ndarray, b: np.ndarray, q: np.ndarray,
+                     r: float, region: Region, verifier: VerifierFactory,
+                     rate_hz: float) -> Candidate:
+    """Design, check and verify one region with nothing shared with any other region."""
+    # A fresh designer per region: a solve cannot depend on which regions ran before it here.
+    designer = RegionalDesigner(a, b, q, r, spec.test_states(), spec.supply_voltage)
     try:
         result = designer.solve(region)
     except IpcLmiError as err:
@@ -221,7 +230,8 @@ def _candidate(spec: Specification, designer: RegionalDesigner, region: Region,
         check_gain(result.K, a, b, rate_hz)
     except GainRejectedError as err:
         return Candidate(region, result, dropped=f'gain check: {err}')
-    tilt, cart = verify(result.K)
+    with verifier() as verify:
+        tilt, cart = verify(result.K)
     return Candidate(region, result, measure_lines(spec, tilt, cart))
 
 

@@ -17,6 +17,7 @@ from typing import Any, Callable, Mapping, Protocol, Sequence
 
 from ipc_control.design.gain_check import GainCheck
 from ipc_control.loop.control_law import compute_command, GainHolder
+from ipc_control.loop.joint_state_cdr import read_joint_state
 from ipc_control.loop.safety import (
     FAULT_WATCHDOG, JointStateParser, SafetyMonitor, State, x_ref_violation)
 from ipc_control.loop.set_point import SampledModel, set_point_problem
@@ -163,11 +164,13 @@ class ControllerCore:
     # ---------------------------------------------------------------- states
     def take_state(self, names: Sequence[str], position: Sequence[float],
                    velocity: Sequence[float], stamp: float, number: int, wall: float,
-                   writer: str) -> bool:
+                   writer: str, undecodable: str | None = None) -> bool:
         """
         Store a state if its writer is the bound plant, it is its series' next and it is valid.
 
         ``writer`` is the verdict on the message's writer (loop/sources.py, WRITER_*).
+        ``undecodable``: why the message's bytes are no JointState (then the fields are
+        empty); it is dropped as malformed, after the writer and series checks as any other.
         """
         # The series rebinds after the same silence that trips the watchdog: latch it first,
         # whichever callback runs first, so no state of a new publisher is used while armed.
@@ -184,13 +187,24 @@ class ControllerCore:
             self.refusal_log('other_publisher', 'dropped joint_states (other_publisher): not '
                              "the next of the bound series' message numbers")
             return False
-        if not self._store_state(names, position, velocity, stamp, wall):
+        if undecodable is not None:
+            self.parser.refuse(undecodable)
+        if undecodable is not None or not self._store_state(names, position, velocity, stamp,
+                                                            wall):
             cause = self.parser.last_drop_cause
             self.refusal_log(cause, f'dropped joint_states ({cause}): '
                              f'{self.parser.last_drop_reason}')
             return False
         self.series.took(number, wall)
         return True
+
+    def take_serialized_state(self, data: bytes, number: int, wall: float, writer: str) -> bool:
+        """``take_state`` for a JointState's serialized bytes (``loop/joint_state_cdr.py``)."""
+        fields = read_joint_state(data)
+        if isinstance(fields, str):
+            return self.take_state((), (), (), 0.0, number, wall, writer, undecodable=fields)
+        return self.take_state(fields.names, fields.position, fields.velocity, fields.stamp,
+                               number, wall, writer)
 
     def _store_state(self, names: Sequence[str], position: Sequence[float],
                      velocity: Sequence[float], stamp: float, wall: float) -> bool:
@@ -214,13 +228,25 @@ class ControllerCore:
         self.latest = (state, now, stamp)
         return True
 
-    def failsafe_due(self, wall: float) -> bool:
-        """Tell whether 0 V must go out now: states stopped for stale_timeout (once)."""
+    def failsafe_at(self) -> float | None:
+        """
+        Return the wall time after which ``failsafe_due`` sends 0 V; None while none is due.
+
+        The loop thread sleeps until then when it falls before its next deadline (states
+        stopped), so the 0 V goes out ``stale_timeout`` after the last state, between cycles.
+        """
         last = self.last_state_wall
         # A latched loop is silent on purpose: a 0 V here would end a plant's post-reset hold.
         if last is None or self.failsafe_sent or self.monitor.fault is not None:
+            return None
+        return last + self.monitor.limits.stale_timeout
+
+    def failsafe_due(self, wall: float) -> bool:
+        """Tell whether 0 V must go out now: states stopped for stale_timeout (once)."""
+        due = self.failsafe_at()
+        if due is None:
             return False
-        if wall - last > self.monitor.limits.stale_timeout:
+        if wall > due:
             self.failsafe_sent = True
             self.monitor.stale_holds += 1
             return True

@@ -12,7 +12,8 @@ import math
 
 from ipc_control.design.gain_check import GAIN_POLICY_PARAMETERS
 from ipc_lmi.contract import COMMAND_INFO_FIELDS, GAIN_SERVICE_NODE, PLANT_NODE
-from ipc_lmi.parameters import BOOL, DOUBLE, INTEGER, parameter_table, ParameterSpec, STRING
+from ipc_lmi.parameters import (
+    BOOL, DOUBLE, EXECUTOR_SPEC, INTEGER, parameter_table, ParameterSpec, STRING)
 
 MAX_RATE_HZ = 1000.0
 MAX_V_MAX = 24.0
@@ -114,4 +115,6 @@ PARAMETER_TABLE = parameter_table((
         'publish_command_info', False, BOOL, '',
         'also publish ~/command_info (Float64MultiArray: ' + ', '.join(COMMAND_INFO_FIELDS)
         + ') with every command, for benchmarks and tests', read_only=True),
+    # Shared with the plant and the gain service (ipc_lmi/parameters.py).
+    EXECUTOR_SPEC,
 ))

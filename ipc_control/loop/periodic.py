@@ -4,6 +4,11 @@ A loop thread that runs one step at absolute deadlines on the monotonic clock. N
 Sleeping until each absolute deadline (not for a fixed interval) keeps the long-run rate
 exact; a cycle that wakes after one or more whole deadlines passed serves the latest of them
 and counts the others as missed, so the loop never runs a burst of catch-up cycles.
+
+A loop may also have an ``Between``: a time, asked before each sleep, at which something is due
+before the next deadline (the controller's fail-safe 0 V, ``stale_timeout`` after the last
+state). The thread then wakes at that time too and runs it; nothing else wakes it, so a loop
+whose between-time never falls before its next deadline costs nothing for it.
 """
 from __future__ import annotations
 
@@ -16,6 +21,14 @@ from ipc_control.loop.stats import DeadlineGrid, LoopStats
 
 # The step gets the cycle's start time (s, monotonic) and does the cycle's work.
 Step = Callable[[float], None]
+
+
+class Between:
+    """What a loop runs between its cycles: ``step(now)`` once the clock reaches ``due()``."""
+
+    def __init__(self, due: Callable[[], float | None], step: Step) -> None:
+        self.due = due    # the loop-clock time something is due, None if nothing is
+        self.step = step
 
 
 def set_fifo_priority(priority: int, thread_ids: tuple[int, ...] = (0,)) -> str:
@@ -45,8 +58,9 @@ class PeriodicLoop:
     def __init__(self, period_s: float, step: Step, stats: LoopStats,
                  clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep,
-                 realtime_priority: int = 0) -> None:
+                 realtime_priority: int = 0, between: Between | None = None) -> None:
         self._period_s = period_s
+        self._between = between
         self._priority = realtime_priority
         self._started = threading.Event()
         self.scheduling = 'not started'
@@ -91,10 +105,25 @@ class PeriodicLoop:
             self._one_cycle(grid)
 
     def _one_cycle(self, grid: DeadlineGrid) -> None:
-        delay = grid.next_deadline - self._clock()
+        deadline = grid.next_deadline
+        if self._between is not None:
+            self._run_between(self._between, deadline)
+        delay = deadline - self._clock()
         if delay > 0.0:
             self._sleep(delay)
         started = self._clock()
         scheduled, skipped = grid.next_slot(started)
         self._step(started)
         self._stats.record(scheduled, started, self._clock() - started, skipped)
+
+    def _run_between(self, between: Between, deadline: float) -> None:
+        """Run what falls due before ``deadline``, each at its time (not a cycle: no stats)."""
+        last: float | None = None
+        while (due := between.due()) is not None and due < deadline:
+            if last is not None and due <= last:
+                return  # its step did not move it on: wait for the cycle, never spin
+            last = due
+            delay = due - self._clock()
+            if delay > 0.0:
+                self._sleep(delay)
+            between.step(self._clock())

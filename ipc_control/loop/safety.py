@@ -330,6 +330,10 @@ class JointStateParser:
         self._names, self._indices = listed, found
         return found
 
+    def refuse(self, reason: str) -> None:
+        """Count a message that is not a JointState at all (undecodable bytes) as malformed."""
+        self._drop(reason)
+
     def parse(self, names: Sequence[str], position: Sequence[float],
               velocity: Sequence[float], stamp: float | None = None) -> State | None:
         """Return the state, or None (counted by cause) if it is not usable."""

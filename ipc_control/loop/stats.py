@@ -10,7 +10,6 @@ and missed cycles.
 """
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 import math
 import threading
@@ -61,6 +60,26 @@ class LoopSummary:
         return self.missed_total / planned if planned else 0.0
 
 
+class _Ring:
+    """The last ``size`` values of a series in a preallocated array (no per-cycle allocation)."""
+
+    def __init__(self, size: int, dtype: type = float) -> None:
+        self._values: np.ndarray = np.zeros(size, dtype=dtype)
+        self._count = 0
+
+    def append(self, value: float) -> None:
+        self._values[self._count % self._values.size] = value
+        self._count += 1
+
+    def ordered(self) -> np.ndarray:
+        """Return a copy of the values held, oldest first."""
+        size = self._values.size
+        if self._count <= size:
+            return self._values[:self._count].copy()
+        split = self._count % size
+        return np.concatenate((self._values[split:], self._values[:split]))
+
+
 class LoopStats:
     """Record cycles of a loop with a nominal period and summarise the last ``window``."""
 
@@ -71,10 +90,13 @@ class LoopStats:
             raise ConfigError(f'statistics window must hold at least 2 cycles, got {window}')
         self.period_s = period_s
         self._lock = threading.Lock()
-        self._starts: deque[float] = deque(maxlen=window)
-        self._lateness: deque[float] = deque(maxlen=window)
-        self._compute: deque[float] = deque(maxlen=window)
-        self._missed: deque[int] = deque(maxlen=window)
+        # Preallocated arrays, not deques of floats: the summary (once per diagnostics period)
+        # then copies arrays instead of converting up to a window of Python floats four times,
+        # which cost about 10 % of a cycle's CPU at a 60 s window (docs/controller.md).
+        self._starts = _Ring(window)
+        self._lateness = _Ring(window)
+        self._compute = _Ring(window)
+        self._missed = _Ring(window, dtype=np.int64)
         self.cycles_total = 0
         self.missed_total = 0
 
@@ -99,10 +121,10 @@ class LoopStats:
     def summary(self) -> LoopSummary:
         """Summarise the window (copied under the lock, computed outside it)."""
         with self._lock:
-            starts = np.array(self._starts)
-            lateness = np.array(self._lateness)
-            compute = np.array(self._compute)
-            window_missed = int(sum(self._missed))
+            starts = self._starts.ordered()
+            lateness = self._lateness.ordered()
+            compute = self._compute.ordered()
+            window_missed = int(self._missed.ordered().sum())
             cycles_total, missed_total = self.cycles_total, self.missed_total
         rate = math.nan
         jitter = np.array([])

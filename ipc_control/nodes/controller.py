@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 import sys
+import threading
 import time
 from typing import Any
 
@@ -24,7 +25,7 @@ from ipc_control.loop.control_law import GainHolder
 from ipc_control.loop.controller_core import (
     ControllerCore, FAILSAFE_CHECKS_PER_TIMEOUT, format_gain, Outgoing)
 from ipc_control.loop.controller_parameters import PARAMETER_TABLE
-from ipc_control.loop.periodic import PeriodicLoop
+from ipc_control.loop.periodic import Between, PeriodicLoop
 from ipc_control.loop.safety import (
     derive_state_bounds, JointStateParser, SafetyLimits, SafetyMonitor)
 from ipc_control.loop.set_point import SampledModel
@@ -122,20 +123,18 @@ class ControllerNode(Node):
     def _create_interfaces(self, stale_timeout: float) -> None:
         value = self._value
         self._command_pub = self.create_publisher(Float64, MOTOR_VOLTAGE_TOPIC, COMMAND_QOS)
-        self._info_pub = None
+        self._command_msg, self._info_msg = Float64(), Float64MultiArray()
+        self._send_lock, self._info_pub = threading.Lock(), None
         if value('publish_command_info'):
-            self._info_pub = self.create_publisher(
-                Float64MultiArray, COMMAND_INFO_TOPIC, INFO_QOS)
-        self._diag_pub = self.create_publisher(
-            DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+            self._info_pub = self.create_publisher(Float64MultiArray, COMMAND_INFO_TOPIC, INFO_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         state_callback = self._on_state_lockstep if self._lockstep else self._take_state
-        # Best effort with a few samples for the timed loops: a lost state is not resent late,
-        # and a burst of bad messages cannot push the last good one out of a depth-1 queue
-        # before it is taken. Lockstep answers every state, so it stays reliable. Both
+        # Best effort and deep for the timed loops (contract.CONTROLLER_STATE_QOS says why).
+        # Lockstep answers every state, so it stays reliable. Both
         # subscriptions give each message's writer GID, judged against the graph.
         self._state_sub = GidSubscription(
             self, JointState, JOINT_STATES_TOPIC, state_callback,
-            CONTROL_QOS if self._lockstep else CONTROLLER_STATE_QOS)
+            CONTROL_QOS if self._lockstep else CONTROLLER_STATE_QOS, raw=True)
         self._gain_sub = GidSubscription(self, Float64MultiArray, GAIN_TOPIC, self._on_gain,
                                          LATCHED_QOS)
         self.create_service(Trigger, REARM_SERVICE, self._on_rearm)
@@ -145,14 +144,15 @@ class ControllerNode(Node):
         self.create_timer(value('diagnostics_period'), self._publish_diagnostics, clock=steady)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        if not self._lockstep:
+        if self._mode == 'ros_timer':  # the fail-safe polls the wall clock (/clock may stop)
             self.create_timer(stale_timeout / FAILSAFE_CHECKS_PER_TIMEOUT,
                               self._on_failsafe, clock=steady)
-        if self._mode == 'ros_timer':
             self.create_timer(1.0 / self._rate_hz, self._on_timer)
         elif self._mode == 'loop_thread':
+            # It wakes for the fail-safe 0 V only when due before its next deadline (docs).
             self._loop = PeriodicLoop(1.0 / self._rate_hz, self._cycle, self._stats,
-                                      realtime_priority=value('realtime_priority'))
+                                      realtime_priority=value('realtime_priority'),
+                                      between=Between(self._core.failsafe_at, self._on_failsafe))
         self.get_logger().info(f'control loop mode: {self._mode}')
 
     # ---------------------------------------------------------------- parameters
@@ -209,12 +209,15 @@ class ControllerNode(Node):
 
     def _send(self, out: Outgoing) -> None:
         """Publish one command and, with command_info on, its record: one per command."""
-        with signals_deferred():  # a signal never falls between the two
-            self._command_pub.publish(Float64(data=out.voltage))
+        # One message of each kind, refilled (publish serializes it at once); the lock keeps
+        # two senders off them. A signal never falls between the two publishes.
+        with self._send_lock, signals_deferred():
+            self._command_msg.data = out.voltage
+            self._command_pub.publish(self._command_msg)
             if self._info_pub is not None:
-                self._info_pub.publish(Float64MultiArray(
-                    data=[float(out.version), out.voltage, self._core.x_ref, *out.state,
-                          out.stamp]))
+                self._info_msg.data = [float(out.version), out.voltage, self._core.x_ref,
+                                       *out.state, out.stamp]
+                self._info_pub.publish(self._info_msg)
 
     def _on_timer(self) -> None:
         wall = time.monotonic()
@@ -226,18 +229,16 @@ class ControllerNode(Node):
         self._stats.record(scheduled, now, time.monotonic() - wall, skipped)
 
     # ---------------------------------------------------------------- callbacks
-    def _take_state(self, msg: JointState, info: dict[str, Any]) -> bool:
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        wall = time.monotonic()
-        return self._core.take_state(msg.name, msg.position, msg.velocity, stamp,
-                                     info[SEQUENCE_NUMBER], wall,
-                                     self._sources.state_writer(info[PUBLISHER_GID], wall))
+    def _take_state(self, data: bytes, info: dict[str, Any]) -> bool:
+        wall = time.monotonic()   # the state's bytes: no rclpy message is built
+        writer = self._sources.state_writer(info[PUBLISHER_GID], wall)
+        return self._core.take_serialized_state(data, info[SEQUENCE_NUMBER], wall, writer)
 
-    def _on_state_lockstep(self, msg: JointState, info: dict[str, Any]) -> None:
+    def _on_state_lockstep(self, data: bytes, info: dict[str, Any]) -> None:
         # A dropped message is not answered: the plant then holds its last command and counts
         # a lockstep miss, which is what it does for any missing answer.
         wall = time.monotonic()
-        if self._take_state(msg, info):
+        if self._take_state(data, info):
             self._cycle(wall)
             self._stats.record(None, wall, time.monotonic() - wall)
 
@@ -259,9 +260,9 @@ class ControllerNode(Node):
             self._gain_sub = GidSubscription(self, Float64MultiArray, GAIN_TOPIC,
                                              self._on_gain, LATCHED_QOS)
 
-    def _on_failsafe(self) -> None:
+    def _on_failsafe(self, wall: float | None = None) -> None:
         """Send 0 V once when states stop on the wall clock, between (or without) cycles."""
-        if self._core.failsafe_due(time.monotonic()):
+        if self._core.failsafe_due(time.monotonic() if wall is None else wall):
             self._send(self._core.zero_between_cycles())
 
     def _on_watchdog(self) -> None:

@@ -36,7 +36,8 @@ from ipc_lmi.contract import (
     DIAG_GAIN_READERS, DIAGNOSTICS_TOPIC, GAIN_SERVICE_NODE, GAIN_TOPIC, STATUS_DESIGN,
     status_name)
 from ipc_lmi.errors import ConfigError, IpcLmiError
-from ipc_lmi.parameters import DOUBLE, DOUBLE_ARRAY, parameter_table, ParameterSpec, STRING
+from ipc_lmi.parameters import (
+    DOUBLE, DOUBLE_ARRAY, EXECUTOR_SPEC, parameter_table, ParameterSpec, STRING)
 from ipc_lmi.physical import default_config_dir, load_physical_params, PhysicalParams
 from ipc_lmi.ros.parameter_services import declare_spec, ParameterServices
 from ipc_lmi.ros.runner import run_node
@@ -113,6 +114,7 @@ PARAMETER_TABLE = parameter_table((
     ParameterSpec(
         'diagnostics_period', 1.0, DOUBLE, 's (wall)',
         'period (s, wall clock) of /diagnostics', read_only=True, bounds=(0.05, 60.0)),
+    EXECUTOR_SPEC,   # shared with the controller and the plant (ipc_lmi/parameters.py)
 ))
 
 

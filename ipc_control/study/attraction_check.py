@@ -13,15 +13,30 @@ measures the certificate's own promise along every run: ``V(z_k) <= rho^k V(z_0)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+import time
+from typing import Any, Callable
 
-from ipc_control.study.sweep import map_chunks
+from ipc_control.design.attraction import certified_ellipsoid
+from ipc_control.design.gain_file import read_gain_file
+from ipc_control.design.model import PAPER_A, PAPER_B
+from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import PhysicalParams
+from ipc_lmi.task_map import map_chunks
 from ipc_sim.batch_loop import BatchPlants, simulate
 from ipc_sim.closed_loop import LoopSettings
 import numpy as np
 
 CHUNK = 500
+# The check of a certificate, as ``make gains`` (cli/attraction.py) and ``make report`` run it:
+# at least 10,000 starts on the boundary, 10 s each (every run from the nonlinear certificate's
+# boundary is within 5.2 mm and 0.45 mrad of upright after 5 s already: docs/maths.md
+# section 9), one seed.
+CHECK_RUNS = 10_000
+CHECK_SECONDS = 10.0
+CHECK_SEED = 0
+# The loop the certificates speak about: 200 Hz, zero-order hold, one sample of delay.
+CHECK_LOOP = LoopSettings(delay_samples=1)
 
 
 @dataclass(frozen=True)
@@ -67,17 +82,21 @@ def boundary_chunk(gain: np.ndarray, params: PhysicalParams, p: np.ndarray,
 def boundary_check(gain: np.ndarray, params: PhysicalParams, p: np.ndarray, level: float,
                    count: int, settings: LoopSettings, duration: float, *, seed: int = 0,
                    integrator: str = 'rk4', contraction: float | None = None,
-                   workers: int = 1, client: Any = None) -> BoundaryCheck:
+                   workers: int = 1, client: Any = None,
+                   progress: Callable[[np.ndarray], None] = lambda rows: None
+                   ) -> BoundaryCheck:
     """
     Run ``count`` boundary starts; count failures and measure the contraction promise.
 
     The starts are cut into fixed chunks of ``CHUNK`` and mapped like the sweep's
     (``workers`` local processes or a Dask ``client``): the same result on any of them.
+    ``progress`` gets each chunk's rows as they arrive.
     """
     points = boundary_points(p, level, count, seed, settings.v_max)
     tasks = [(gain, params, p, points[first:first + CHUNK], settings, duration, integrator,
               contraction) for first in range(0, count, CHUNK)]
-    rows = np.concatenate(map_chunks(boundary_chunk, tasks, workers=workers, client=client))
+    rows = np.concatenate(map_chunks(boundary_chunk, tasks, workers=workers, client=client,
+                                     progress=progress))
     bad = rows[:, 0] < 0.5
     pool = np.flatnonzero(bad) if bad.any() else np.arange(len(points))
     worst = points[pool[np.argmax(np.abs(points[pool, 2]))]]
@@ -85,3 +104,50 @@ def boundary_check(gain: np.ndarray, params: PhysicalParams, p: np.ndarray, leve
                          int(np.sum(rows[:, 2])),
                          None if contraction is None else float(np.max(rows[:, 3])),
                          [float(v) for v in worst], integrator)
+
+
+def linear_certificate(gain: np.ndarray, settings: LoopSettings) -> tuple[float, np.ndarray]:
+    """Return the linear certificate's (tilt from rest, P) with level 1 (``design.attraction``)."""
+    tilt, s = certified_ellipsoid(PAPER_A, PAPER_B, gain, settings.v_max,
+                                  settings.control_rate_hz)
+    return tilt, np.linalg.inv(s)
+
+
+def _counts(check: BoundaryCheck) -> dict[str, Any]:
+    return {'failures': check.failures, 'fell': check.fell, 'latched': check.latched}
+
+
+def check_gain_file(path: Path, label: str, params: PhysicalParams, *,
+                    runs: int = CHECK_RUNS, seed: int = CHECK_SEED,
+                    duration: float = CHECK_SECONDS, workers: int = 1, client: Any = None,
+                    progress: Callable[[np.ndarray], None] = lambda rows: None
+                    ) -> dict[str, Any]:
+    """
+    Rerun now the boundary checks of a gain file's two certificates; return a plain record.
+
+    The record (what the report prints) holds the runs from the boundary of the file's
+    nonlinear certificate and from that of its gain's linear certificate, both on the
+    nonlinear equations by Runge-Kutta (not pybullet's integrator), ``runs`` starts
+    each from ``seed``; ``elapsed_s`` is the wall time of both. ConfigError if the file holds
+    no ``region_of_attraction``.
+    """
+    gain_file = read_gain_file(path)
+    region = gain_file.metadata.get('region_of_attraction')
+    if not isinstance(region, dict):
+        raise ConfigError(f'{label} holds no region_of_attraction (make gains writes it)')
+    p, level = np.array(region['P'], dtype=float), float(region['level'])
+    contraction = float(region['contraction_per_sample'])
+    where = {'workers': workers, 'client': client, 'progress': progress}
+    started = time.perf_counter()
+    nonlinear = boundary_check(gain_file.K, params, p, level, runs, CHECK_LOOP, duration,
+                               seed=seed, integrator='rk4', contraction=contraction, **where)
+    linear_tilt, linear_p = linear_certificate(gain_file.K, CHECK_LOOP)
+    linear = boundary_check(gain_file.K, params, linear_p, 1.0, runs, CHECK_LOOP, duration,
+                            seed=seed, integrator='rk4', **where)
+    return {'file': label, 'runs': runs, 'seconds': duration, 'seed': seed,
+            'integrator': 'rk4', 'computed': 'in this run',
+            'executor': 'Dask' if client is not None else f'{workers} local process(es)',
+            'elapsed_s': time.perf_counter() - started,
+            'nonlinear': {**_counts(nonlinear), 'max_lyapunov_ratio': nonlinear.worst_ratio},
+            'linear': {**_counts(linear), 'tilt_from_rest': linear_tilt,
+                       'worst_start': linear.worst_start}}

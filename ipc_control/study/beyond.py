@@ -12,6 +12,8 @@ remain), so that it shows the gain's own region of attraction.
 """
 from __future__ import annotations
 
+import functools
+import os
 from typing import Any, Mapping
 
 from ipc_control.design.attraction import ATTRACTION_LOOP, certified_tilt
@@ -50,9 +52,10 @@ def paper_spec() -> tuple[Specification, Any]:
 def spec_gain(params: PhysicalParams) -> tuple[np.ndarray, dict[str, Any]]:
     """Run the spec design of config/design_spec.yaml; return K and what it met."""
     spec, config = paper_spec()
-    with robot_verifier(params, spec, config.rate_hz) as verify:
-        outcome = spec_search(spec, config.a, config.b, config.q, config.r, verify,
-                              config.rate_hz)
+    # Each candidate opens its own robot (in whichever worker process runs it).
+    verifier = functools.partial(robot_verifier, params, spec, config.rate_hz)
+    outcome = spec_search(spec, config.a, config.b, config.q, config.r, verifier,
+                          config.rate_hz, workers=os.cpu_count() or 1)
     if outcome.chosen is None:
         raise IpcLmiError(f'spec design: {outcome.explanation}')
     region, result = outcome.chosen.region, outcome.chosen.result

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import json
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 from ipc_control.study.figures import write_figures
 from ipc_control.study.reproduction import Reproduction
@@ -328,12 +328,21 @@ def _claim(summary: dict[str, Any]) -> list[str]:
 
 def _footer(summary: dict[str, Any]) -> list[str]:
     s = summary['settings']
+    seed = _check_seed(summary)
+    checks = '' if seed is None else (f'; the boundary checks draw their starts from seed '
+                                      f'{seed} (only their times differ between runs)')
     return [
         '## Reproduce', '',
         f'`{COMMAND} [--out DIR]` (default: the ignored `runs/report/`; `make docs` writes '
         'this `docs/` copy) regenerates this page, the '
         f'JSON and the figures; `test/test_reproduction.py` checks that it does. Deterministic: '
-        f'the sweep seed is {s["sweep_seed"]}, the lockstep simulation has no randomness.', '']
+        f'the sweep seed is {s["sweep_seed"]}, the lockstep simulation has no randomness'
+        f'{checks}.', '']
+
+
+def _check_seed(summary: dict[str, Any]) -> int | None:
+    checks = (summary.get('beyond') or {}).get('boundary_checks') or {}
+    return next((check['seed'] for check in checks.values()), None)
 
 
 def _certificate_text(cert: dict[str, Any]) -> str:
@@ -374,6 +383,7 @@ def _beyond(summary: dict[str, Any]) -> list[str]:
                  for name in names for cert in extra['certificates'][name]]
     lines += _table(['gain', 'loop', 'certified'], cert_rows)
     attraction = extra['attraction']
+    checks = extra.get('boundary_checks') or {}
     some = attraction[names[0]]
     lines += ['**Regions of attraction** (largest tilt from rest, rad), each figure with the '
               'model it is valid for and what limits it ([maths.md](maths.md) section 9):', '',
@@ -384,9 +394,9 @@ def _beyond(summary: dict[str, Any]) -> list[str]:
               'file holding that gain (the nonlinear equations, 200 Hz, zero-order hold, one '
               'sample of delay, saturation, the latch and the rail; an LMI over a polytope of '
               'the nonlinearity on a slab of theta and thetadot). Limited by the slab. Beside '
-              'it: how many nonlinear runs (10 s, from `make gains`) started on its boundary '
-              "fail, and how many started on the linear certificate's boundary fail; '—' where "
-              'no shipped gain file holds the gain.',
+              'it: how many nonlinear runs started on its boundary fail, and how many started '
+              "on the linear certificate's boundary fail, both rerun by this report (below); "
+              "'—' where no shipped gain file holds the gain.",
               f'- *measured*: bisection on the {some["measured_on"]}; limited by what ends the '
               'run one bisection step beyond it.', '']
     lines += _table(['gain', 'certified, linear model', 'certified, nonlinear model',
@@ -394,10 +404,37 @@ def _beyond(summary: dict[str, Any]) -> list[str]:
                      'measured: limited by'],
                     [[designs[name]['label'], _num(attraction[name]['certified_rad']),
                       _nonlinear_cell(attraction[name].get('nonlinear')),
-                      _boundary_cell(attraction[name].get('nonlinear')),
+                      _boundary_cell(attraction[name].get('nonlinear'), checks),
                       _num(attraction[name]['measured_rad']),
                       attraction[name].get('measured_limit', '—')] for name in names])
-    return lines
+    return lines + _boundary_checks(checks)
+
+
+def _boundary_checks(checks: dict[str, Any]) -> list[str]:
+    """Return the boundary checks this run computed: what ran, what failed, the seed, time."""
+    if not checks:
+        return ['**Boundary checks**: not run (the report was written without them).', '']
+    first = next(iter(checks.values()))
+    lines = [f'**Boundary checks, computed in this run** (not read from the gain files): for '
+             f'each shipped certified gain file, {first["runs"]:,} starts drawn on the boundary '
+             'of its nonlinear certificate {z : z^T P z = level} (random directions, seed '
+             f'{first["seed"]}, only pending commands |u_prev| <= v_max) and as many on the '
+             "boundary of the same gain's linear certificate, each run "
+             f'{first["seconds"]:g} s on the nonlinear equations by Runge-Kutta '
+             '(`ipc_sim.batch_loop`, the loop as it runs: 200 Hz, zero-order hold, one sample '
+             'of delay, saturation, the latch, the rail), on '
+             f'{first["executor"]}. A run fails if it falls, latches or is not upright within '
+             "0.5 deg and 2 cm at the end; 'V ratio' is the largest "
+             'V(z_k) / (rho^k V(z_0)) along the runs (<= 1: the promised contraction kept).', '']
+    rows = [[label, f"{check['runs']:,}", check['seed'], check['nonlinear']['failures'],
+             _num(check['nonlinear']['max_lyapunov_ratio'], 6),
+             f"{check['linear']['failures']} (fell {check['linear']['fell']}, latched "
+             f"{check['linear']['latched']})", f"{check['elapsed_s']:.1f} s"]
+            for label, check in checks.items()]
+    return lines + _table(['gain file', 'runs per certificate', 'seed',
+                           'nonlinear certificate: failing', 'V ratio',
+                           'linear certificate: failing on the nonlinear model',
+                           'time (both)'], rows)
 
 
 def _nonlinear_cell(region: dict[str, Any] | None) -> str:
@@ -408,11 +445,12 @@ def _nonlinear_cell(region: dict[str, Any] | None) -> str:
             f"{region['file']})")
 
 
-def _boundary_cell(region: dict[str, Any] | None) -> str:
-    if not region or region.get('boundary_runs') is None:
+def _boundary_cell(region: dict[str, Any] | None, checks: dict[str, Any]) -> str:
+    check = checks.get(region['file']) if region else None
+    if check is None:
         return '—'
-    return (f"{region['boundary_failures']} / {region['linear_failures']} of "
-            f"{region['boundary_runs']}")
+    return (f"{check['nonlinear']['failures']} / {check['linear']['failures']} of "
+            f"{check['runs']:,} (this run)")
 
 
 def render_markdown(summary: dict[str, Any]) -> str:
@@ -422,11 +460,20 @@ def render_markdown(summary: dict[str, Any]) -> str:
     return '\n'.join(line for section in sections for line in section(summary))
 
 
-def write_report(reproduction: Reproduction, out: Path) -> ReportFiles:
-    """Write the JSON, the figures and the Markdown into ``out``; return their paths."""
+def write_report(reproduction: Reproduction, out: Path,
+                 boundary_checks: Mapping[str, Any] | None = None) -> ReportFiles:
+    """
+    Write the JSON, the figures and the Markdown into ``out``; return their paths.
+
+    ``boundary_checks`` (by gain file, from ``attraction_check.check_gain_file``) are the
+    certificates' boundary runs computed in this run; they go beside the regions of
+    attraction.
+    """
     out.mkdir(parents=True, exist_ok=True)
     figures = write_figures(reproduction, out / FIGURES_FOLDER)
     summary = reproduction.summary()
+    if boundary_checks and summary.get('beyond'):
+        summary['beyond']['boundary_checks'] = dict(boundary_checks)
     summary['figures'] = {key: path.relative_to(out).as_posix() for key, path in figures.items()}
     json_path = out / JSON_NAME
     json_path.write_text(json.dumps(summary, indent=1, allow_nan=False) + '\n')

@@ -1,9 +1,11 @@
 """
 The spec design's verifier: each candidate gain on the nonlinear pybullet robot, real loop.
 
-``robot_verifier`` returns the ``verify(K)`` callable that ``design.spec.spec_search`` takes:
-it runs the tilt recovery and the cart step of the specification on ``ipc_sim.closed_loop``
-(physics at 1 kHz, state sampled and V = K (x - x_ref) computed at the control rate, held,
+``robot_verifier`` opens a robot and yields a ``verify(K)`` callable; ``spec_search``
+(``design.spec``) takes the factory (e.g. ``functools.partial(robot_verifier, params, spec,
+rate_hz)``), so each candidate opens its own robot wherever it runs. ``verify`` runs the
+tilt recovery and the cart step of the specification on ``ipc_sim.closed_loop`` (physics at
+1 kHz, state sampled and V = K (x - x_ref) computed at the control rate, held,
 ``delay_samples`` periods of delay, saturated to the supply; the controller's safety limits).
 """
 from __future__ import annotations

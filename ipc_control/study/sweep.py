@@ -10,21 +10,20 @@ is the same numpy computation (``ipc_sim.batch_loop``) wherever it runs, and the
 put back in index order, so 1 worker, K local processes and a Dask cluster give the same bits
 (on machines with the same numpy and CPU kind; docs/maths.md, design notes section 5).
 
-The executors: ``workers=1`` runs in this process; ``workers > 1`` a
-``concurrent.futures.ProcessPoolExecutor``; a Dask ``distributed.Client`` (``--scheduler``)
-maps the chunks on a cluster. No ROS.
+The executors (``ipc_lmi.task_map.map_chunks``): ``workers=1`` runs in this
+process; ``workers > 1`` a ``concurrent.futures.ProcessPoolExecutor``; a Dask
+``distributed.Client`` (``--scheduler``) maps the chunks on a cluster. No ROS.
 """
 from __future__ import annotations
 
-from concurrent.futures import as_completed, Executor, Future, ProcessPoolExecutor
 from dataclasses import dataclass
 import math
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Sequence
 
 from ipc_control.study.sweep_config import PARAMETERS, SweepConfig
 from ipc_lmi.contract import STATE_NAMES
-from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import PhysicalParams
+from ipc_lmi.task_map import map_chunks
 from ipc_sim.batch_loop import BatchPlants, Pushes, simulate
 import numpy as np
 
@@ -103,42 +102,6 @@ def chunks(config: SweepConfig, first: int = 0) -> list[tuple[int, int]]:
             for start in range(first, first + config.runs, size)]
 
 
-def _gather(futures: dict[Any, int], done: Iterator[Any], result: Callable[[Any], np.ndarray],
-            progress: Callable[[np.ndarray], None]) -> dict[int, np.ndarray]:
-    rows = {}
-    for future in done:
-        rows[futures[future]] = result(future)
-        progress(rows[futures[future]])
-    return rows
-
-
-def map_chunks(function: Callable[..., np.ndarray], tasks: Sequence[tuple[Any, ...]], *,
-               workers: int = 1, client: Any = None,
-               progress: Callable[[np.ndarray], None] = lambda rows: None) -> list[np.ndarray]:
-    """
-    Return ``[function(*task) for task in tasks]``, run where asked, in the order of ``tasks``.
-
-    ``client`` (a ``distributed.Client``) maps the tasks on its cluster; otherwise ``workers``
-    local processes (1: this process). ``progress`` gets each result as it arrives.
-    """
-    if client is not None:
-        from distributed import as_completed as dask_completed
-        futures = {client.submit(function, *task, pure=False): i for i, task in enumerate(tasks)}
-        rows = _gather(futures, dask_completed(futures), lambda f: f.result(), progress)
-    elif workers <= 1 or len(tasks) == 1:
-        rows = {}
-        for i, task in enumerate(tasks):
-            rows[i] = function(*task)
-            progress(rows[i])
-    else:
-        pool: Executor
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
-            submitted: dict[Future[np.ndarray], int] = {
-                pool.submit(function, *task): i for i, task in enumerate(tasks)}
-            rows = _gather(submitted, as_completed(submitted), lambda f: f.result(), progress)
-    return [rows[i] for i in range(len(tasks))]
-
-
 def run_sweep(config: SweepConfig, gain: Sequence[float], params: PhysicalParams, *,
               first: int = 0, workers: int = 1, client: Any = None,
               progress: Callable[[int], None] = lambda runs: None) -> np.ndarray:
@@ -153,19 +116,6 @@ def run_sweep(config: SweepConfig, gain: Sequence[float], params: PhysicalParams
     tasks = [(config, k, params, start, count) for start, count in chunks(config, first)]
     return np.concatenate(map_chunks(run_chunk, tasks, workers=workers, client=client,
                                      progress=lambda rows: progress(len(rows))))
-
-
-def dask_client(address: str) -> Any:
-    """Return a ``distributed.Client`` of the scheduler at ``address`` (ConfigError if none)."""
-    try:
-        from distributed import Client
-    except ImportError as err:
-        raise ConfigError('a Dask scheduler needs Dask distributed (pip install -r '
-                          'requirements.txt)') from err
-    try:
-        return Client(address, timeout=30)
-    except (OSError, TimeoutError, ValueError) as err:
-        raise ConfigError(f'cannot reach the Dask scheduler {address}: {err}') from err
 
 
 def wilson_interval(successes: int, total: int, z: float = WILSON_Z) -> tuple[float, float]:

@@ -90,12 +90,14 @@ class GidSubscription(Waitable):
     Subscribe to ``topic``; ``callback(msg, info)`` gets ``info[PUBLISHER_GID]`` (bytes).
 
     ``info`` also has ``publication_sequence_number`` and ``source_timestamp`` as rclpy's own
-    message info does. Call :meth:`destroy` before the node is destroyed.
+    message info does. With ``raw`` the callback gets the serialized bytes (CDR) instead of a
+    message, to read what it needs itself. Call :meth:`destroy` before the node is destroyed.
     """
 
     def __init__(self, node: Node, msg_type: Any, topic: str, callback: Callback,
-                 qos: QoSProfile) -> None:
+                 qos: QoSProfile, raw: bool = False) -> None:
         super().__init__(node.default_callback_group)
+        self._raw = raw   # hand the callback the serialized bytes, not a message
         self._rcl, self._rcutils = _libraries()
         self._type = msg_type
         self._callback = callback
@@ -108,6 +110,7 @@ class GidSubscription(Waitable):
         self._init_buffer()
         self._info = _MessageInfo()
         self._node = node
+        self._destroyed = False
         node.add_waitable(self)
 
     def _init_buffer(self) -> None:
@@ -126,7 +129,18 @@ class GidSubscription(Waitable):
         return int(self._handle.get_publisher_count())
 
     def destroy(self) -> None:
-        """Remove from the node and free the rcl subscription and the buffer."""
+        """
+        Remove from the node and free the rcl subscription and the buffer (once; idempotent).
+
+        Safe while an executor spins (the controller re-creates its gain subscription from a
+        callback): the EventsExecutor drops a removed waitable only at its next entity update,
+        and may still hand it a message event queued before that; ``take_data`` then takes
+        nothing. The rcl subscription itself is freed once no executor holds it
+        (``destroy_when_not_in_use``: the EventsExecutor holds it while it watches it).
+        """
+        if self._destroyed:
+            return
+        self._destroyed = True
         self._node.remove_waitable(self)
         self._handle.destroy_when_not_in_use()
         self._rcutils.rcutils_uint8_array_fini(ctypes.byref(self._buffer))
@@ -152,6 +166,8 @@ class GidSubscription(Waitable):
 
     def take_data(self) -> tuple[bytes, dict[str, Any]] | None:
         """Take one message (serialized) and its writer's GID; None if none was there."""
+        if self._destroyed:   # an event queued before the executor let go of this waitable
+            return None
         info = self._info
         with self._handle:
             ret = self._rcl.rcl_take_serialized_message(
@@ -174,4 +190,4 @@ class GidSubscription(Waitable):
         if taken is None:
             return
         data, info = taken
-        self._callback(deserialize_message(data, self._type), info)
+        self._callback(data if self._raw else deserialize_message(data, self._type), info)

@@ -241,7 +241,8 @@ def declare_spec(node: Node, spec: ParameterSpec) -> Parameter:
     """
     Declare a table entry (the plant, the controller and the gain service all do).
 
-    A start-up value of the wrong type is a ConfigError with a hint of how to write it.
+    A start-up value of the wrong type, or a string not among its ``choices``, is a ConfigError
+    (with a hint of how to write it).
     """
     desc = spec_descriptor(spec)
     if spec.kind == DOUBLE_ARRAY and not spec.default and not spec.read_only:
@@ -255,4 +256,6 @@ def declare_spec(node: Node, spec: ParameterSpec) -> Parameter:
     # An untyped override (e.g. an empty list) declares the parameter without a value.
     if parameter.type_ is Parameter.Type.NOT_SET:
         raise ConfigError(f'{spec.name} was given no value (an empty list has no type); {hint}')
+    if (problem := spec.choice_problem(parameter.value)) is not None:
+        raise ConfigError(f'{spec.name}: {problem}')
     return parameter

@@ -14,13 +14,17 @@ import threading
 import time
 from typing import Any, Callable, Iterator, Sequence, TypeVar
 
+from ipc_lmi.contract import (
+    DEFAULT_EXECUTOR, EXECUTOR_EVENTS, EXECUTOR_SINGLE_THREADED, EXECUTORS)
 from ipc_lmi.dds import use_project_profile
-from ipc_lmi.errors import IpcLmiError
+from ipc_lmi.errors import ConfigError, IpcLmiError
 from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED
+from ipc_lmi.parameters import EXECUTOR_SPEC
 import rclpy
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidHandle, ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -114,13 +118,50 @@ def spin_until_signal(executor: Executor, until: Callable[[], bool] | None = Non
             raise KeyboardInterrupt(_SignalDeferral.received)
 
 
-def spin_node(node: Node, start: Callable[[], None] | None = None) -> None:
-    """Spin ``node`` alone in a single-threaded executor until a signal; ``start`` runs first."""
-    executor = SingleThreadedExecutor()
+# The start-up parameter that names a node's executor (one of ``EXECUTORS``).
+EXECUTOR_PARAMETER = EXECUTOR_SPEC.name
+
+
+def make_executor(kind: str) -> Executor:
+    """
+    Return a new executor of ``kind`` (one of ``EXECUTORS``) on the default context.
+
+    ``EXECUTOR_EVENTS`` is ``rclpy.experimental.EventsExecutor`` (C++; about 3x less CPU per
+    message taken than the single-threaded executor, which rebuilds its wait set each time).
+    Spin it with ``spin_once`` from the main thread, as ``spin_until_signal`` does: its
+    ``spin()`` takes nothing in this rclpy (7.1.6) and burns a core. It runs callbacks one at a
+    time in the spinning thread and ignores callback groups; docs/controller.md, "Executors".
+    """
+    if kind == EXECUTOR_EVENTS:
+        return EventsExecutor()
+    if kind == EXECUTOR_SINGLE_THREADED:
+        return SingleThreadedExecutor()
+    raise ConfigError(f'executor {kind!r} is not one of {", ".join(EXECUTORS)}')
+
+
+def node_executor_kind(node: Node) -> str:
+    """Return the node's ``executor`` parameter, or ``DEFAULT_EXECUTOR`` if it has none."""
+    if node.has_parameter(EXECUTOR_PARAMETER):
+        return str(node.get_parameter(EXECUTOR_PARAMETER).value)
+    return DEFAULT_EXECUTOR
+
+
+def spin_node(node: Node, start: Callable[[], None] | None = None,
+              kind: str | None = None) -> None:
+    """
+    Spin ``node`` alone until a signal; ``start`` runs first.
+
+    ``kind``: the executor (``make_executor``); None = the node's ``executor`` parameter,
+    else ``DEFAULT_EXECUTOR``. The node leaves the executor when the spin ends, whatever ended it.
+    """
+    executor = make_executor(kind or node_executor_kind(node))
     executor.add_node(node)
-    if start is not None:
-        start()
-    spin_until_signal(executor)
+    try:
+        if start is not None:
+            start()
+        spin_until_signal(executor)
+    finally:
+        executor.remove_node(node)
 
 
 # The longest one wait for callbacks in ``spin_until`` blocks before the predicate is read (s).
@@ -153,7 +194,7 @@ def init_ros(args: Sequence[str] | None = None, **kwargs: Any) -> None:
 def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], NodeT], *,
              run: Callable[[NodeT], None] | None = None,
              close: Callable[[NodeT], None] | None = None,
-             consequence: str = '', rclpy_signals: bool = False) -> int:
+             consequence: str = '') -> int:
     """
     Run a node as every ``main()`` does: initialise, build, run until a signal, close.
 
@@ -163,19 +204,12 @@ def run_node(name: str, args: Sequence[str] | None, make_node: Callable[[], Node
     the context shutdown, whatever happened. Returns ``EXIT_DONE`` after a signal or a shutdown;
     ``EXIT_FAILED`` when building, running or closing fails with one of ``EXPECTED_ERRORS``,
     logged as one FATAL line (``consequence`` is appended, e.g. 'not commanding anything').
-
-    ``rclpy_signals``: keep rclpy's own handlers instead (a signal shuts the context down and
-    wakes every executor at once), for a node whose main thread runs its own loop on
-    ``context.ok()`` while an executor spins in another thread (the plant).
     """
     # `kill -USR1 <pid>` prints every thread's Python stack to stderr: what a wedged node is
     # waiting on (the soak test asks for it when a node stops answering).
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    if rclpy_signals:
-        init_ros(args)
-    else:
-        init_ros(args, signal_handler_options=SignalHandlerOptions.NO)
-        install_shutdown_signals()
+    init_ros(args, signal_handler_options=SignalHandlerOptions.NO)
+    install_shutdown_signals()
     logger = get_logger(name)
     suffix = f'; {consequence}' if consequence else ''
     code = EXIT_DONE

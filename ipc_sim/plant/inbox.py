@@ -1,17 +1,16 @@
 """
-Hand-over from ROS callbacks (the executor's thread) to the simulation loop (the main thread).
+What ROS callbacks received, kept for the simulation loop's next period boundary.
 
-Callbacks only put what they received here; the loop takes it at a period boundary, so the
-physics is touched by one thread only. The loop can wait for the next item (lockstep), and
-counts commands so it can tell a command received after a given moment from an older one.
+The loop and the callbacks run in one thread (the loop spins the executor while it waits,
+``plant/node.py``), so callbacks only put what they received here and the loop applies it at a
+period boundary: the physics changes only between two periods. The loop counts commands, so it
+can tell a command received after a given moment from an older one.
 """
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 import enum
-import threading
-from typing import Any
+from typing import Any, NamedTuple
 
 
 class Kind(enum.Enum):
@@ -23,43 +22,44 @@ class Kind(enum.Enum):
     PARAMETERS = 'parameters'    # dict of parameter name -> value
 
 
-@dataclass(frozen=True)
-class Item:
-    """One received thing."""
+class Item(NamedTuple):
+    """One received thing (a tuple: built in every command callback, on the lockstep path)."""
 
     kind: Kind
     payload: Any
 
 
 class Inbox:
-    """A thread-safe first-in first-out queue with a count of commands put."""
+    """A first-in first-out queue with a count of commands put (one thread)."""
 
     def __init__(self) -> None:
-        self._condition = threading.Condition()
         self._items: deque[Item] = deque()
         self._commands = 0
+        self._received = 0
 
     @property
     def commands_received(self) -> int:
         """Commands put since the start."""
         return self._commands
 
+    @property
+    def received(self) -> int:
+        """Items of any kind put since the start."""
+        return self._received
+
+    def __bool__(self) -> bool:
+        """Tell whether anything waits to be taken."""
+        return bool(self._items)
+
     def put(self, kind: Kind, payload: Any) -> None:
-        """Queue an item and wake a waiting loop."""
-        with self._condition:
-            self._items.append(Item(kind, payload))
-            if kind is Kind.COMMAND:
-                self._commands += 1
-            self._condition.notify_all()
+        """Queue an item."""
+        self._items.append(Item(kind, payload))
+        self._received += 1
+        if kind is Kind.COMMAND:
+            self._commands += 1
 
     def take_all(self) -> list[Item]:
         """Return every queued item, oldest first, and empty the queue."""
-        with self._condition:
-            items = list(self._items)
-            self._items.clear()
+        items = list(self._items)
+        self._items.clear()
         return items
-
-    def wait(self, timeout: float) -> bool:
-        """Wait until an item is queued or ``timeout`` s pass; True if one is there."""
-        with self._condition:
-            return self._condition.wait_for(lambda: bool(self._items), timeout)

@@ -6,12 +6,15 @@ Publishes ``joint_states`` (stamped with sim time) and ``/clock`` every publish 
 markers (``plant/scene.py``); takes ``motor_voltage`` (zero-order hold), ``disturbance``
 (``force.x`` N at the rod's centre of mass) and the ``reset`` service.
 
-Threads: an executor thread runs every ROS callback; callbacks only put what they received in
-the loop's ``Inbox``. The main thread runs the simulation loop (``plant/stepper.py``: publish,
-wait as the mode says, apply what came, advance ``PlantCore`` one period). Thin: the loop, the
-physics, the report and the parameter table (``plant/parameters.py``) are pure modules; this
-node converts messages and owns publishers, subscriptions and the executor thread. See
-docs/plant.md for the modes, the parameters and the diagnostics.
+One thread: the main thread runs the simulation loop (``plant/stepper.py``: publish, wait as
+the mode says, apply what came, advance ``PlantCore`` one period), and its waits run
+the node's executor (``spin_once``; the ``executor`` parameter, the events executor by
+default), so every ROS callback runs in it too and only puts what it received in the loop's
+``Inbox``. In lockstep the answer is taken the moment it arrives, with no thread hand-over on
+the round trip. Thin: the loop, the physics, the report and the parameter table
+(``plant/parameters.py``) are pure modules; this node converts messages and owns publishers,
+subscriptions and the executor. See docs/plant.md for the modes, the parameters and the
+diagnostics.
 """
 from __future__ import annotations
 
@@ -20,32 +23,32 @@ import functools
 import math
 from pathlib import Path
 import sys
-import threading
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Wrench
 from ipc_lmi.contract import (
     CLOCK_TOPIC, DIAG_PAUSED, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC,
-    JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE, status_name,
-    STATUS_SIMULATION)
+    JOINT_NAMES, JOINT_STATES_TOPIC, MARKERS_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE,
+    RESET_SERVICE, status_name, STATUS_SIMULATION)
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros.markers import RobotViewer
 from ipc_lmi.ros.parameter_services import declare_spec, ParameterServices
-from ipc_lmi.ros.runner import run_node
+from ipc_lmi.ros.runner import make_executor, run_node, signals_deferred
 from ipc_lmi.ros.wire import (
     DIAGNOSTIC_LEVELS, DIAGNOSTICS_QOS, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS)
 from ipc_sim.plant.core import check_settings, PlantCore, PlantSettings
 from ipc_sim.plant.health import mode_name, plant_health
 from ipc_sim.plant.inbox import Kind
+from ipc_sim.plant.pacing import precise_timers
 from ipc_sim.plant.parameters import CORE_PARAMETERS, PARAMETER_TABLE
 from ipc_sim.plant.scene import robot_markers, SceneGeometry
 from ipc_sim.plant.stepper import PlantIo, Stepper
 from ipc_sim.robot import Robot
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -54,10 +57,6 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 NODE_NAME = PLANT_NODE
-SHUTDOWN_TIMEOUT = 2.0     # wall s to wait for the callback thread at exit
-# A waiting ROS callback gets the interpreter after at most this long (s) while the
-# simulation loop computes (CPython's default switch interval is 5 ms).
-SWITCH_INTERVAL = 0.0005
 HARDWARE_ID = 'ipc_robot (pybullet)'
 
 
@@ -99,11 +98,15 @@ class PlantNode(Node):
         # What a viewer needs: the latched URDF and the robot as markers (docs/plant.md).
         self._viewer = RobotViewer(self, self._robot.urdf, functools.partial(
             robot_markers, SceneGeometry.of(params, value('travel_limit'))), quiet)
+        markers_topic = self.resolve_topic_name(MARKERS_TOPIC)
+        self._markers_pub = next(p for p in self.publishers if p.topic_name == markers_topic)
         self._command_sub = self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC,
                                                      self._on_voltage, PLANT_INPUT_QOS)
+        self._executor = make_executor(value('executor'))
         self._stepper = Stepper(
             self._core, PlantIo(
-                running=self.context.ok, publish_state=self._publish_state,
+                running=self.context.ok, wait=self._wait, poll=self._poll,
+                publish_state=self._publish_state,
                 publish_report=self._publish_diagnostics,
                 state_readers=self._state_pub.get_subscription_count,
                 command_writers=self._command_sub.get_publisher_count,
@@ -132,7 +135,7 @@ class PlantNode(Node):
         return tuple(float(v) for v in value) if name == 'initial_state' else value
 
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        """Check a set of changes as a whole against the current settings (executor thread)."""
+        """Check a set of changes as a whole against the current settings (in a loop wait)."""
         try:
             changes = {p.name: self._setting(p.name, p.value) for p in parameters}
             for name, value in changes.items():
@@ -150,7 +153,7 @@ class PlantNode(Node):
         self._stepper.inbox.put(Kind.PARAMETERS,
                                 {p.name: self._setting(p.name, p.value) for p in parameters})
 
-    # -- callbacks (executor thread): hand over only -----------------------------------------
+    # -- callbacks (run inside the loop's waits): hand over only ----------------------------
     def _on_voltage(self, msg: Float64) -> None:
         self._stepper.inbox.put(Kind.COMMAND, msg.data)
 
@@ -159,8 +162,8 @@ class PlantNode(Node):
 
     def _on_reset(self, request: Trigger.Request,
                   response: Trigger.Response) -> Trigger.Response:
-        # Answered at once: this thread must not wait for the loop, which in lockstep waits
-        # for a command that only this thread can hand over.
+        # Answered at once: the reset is done by the loop at the next period boundary, which
+        # in lockstep comes after the answer to the state already out.
         self._stepper.inbox.put(Kind.RESET, None)
         then = ('holding until the next motor_voltage' if self._core.settings.wait_for_command
                 else 'running on')
@@ -173,18 +176,45 @@ class PlantNode(Node):
 
     # -- simulation loop (main thread) ------------------------------------------------------
     def run(self) -> None:
-        """Run the simulation loop until the context shuts down."""
+        """Run the simulation loop until a signal or the context shuts down."""
+        executor = self._executor
+        executor.add_node(self)
         try:
             self._stepper.run()
+        except ExternalShutdownException:
+            pass
         except RuntimeError:
-            # SIGINT shuts the context down at any moment, also between the loop's check and
+            # The context may be shut down at any moment, also between the loop's check and
             # a publish or a reader count (rclpy then raises its RCLError, a RuntimeError):
-            # that is the normal end (seen right after a SIGCONT, whose backlog of work the
-            # signal interrupts).
+            # that is the normal end.
             if self.context.ok():
                 raise
+        finally:
+            executor.remove_node(self)
+            executor.shutdown()
+
+    def _wait(self, timeout: float) -> None:
+        # A signal's KeyboardInterrupt is held until the executor returns: raised inside a
+        # callback that C++ called, it would be logged there as a fatal callback error.
+        with signals_deferred():
+            self._executor.spin_once(timeout_sec=timeout)
 
     def _publish_state(self) -> None:
+        with signals_deferred():  # not inside rclpy's conversion of a message (Python code)
+            self._write_state()
+
+    def _poll(self) -> None:
+        # spin_once runs one callback: go on while the last one put something in the inbox
+        # (another, e.g. a parameter service, ends this poll; the next runs what is left).
+        inbox = self._stepper.inbox
+        with signals_deferred():
+            while True:
+                received = inbox.received
+                self._executor.spin_once(timeout_sec=0.0)
+                if inbox.received == received:
+                    return
+
+    def _write_state(self) -> None:
         core = self._core
         nanoseconds = core.sim_time_ns
         x, xdot, theta, thetadot = core.state.tolist()
@@ -196,11 +226,19 @@ class PlantNode(Node):
         msg.effort = [core.applied_force, 0.0]
         self._state_pub.publish(msg)
         self._clock_msg.clock = stamp
-        if self._clock_pub is not None:
-            self._clock_pub.publish(self._clock_msg)
-        self._viewer.publish(nanoseconds, x, theta, core.push_force)
+        # /clock and the markers are volatile: a reader gets nothing sent before it matched,
+        # so nothing is lost by not building them for nobody (they cost more than the state).
+        clock_pub = self._clock_pub
+        if clock_pub is not None and clock_pub.get_subscription_count():
+            clock_pub.publish(self._clock_msg)
+        if self._markers_pub.get_subscription_count():
+            self._viewer.publish(nanoseconds, x, theta, core.push_force)
 
     def _publish_diagnostics(self, paused: bool = False) -> None:
+        with signals_deferred():
+            self._write_diagnostics(paused)
+
+    def _write_diagnostics(self, paused: bool) -> None:
         stepper = self._stepper
         paced_at = None if stepper.lockstep else stepper.paced_at
         health = plant_health(self._core, stepper.rates.take(),
@@ -231,48 +269,13 @@ class PlantNode(Node):
         self._robot.close()
 
 
-def _spin(executor: SingleThreadedExecutor, stop: threading.Event) -> None:
-    """Run ROS callbacks until ``stop`` is set or the context shuts down."""
-    try:
-        while not stop.is_set() and executor.context.ok():
-            # No timeout: a timeout makes rclpy build a timer for every wait; ``stop`` comes
-            # with ``executor.wake()``.
-            executor.spin_once()
-    except ExternalShutdownException:
-        pass
-    except RuntimeError:
-        # SIGINT shuts the context down at any moment, also between the check above and the
-        # wait (rclpy then raises its RCLError, a RuntimeError): that is the normal end.
-        if executor.context.ok():
-            raise
-
-
-def _run(node: PlantNode) -> None:
-    """Run the simulation loop here, every ROS callback in a thread of its own."""
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    stop = threading.Event()
-    spinner = threading.Thread(target=_spin, args=(executor, stop), name='ros_callbacks',
-                               daemon=True)
-    spinner.start()
-    try:
-        node.run()
-    finally:
-        # The callback thread must be out of rclpy before the executor, the node and the
-        # context go: one still inside it crashes or aborts the process.
-        stop.set()
-        executor.wake()
-        spinner.join(timeout=SHUTDOWN_TIMEOUT)
-        executor.shutdown(timeout_sec=SHUTDOWN_TIMEOUT)
-
-
 def main(args: list[str] | None = None) -> int:
     """Start the plant; SIGINT/SIGTERM end it cleanly (0), a bad start-up value exits 1."""
-    sys.setswitchinterval(SWITCH_INTERVAL)
-    # rclpy's signal handlers: a signal ends the context, so the simulation loop (on
-    # context.ok()) and the callback thread both stop at once, wherever they are.
-    return run_node(NODE_NAME, args, PlantNode, run=_run, close=PlantNode.close,
-                    rclpy_signals=True)
+    # Before rclpy starts its threads, which inherit it.
+    precise_timers()
+    # SIGINT/SIGTERM raise KeyboardInterrupt in the loop (held while rclpy runs Python code
+    # for it: ``_wait``, the publishes), which ends it within WAIT_SLICE wherever it waits.
+    return run_node(NODE_NAME, args, PlantNode, run=PlantNode.run, close=PlantNode.close)
 
 
 if __name__ == '__main__':

@@ -14,13 +14,36 @@ time passed per wall second (the real-time factor achieved).
 """
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass
+import sys
 import time
 from typing import Callable
 
 from ipc_lmi.errors import ConfigError
 
 Clock = Callable[[], float]
+
+PR_SET_TIMERSLACK = 29   # <linux/prctl.h>
+TIMER_SLACK_NS = 1       # the kernel's default is 50 us
+
+
+def precise_timers() -> bool:
+    """
+    Let this thread's timed waits end on time, and those of the threads it starts (Linux).
+
+    By default the kernel may end a timed wait up to 50 us late to group wake-ups: every
+    wait of the loop (the executor's ``spin_once`` with a timeout, a deadline) paid that,
+    and a poll with timeout 0 cost about 75-100 us of wall time instead of 5. Returns whether
+    it took effect (False elsewhere than Linux).
+    """
+    if not sys.platform.startswith('linux'):
+        return False
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, TIMER_SLACK_NS,
+                                                       0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
 
 
 class Pacer:

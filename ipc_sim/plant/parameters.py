@@ -8,7 +8,7 @@ docs/plant.md's table and the shipped config/plant.yaml are checked against it
 from __future__ import annotations
 
 from ipc_lmi.parameters import (
-    BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, parameter_table, ParameterSpec, STRING)
+    BOOL, DOUBLE, DOUBLE_ARRAY, EXECUTOR_SPEC, INTEGER, parameter_table, ParameterSpec, STRING)
 from ipc_sim.robot import MAX_PHYSICS_RATE_HZ, MIN_PHYSICS_RATE_HZ
 from ipc_sim.robot_description import DEFAULT_TRAVEL_LIMIT
 
@@ -99,4 +99,5 @@ PARAMETER_TABLE = parameter_table((
         'namespace), so /clock has one publisher.', read_only=True),
     ParameterSpec(
         'gui', False, BOOL, '', 'open the pybullet GUI (needs a display).', read_only=True),
+    EXECUTOR_SPEC,
 ))

@@ -5,9 +5,11 @@ Per period: publish the state at sim time t_k; wait (real time: until t_(k+1) is
 monotonic clock; as fast as possible: not at all; lockstep: until a ``motor_voltage`` received
 after the publish, or ``lockstep_timeout`` wall seconds, when the last command is kept and a
 miss counted); apply what came (commands, pushes, resets, parameter changes); advance one
-publish period of physics. ``ipc_sim/plant/node.py`` gives it the ROS side as plain callables
-(``PlantIo``): publish the state, publish a report, count readers and writers, tell whether the
-context still runs, log.
+publish period of physics. Waiting is running ROS callbacks: the loop and the callbacks share
+one thread, so what a callback puts in the ``Inbox`` is there when ``PlantIo.wait`` returns,
+with no hand-over between threads on the lockstep round trip. ``ipc_sim/plant/node.py`` gives
+it the ROS side as plain callables (``PlantIo``): run callbacks for a while, publish the state,
+publish a report, count readers and writers, tell whether the context still runs, log.
 """
 from __future__ import annotations
 
@@ -23,6 +25,9 @@ from ipc_sim.plant.parameters import CORE_PARAMETERS, PAUSE_REPORT_PERIOD
 DIAGNOSTICS_PERIOD = 1.0    # wall s between /diagnostics reports
 WAIT_SLICE = 0.1            # wall s: longest uninterrupted wait, so SIGINT and reports go on
 HOLD_PACE = 1.0             # real-time factor of a hold when the plant runs unpaced
+# Wall s between two runs of the callbacks as fast as possible: a poll costs 5 us (100 us
+# without ``pacing.precise_timers``) against about 50 us per period, so not at every period.
+UNPACED_POLL = 0.001
 HOLD_READER_POLL = 0.02     # wall s between checks for new subscribers in a lockstep hold
 NEW_PEER_GRACE = 0.25       # wall s an answer in flight may take when a new peer matches
 # Slack (s) when comparing pause_at with the plant time (stamps are whole nanoseconds).
@@ -34,6 +39,10 @@ class PlantIo:
     """What the loop needs of the node."""
 
     running: Callable[[], bool]            # the ROS context is still up
+    # Run ROS callbacks (they fill the inbox) for at most this many wall s; it may return
+    # after the first one ran. 0 = run one that is ready, if any, and return.
+    wait: Callable[[float], None]
+    poll: Callable[[], None]               # run the callbacks that are ready, wait for none
     publish_state: Callable[[], None]      # joint_states and /clock of the core's state
     publish_report: Callable[[bool], None]  # /diagnostics (paused or not)
     state_readers: Callable[[], int]       # joint_states subscribers
@@ -61,6 +70,7 @@ class Stepper:
         self._pacer = Pacer()
         self._resets = 0
         self._answered_last = False  # the last paced state got its command in time
+        self._polled_at = -UNPACED_POLL  # monotonic time callbacks last ran unpaced
 
     def run(self) -> None:
         """Run periods until the context shuts down."""
@@ -101,9 +111,13 @@ class Stepper:
         if factor <= 0.0:
             if not self.core.holding:
                 self.paced_at = None
+                now = time.monotonic()
+                if now - self._polled_at >= UNPACED_POLL:
+                    self._polled_at = now
+                    self.io.poll()  # what is ready, between two periods
                 return
             factor = HOLD_PACE
-        core, running = self.core, self.io.running
+        core = self.core
         if self.paced_at != factor:
             self._pacer.start(factor, core.sim_time)
             self.paced_at = factor
@@ -111,18 +125,10 @@ class Stepper:
         if self._pacer.check(next_time, core.period):
             core.record_deadline_miss()
         answer_due = not core.holding and self._answered_last
-        while running():
-            remaining = self._pacer.deadline(next_time) - time.monotonic()
-            if remaining <= 0.0:
-                break
-            time.sleep(min(remaining, WAIT_SLICE))
-        grace_end = time.monotonic() + core.period / factor
-        while answer_due and running() and self.inbox.commands_received <= mark:
-            remaining = grace_end - time.monotonic()
-            if remaining <= 0.0:
-                break
-            if self.inbox.wait(min(remaining, WAIT_SLICE)):
-                self._take_inbox()
+        self._sleep_until(self._pacer.deadline(next_time))
+        if answer_due:
+            self._run_callbacks(time.monotonic() + core.period / factor,
+                                lambda: self.inbox.commands_received > mark)
         self._answered_last = self.inbox.commands_received > mark
 
     def _wait_lockstep(self, mark: int, readers: int, writers: int) -> None:
@@ -165,8 +171,9 @@ class Stepper:
                 if new_peer_at is not None and now - new_peer_at >= NEW_PEER_GRACE:
                     return
                 slice_ = HOLD_READER_POLL
-            if self.inbox.wait(min(remaining, slice_)):
-                self._take_inbox()
+            io.wait(min(remaining, slice_))
+            if self.inbox:
+                self._take_inbox()  # a parameter change applies to this wait already
             if self.rates.elapsed() >= DIAGNOSTICS_PERIOD:
                 io.publish_report(False)
 
@@ -183,11 +190,40 @@ class Stepper:
         """
         self.io.publish_report(True)
         while self.io.running() and self.lockstep and self._pause_due():
-            if self.inbox.wait(PAUSE_REPORT_PERIOD):
+            self._run_callbacks(time.monotonic() + PAUSE_REPORT_PERIOD, self.inbox.__bool__)
+            if self.inbox:
                 self._take_inbox()
                 self._do_resets()
             self.io.publish_report(True)
         self.rates.restart(self.core.sim_time)
+
+    def _sleep_until(self, end: float) -> None:
+        """
+        Sleep until the monotonic time ``end``, then run what came meanwhile.
+
+        Not woken by each callback: at real time the answer comes early in the period and
+        applies only at its end, and a wake-up of an idle process costs more than the
+        callback (one wake-up per period instead of two: about a fifth less of the plant's
+        CPU at real time). Callbacks run at least every WAIT_SLICE, so a parameter service
+        answers within that at any real-time factor.
+        """
+        io = self.io
+        while io.running():
+            remaining = end - time.monotonic()
+            if remaining > 0.0:
+                time.sleep(min(remaining, WAIT_SLICE))
+            io.poll()
+            if remaining <= WAIT_SLICE:
+                return
+
+    def _run_callbacks(self, end: float, done: Callable[[], bool] | None = None) -> None:
+        """Run ROS callbacks until the monotonic time ``end``, or until ``done()`` holds."""
+        io = self.io
+        while io.running() and not (done is not None and done()):
+            remaining = end - time.monotonic()
+            if remaining <= 0.0:
+                return
+            io.wait(min(remaining, WAIT_SLICE))
 
     def _take_inbox(self) -> None:
         for item in self.inbox.take_all():
