@@ -40,6 +40,13 @@ def _until_interrupted(node: Any, done: Any = lambda: False) -> int:
             spin(node, lambda: False, SPIN_STEP_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_SIGINT
+    except RuntimeError:
+        # rclpy's SIGINT handler shuts the context down at any moment, also while a wait set
+        # is in use: rcl then raises "context is not valid" (an RCLError, seen once in a
+        # fresh-clone suite run). That is the Ctrl-C, not a failure.
+        if node.context.ok():
+            raise
+        return EXIT_SIGINT
     return EXIT_DONE
 
 
