@@ -367,20 +367,27 @@ class LockstepPeer:
             inbox.put(Kind.COMMAND, self.answers[inbox.commands_received])
 
 
-def test_the_stepper_advances_one_period_per_answer_with_that_answer() -> None:
+def _run_answered(peer_class: type[LockstepPeer], real_time_factor: float, lockstep: bool
+                  ) -> tuple[LockstepPeer, PlantCore, list[float]]:
+    """Run a stepper whose peer answers three states with 1, 2, 3 V; return the voltages."""
     fake = FakeRobot()
     core = _core(fake, supply_voltage=12.0)
     box: list[Stepper] = []
-    peer = LockstepPeer(box, [1.0, 2.0, 3.0])
-    box.append(Stepper(core, peer.io(), real_time_factor=1.0, lockstep=True,
+    peer = peer_class(box, [1.0, 2.0, 3.0])
+    box.append(Stepper(core, peer.io(), real_time_factor=real_time_factor, lockstep=lockstep,
                        lockstep_timeout=5.0, pause_at=-1.0, hold_until_subscribers=0))
     box[0].run()
+    steps = round(core.period * fake.physics_rate_hz)
+    # The voltage of each period (the fake robot never moves: the force is alpha V).
+    return peer, core, [force / core.motor.alpha for force, _ in fake.forces[::steps]]
+
+
+def test_the_stepper_advances_one_period_per_answer_with_that_answer() -> None:
+    peer, core, voltages = _run_answered(LockstepPeer, 1.0, lockstep=True)
     assert peer.published == 4 and core.counters.commands == 3
     assert peer.waits == 3  # one wait per state: the answer is taken the moment it runs
-    steps = round(core.period * fake.physics_rate_hz)
-    # Each period on the answer to the state before it (the fake robot never moves: the
-    # force is alpha V); the last period, run as the context ended, keeps the last command.
-    voltages = [force / core.motor.alpha for force, _ in fake.forces[::steps]]
+    # Each period on the answer to the state before it; the last period, run as the context
+    # ended, keeps the last command.
     assert voltages[:3] == pytest.approx([1.0, 2.0, 3.0])
 
 
@@ -392,17 +399,9 @@ class PacedPeer(LockstepPeer):
 
 
 def test_at_real_time_what_came_while_sleeping_applies_to_the_next_period() -> None:
-    fake = FakeRobot()
-    core = _core(fake, supply_voltage=12.0)
-    box: list[Stepper] = []
-    peer = PacedPeer(box, [1.0, 2.0, 3.0])
     # 1000x: each period's sleep is 5 us of wall time; the voltages, not the timing, are
     # checked.
-    box.append(Stepper(core, peer.io(), real_time_factor=1000.0, lockstep=False,
-                       lockstep_timeout=5.0, pause_at=-1.0, hold_until_subscribers=0))
-    box[0].run()
+    peer, core, voltages = _run_answered(PacedPeer, 1000.0, lockstep=False)
     assert peer.published == 4 and core.counters.commands == 3
     assert peer.waits == 0  # every answer was there when the sleep ended
-    steps = round(core.period * fake.physics_rate_hz)
-    voltages = [force / core.motor.alpha for force, _ in fake.forces[::steps]]
     assert voltages[:3] == pytest.approx([1.0, 2.0, 3.0])

@@ -102,7 +102,9 @@ class RobotViewer:
         self.x_ref = self.x_ref if found is None else found
 
     def publish(self, stamp_ns: int, x: float, theta: float, push_force: float) -> None:
-        """Send the markers of this state if it starts a new marker period."""
-        if self._clock.due(stamp_ns):
+        """Send the markers of this state if it starts a new marker period and has readers."""
+        # Volatile: a reader gets nothing sent before it matched, so nothing is lost by not
+        # building markers for nobody (they cost more than the state).
+        if self._clock.due(stamp_ns) and self._markers.get_subscription_count():
             self._markers.publish(self._writer.update(
                 self._draw(x, theta, self.x_ref, push_force), MARKER_FRAME, stamp_ns))

@@ -29,8 +29,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Wrench
 from ipc_lmi.contract import (
     CLOCK_TOPIC, DIAG_PAUSED, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC,
-    JOINT_NAMES, JOINT_STATES_TOPIC, MARKERS_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE,
-    RESET_SERVICE, status_name, STATUS_SIMULATION)
+    JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE, status_name,
+    STATUS_SIMULATION)
 from ipc_lmi.errors import ConfigError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros.markers import RobotViewer
@@ -98,8 +98,6 @@ class PlantNode(Node):
         # What a viewer needs: the latched URDF and the robot as markers (docs/plant.md).
         self._viewer = RobotViewer(self, self._robot.urdf, functools.partial(
             robot_markers, SceneGeometry.of(params, value('travel_limit'))), quiet)
-        markers_topic = self.resolve_topic_name(MARKERS_TOPIC)
-        self._markers_pub = next(p for p in self.publishers if p.topic_name == markers_topic)
         self._command_sub = self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC,
                                                      self._on_voltage, PLANT_INPUT_QOS)
         self._executor = make_executor(value('executor'))
@@ -226,13 +224,12 @@ class PlantNode(Node):
         msg.effort = [core.applied_force, 0.0]
         self._state_pub.publish(msg)
         self._clock_msg.clock = stamp
-        # /clock and the markers are volatile: a reader gets nothing sent before it matched,
-        # so nothing is lost by not building them for nobody (they cost more than the state).
+        # /clock is volatile: a reader gets nothing sent before it matched, so nothing is lost
+        # by not sending it to nobody (the viewer does the same for its markers).
         clock_pub = self._clock_pub
         if clock_pub is not None and clock_pub.get_subscription_count():
             clock_pub.publish(self._clock_msg)
-        if self._markers_pub.get_subscription_count():
-            self._viewer.publish(nanoseconds, x, theta, core.push_force)
+        self._viewer.publish(nanoseconds, x, theta, core.push_force)
 
     def _publish_diagnostics(self, paused: bool = False) -> None:
         with signals_deferred():
