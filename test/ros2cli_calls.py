@@ -74,8 +74,9 @@ CALLS = (
     Call('topic_echo_field_array', 'ros2 topic echo --once /joint_states --field position'),
     Call('topic_echo_field_scalar',
          'ros2 topic echo --once /joint_states --field header.stamp.sec'),
-    # The latched gain comes once: waiting longer changes nothing but lets a loaded machine's
-    # discovery finish (4 s printed nothing once in a fresh-clone run).
+    # The latched gain comes once. Twice the stand-in printed nothing (4 s, then 12 s): it had
+    # seen the controller's /gain reader before the gain service's writer and subscribed
+    # volatile; it now waits for a publisher (test_ros2_standin's latched-echo test).
     Call('topic_echo_latched', 'ros2 topic echo /gain', interrupt_after=12.0),
     Call('topic_hz', 'ros2 topic hz /joint_states', 'head:2', interrupt_after=10.0),
     Call('topic_pub_once', f'ros2 topic pub --once /disturbance {PUSH}'),

@@ -8,10 +8,13 @@ would find ``sensor_msgs`` (``ros2 interface show``) and every package (``ros2 p
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
+import signal
 import subprocess
+import sys
 
-from node_process import ros_env
+from node_process import ros_env, wait_until
 import pytest
 
 pytestmark = pytest.mark.ros
@@ -106,3 +109,53 @@ def test_param_service_and_topic_commands_against_running_nodes(start_node) -> N
     assert echoed.stdout.endswith('---\n')
     bad = ros2('service call /plant/reset std_srvs/srv/Empty')
     assert bad.returncode == 1 and 'std_srvs/srv/Trigger services only' in bad.stderr
+
+
+LATCHED_PUBLISHER = """
+import sys, time, rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node('latched_publisher')
+qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+node.create_publisher(String, sys.argv[1], qos).publish(String(data='latched once'))
+time.sleep(60)   # the sample stays offered to late readers until the test ends this process
+"""
+
+
+def test_echo_of_a_latched_topic_waits_for_its_publisher_when_a_reader_came_first(
+        ros_node) -> None:
+    """
+    A reader names the topic's type first; the QoS is still chosen from the publisher.
+
+    As CI saw with /gain (the controller's reader discovered before the gain service's
+    writer): a reader chosen volatile before the writer is known never gets the latched
+    message. Here the writer's process starts only after the stand-in saw the reader, and
+    publishes at once, before anyone has matched it.
+    """
+    from std_msgs.msg import String
+    topic = f'/standin_latched_{os.getpid()}'
+    ros_node.create_subscription(String, topic, lambda msg: None, 10)
+    script = (f'source ./env.sh >/dev/null && ros2 topic echo --once --spin-time 30 '
+              f'--timeout 30 {topic}')
+    echo = subprocess.Popen(['bash', '-c', script], cwd=ROOT, env=ros_env(), text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    publisher = None
+    try:
+        assert wait_until(lambda: any(name.startswith('_ros2cli_')
+                                      for name in ros_node.get_node_names()), START_TIMEOUT)
+        wait_until(lambda: False, 1.0)   # the stand-in sees the reader (and the type) now
+        publisher = subprocess.Popen([sys.executable, '-c', LATCHED_PUBLISHER, topic],
+                                     env=ros_env())
+        out, err = echo.communicate(timeout=COMMAND_TIMEOUT)
+    finally:
+        if echo.poll() is None:
+            os.killpg(echo.pid, signal.SIGKILL)   # bash and the stand-in under it
+            echo.communicate()
+        if publisher is not None:
+            publisher.kill()
+            publisher.wait()
+    assert echo.returncode == 0, err
+    assert out == 'data: latched once\n---\n'

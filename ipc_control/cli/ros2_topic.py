@@ -101,9 +101,15 @@ def topic_echo(args: argparse.Namespace) -> int:
         raise StandInError(f"Invalid field value '{args.field}'")
     truncate = None if args.full_length else args.truncate_length
     with cli_node() as node:
-        # A named topic is looked for as long as a named node (ros2_graph.wait_for_node).
-        discover(node, max(args.spin_time, NODE_WAIT_MIN_S), lambda: args.message_type or
-                 _type_of(node, args.topic_name))
+        # A named topic is looked for as long as a named node (ros2_graph.wait_for_node), and
+        # until a publisher of it is known: a subscriber alone names the type, but the QoS is
+        # chosen from the publishers, and a volatile reader never gets a latched message (CI:
+        # the controller's /gain reader was discovered first, 'topic echo /gain' printed
+        # nothing in 12 s). A topic with no publisher yet falls back to the defaults.
+        resolved = node.resolve_topic_name(args.topic_name)
+        discover(node, max(args.spin_time, NODE_WAIT_MIN_S), lambda: (
+            args.message_type or _type_of(node, args.topic_name)) and node.count_publishers(
+                resolved))
         type_name = args.message_type or _type_of(node, args.topic_name)
         if type_name is None:
             raise StandInError('Could not determine the type for the passed topic')
@@ -126,7 +132,7 @@ def topic_echo(args: argparse.Namespace) -> int:
                 print(msg, end='\n---\n', flush=True)
 
         node.create_subscription(message_class(type_name), args.topic_name, show,
-                                 _echo_qos(node, node.resolve_topic_name(args.topic_name)))
+                                 _echo_qos(node, resolved))
         end = None if args.timeout is None else time.monotonic() + args.timeout
         status = _until_interrupted(node, lambda: bool(
             failure or (args.once and received) or (end is not None and time.monotonic() > end)))
