@@ -70,6 +70,7 @@ from ipc_lmi.ros.runner import init_ros, make_executor
 import numpy as np
 import rclpy
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
 RATE_HZ = 200.0
@@ -95,6 +96,9 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
 
 
+OBSERVER_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
 class Observer(Node):
     """Collect motor_voltage arrival times and the controller's diagnostics."""
 
@@ -102,7 +106,11 @@ class Observer(Node):
         super().__init__('bench_controller_observer')
         self.command_times: list[float] = []
         self.diagnostics: list[tuple[float, dict[str, str]]] = []
-        self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_command, 100)
+        # Best effort, as the plant's own reader in real time (contract.PLANT_COMMAND_QOS): the
+        # observer takes arrival times, and a reliable reader would add its heartbeats and
+        # acknowledgements to the process it measures (about 20-40 us of the controller's CPU
+        # per cycle, measured) and hold a command behind a lost one until it was resent.
+        self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_command, OBSERVER_QOS)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, 10)
         # The cheaper executor, so that this process's own delays weigh less in its view.
         self._executor = make_executor(DEFAULT_EXECUTOR)

@@ -248,6 +248,13 @@ DIAGNOSTICS_QOS = QosSpec(depth=10)
 PLANT_STATE_QOS = QosSpec(depth=RECORDED_DEPTH)
 PLANT_CLOCK_QOS = QosSpec(depth=1)
 PLANT_INPUT_QOS = QosSpec(depth=10)
+# motor_voltage at a plant in real time: best effort, as joint_states at a timed controller. A
+# command lost on the socket is not worth a resend (the next comes one period later), and a
+# reliable reader delivers in order, so the newest command would wait behind a lost one until
+# the writer's next heartbeat repaired it (50 ms, ten periods); it also spares the controller
+# the heartbeats and acknowledgements of a reliable reader (docs/controller.md, "Executors").
+# A lockstep plant keeps PLANT_INPUT_QOS: every answer counts.
+PLANT_COMMAND_QOS = QosSpec(depth=10, reliability='best_effort')
 # The recorder: best effort accepts reliable and best-effort publishers alike (/clock is often
 # best effort).
 RECORD_DEPTH = RECORDED_DEPTH

@@ -4,7 +4,9 @@ from __future__ import annotations
 import random
 import struct
 
-from ipc_control.loop.joint_state_cdr import JointStateFields, MAX_NAMES, read_joint_state
+from ipc_control.loop import joint_state_cdr
+from ipc_control.loop.joint_state_cdr import (
+    JointStateFields, JointStateReader, MAX_NAMES, read_joint_state)
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
@@ -53,3 +55,35 @@ def test_bytes_that_are_no_joint_state_are_refused_with_a_reason() -> None:
             forged[rng.randrange(4, len(forged))] = rng.randrange(256)
         result = read_joint_state(bytes(forged))
         assert isinstance(result, (str, JointStateFields))
+
+
+def test_the_layout_reader_reads_every_message_as_the_full_reader_does(monkeypatch) -> None:
+    """Runs of one layout (its fast path), layout changes, and damaged messages between."""
+    full_reads = []
+    full_read = joint_state_cdr._read
+    monkeypatch.setattr(joint_state_cdr, '_read', lambda data: full_reads.append(1) or (
+        full_read(data)))
+    rng = random.Random(11)
+    reader = JointStateReader()
+    layouts = [(['cart_joint', 'pendulum_joint'], 2, 2, ''), (['a', 'bc', 'def'], 3, 3, 'f'),
+               (['cart_joint', 'pendulum_joint'], 2, 0, ''), (['x'], 0, 1, 'frame'),
+               (['cart_joint', 'pendulum_joint'], 3, 2, '')]
+    checked = fast = 0
+    for case in range(3000):
+        names, positions, velocities, frame = layouts[case // 100 % len(layouts)]
+        data = serialize_message(message(
+            names, [rng.uniform(-9, 9) for _ in range(positions)],
+            [rng.uniform(-9, 9) for _ in range(velocities)], rng.randrange(0, 10**6),
+            rng.randrange(0, 10**9), frame))
+        if rng.random() < 0.1:   # damaged: truncated, or one byte changed
+            damaged = bytearray(data[:rng.randrange(len(data) + 1)])
+            if damaged and rng.random() < 0.5:
+                damaged[rng.randrange(len(damaged))] = rng.randrange(256)
+            data = bytes(damaged)
+        expected = full_read(data)[0]   # read_joint_state, not counted
+        assert reader.read(data) == expected, case
+        checked += 1
+        fast += isinstance(expected, JointStateFields)
+    assert checked == 3000 and fast > 2000
+    # The full reader ran for the damaged and the first of each run only.
+    assert len(full_reads) < 3000 - 2000

@@ -28,6 +28,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -250,6 +251,43 @@ def test_lockstep_advances_one_period_per_command_with_that_command(start_node,
     assert abs(moved[-1].state[2]) < 0.1, 'the paper gain balances the simulated robot'
     report = probe.diagnostics_where(lambda d: int(d['commands']) == answers + 1)
     assert report['mode'] == 'lockstep' and report['lockstep_misses'] == '0'
+    _stop_cleanly(plant)
+
+
+def _command_reliability(node: Node) -> list[ReliabilityPolicy]:
+    """Return the reliability of each plant reader of motor_voltage in the graph."""
+    return [info.qos_profile.reliability
+            for info in node.get_subscriptions_info_by_topic('/motor_voltage')
+            if info.node_name == 'plant']
+
+
+def test_commands_are_best_effort_in_real_time_and_reliable_in_lockstep_switched_live(
+        start_node, ros_node) -> None:
+    plant = _start_plant(start_node, 'initial_state:=[0.0, 0.0, 0.1, 0.0]',
+                         'lockstep_timeout:=5.0')
+    probe = Probe(ros_node)
+    best_effort, reliable = [ReliabilityPolicy.BEST_EFFORT], [ReliabilityPolicy.RELIABLE]
+    assert probe.spin_until(lambda: _command_reliability(ros_node) == best_effort,
+                            STARTUP_TIMEOUT), (_command_reliability(ros_node), plant.output())
+    assert all(r.successful for r in probe.set_parameters(lockstep=True))
+    # One reader at a time, the new one made before the old one goes.
+    assert probe.spin_until(lambda: _command_reliability(ros_node) == reliable,
+                            STARTUP_TIMEOUT), _command_reliability(ros_node)
+    initial = [0.0, 0.0, 0.1, 0.0]
+    answers = 20
+    probe.answer = _once_per_state(initial, lambda sample: (
+        float(PAPER_K @ sample.state) if probe.answered <= answers else None))
+    assert probe.spin_until(lambda: len(_moved(probe, initial)) > answers, STARTUP_TIMEOUT), (
+        plant.output())
+    probe.spin_for(1.0)   # lockstep: no answer, no step
+    assert len(_moved(probe, initial)) == probe.answered == answers + 1
+    assert all(r.successful for r in probe.set_parameters(lockstep=False))
+    assert probe.spin_until(lambda: _command_reliability(ros_node) == best_effort,
+                            STARTUP_TIMEOUT), _command_reliability(ros_node)
+    steps = len(_moved(probe, initial))
+    probe.answer = None
+    assert probe.spin_until(lambda: len(_moved(probe, initial)) > steps + 50, STARTUP_TIMEOUT), (
+        'in real time again, the plant runs on without answers')
     _stop_cleanly(plant)
 
 

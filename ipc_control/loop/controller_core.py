@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping, Protocol, Sequence
 
 from ipc_control.design.gain_check import GainCheck
 from ipc_control.loop.control_law import compute_command, GainHolder
-from ipc_control.loop.joint_state_cdr import read_joint_state
+from ipc_control.loop.joint_state_cdr import JointStateReader
 from ipc_control.loop.safety import (
     FAULT_WATCHDOG, JointStateParser, SafetyMonitor, State, x_ref_violation)
 from ipc_control.loop.set_point import SampledModel, set_point_problem
@@ -98,6 +98,7 @@ class ControllerCore:
         self._log = log
         # States from one publisher only, by its message numbers; rebound after the watchdog.
         self.series = PublisherSeries(rebind_after_s=watchdog_timeout)
+        self._state_reader = JointStateReader()   # the bytes of joint_states (one layout)
         # Messages dropped or refused for their writer; one bounded log line per cause.
         self.writer_drops = {cause: 0 for cause in WRITER_DROP_CAUSES.values()}
         self.gains_refused = {cause: 0 for cause in GAIN_REFUSAL_CAUSES}
@@ -200,7 +201,7 @@ class ControllerCore:
 
     def take_serialized_state(self, data: bytes, number: int, wall: float, writer: str) -> bool:
         """``take_state`` for a JointState's serialized bytes (``loop/joint_state_cdr.py``)."""
-        fields = read_joint_state(data)
+        fields = self._state_reader.read(data)
         if isinstance(fields, str):
             return self.take_state((), (), (), 0.0, number, wall, writer, undecodable=fields)
         return self.take_state(fields.names, fields.position, fields.velocity, fields.stamp,
@@ -214,7 +215,9 @@ class ControllerCore:
         self.last_state_wall = wall
         self.failsafe_sent = False
         self.states_received += 1
-        now = self._loop_now()
+        # The loop thread's clock is the wall clock: there a state's arrival is ``wall`` (taken
+        # at a deadline, it came earlier); the other loops take each state as it comes.
+        now = wall if self.mode == 'loop_thread' else self._loop_now()
         if now <= 0.0 and self.mode == 'ros_timer':
             # No /clock yet (this state's writer matched first): the state's own plant time
             # stands for its arrival, or the first cycle would find it as old as the plant.

@@ -23,8 +23,8 @@ against the buffer, and anything that does not fit is refused with a reason, nev
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 import struct
+from typing import NamedTuple
 
 HEADER_SIZE = 4
 _LITTLE, _BIG = b'\x00\x01', b'\x00\x00'
@@ -33,8 +33,7 @@ _LITTLE, _BIG = b'\x00\x01', b'\x00\x00'
 MAX_NAMES = 64
 
 
-@dataclass(frozen=True)
-class JointStateFields:
+class JointStateFields(NamedTuple):
     """What the controller reads of one JointState."""
 
     stamp: float                  # header.stamp in seconds
@@ -84,6 +83,11 @@ class _Reader:
             raise ValueError('a string not terminated by NUL')
         return self._data[at:at + length - 1].decode('utf-8')
 
+    @property
+    def at(self) -> int:
+        """Return the buffer index the next field starts from (before its alignment)."""
+        return self._at + HEADER_SIZE
+
     def doubles(self) -> tuple[float, ...]:
         count = self.uint32()
         if count == 0:
@@ -95,21 +99,96 @@ class _Reader:
 
 def read_joint_state(data: bytes) -> JointStateFields | str:
     """Return the fields of a serialized JointState, or why the bytes are not one."""
+    return _read(data)[0]
+
+
+class _Layout(NamedTuple):
+    """What a message shares with the last good one, up to its positions, and what follows."""
+
+    header: bytes                 # the encapsulation header
+    middle: bytes                 # from the end of the stamp to the end of the names
+    names: tuple[str, ...]        # read from ``middle``
+    names_end: int                # buffer index where ``middle`` ends
+    stamp: struct.Struct          # the stamp's two fields, in the message's byte order
+    tail: struct.Struct           # counts and doubles from ``names_end`` on, padded as CDR
+    positions: int
+    velocities: int
+
+
+def _read(data: bytes) -> tuple[JointStateFields | str, _Layout | None]:
+    """Return what ``read_joint_state`` returns, and the layout of a message read."""
     if len(data) < HEADER_SIZE:
-        return f'{len(data)} bytes: no CDR header'
+        return f'{len(data)} bytes: no CDR header', None
     kind = data[:2]
     if kind not in (_LITTLE, _BIG):
-        return f'not classic CDR (encapsulation {kind.hex()})'
-    reader = _Reader(data, '<' if kind == _LITTLE else '>')
+        return f'not classic CDR (encapsulation {kind.hex()})', None
+    order = '<' if kind == _LITTLE else '>'
+    reader = _Reader(data, order)
     try:
         stamp = reader.stamp()
         reader.string()                       # frame_id: not used
         count = reader.uint32()
         if count > MAX_NAMES:
-            return f'{count} joint names (at most {MAX_NAMES})'
+            return f'{count} joint names (at most {MAX_NAMES})', None
         names = tuple(reader.string() for _ in range(count))
+        names_end = reader.at
         position = reader.doubles()
         velocity = reader.doubles()
     except (ValueError, UnicodeDecodeError) as err:
-        return f'undecodable JointState: {err}'
-    return JointStateFields(stamp, names, position, velocity)
+        return f'undecodable JointState: {err}', None
+    fields = JointStateFields(stamp, names, position, velocity)
+    return fields, _Layout(data[:HEADER_SIZE], data[_STAMP_END:names_end], names, names_end,
+                           _STRUCTS[order][1],
+                           _tail_struct(order, names_end, len(position), len(velocity)),
+                           len(position), len(velocity))
+
+
+_STAMP_END = HEADER_SIZE + 8
+
+
+def _tail_struct(order: str, at: int, positions: int, velocities: int) -> struct.Struct:
+    """Return the struct of the counts and doubles from buffer index ``at`` on (CDR padding)."""
+    layout, offset = order, at - HEADER_SIZE
+    for count in (positions, velocities):
+        pad = -offset % 4
+        layout += 'x' * pad + 'I'
+        offset += pad + 4
+        if count:
+            pad = -offset % 8
+            layout += 'x' * pad + f'{count}d'
+            offset += pad + 8 * count
+    return struct.Struct(layout)
+
+
+class JointStateReader:
+    """
+    ``read_joint_state`` for a stream whose messages share their layout (one plant's states).
+
+    A message whose bytes up to its positions equal the last good message's (same header,
+    frame id and names) and whose counts are the same is read with one precompiled ``struct``;
+    any other goes through ``read_joint_state``'s checks and, if good, gives the new layout.
+    Both ways give the same result (test_joint_state_cdr.py), at a fraction of the cost.
+    """
+
+    def __init__(self) -> None:
+        self._layout: _Layout | None = None
+
+    def read(self, data: bytes) -> JointStateFields | str:
+        """Return the fields of a serialized JointState, or why the bytes are not one."""
+        layout = self._layout
+        if (layout is not None and data[:HEADER_SIZE] == layout.header
+                and data[_STAMP_END:layout.names_end] == layout.middle):
+            try:
+                values = layout.tail.unpack_from(data, layout.names_end)
+            except struct.error:
+                values = ()   # truncated: the full reader below says where
+            positions = layout.positions
+            if values and values[0] == positions and values[positions + 1] == (
+                    layout.velocities):
+                sec, nanosec = layout.stamp.unpack_from(data, HEADER_SIZE)
+                return JointStateFields(sec + nanosec * 1e-9, layout.names,
+                                        values[1:positions + 1], values[positions + 2:])
+        fields, found = _read(data)
+        if found is not None:
+            self._layout = found   # a bad message leaves the last good layout in use
+        return fields

@@ -4,8 +4,9 @@ The ``controller`` node: ``u = K (x - x_ref)`` from ``joint_states`` to ``motor_
 The loop runs in one of three modes chosen at start-up: ``lockstep:=true`` answers each
 ``joint_states`` with exactly one command (the plant's deterministic mode); ``use_sim_time``
 runs a ROS timer at ``rate_hz`` on ``/clock``; otherwise a loop thread sleeps to absolute
-monotonic deadlines (a ROS timer jitters by milliseconds under load) while the executor in the
-main thread takes messages, services and parameters. Thin: every decision is
+monotonic deadlines (a ROS timer jitters by milliseconds under load), taking the states that
+came at each deadline itself (``controller_states.py``), while the executor in the main thread
+takes the gain, services and parameters. Thin: every decision is
 ``loop/controller_core.py``, the parameters ``loop/controller_parameters.py``; this converts
 messages and owns publishers, timers and graph queries. See ``docs/controller.md``.
 """
@@ -31,23 +32,23 @@ from ipc_control.loop.safety import (
 from ipc_control.loop.set_point import SampledModel
 from ipc_control.loop.stats import DeadlineGrid, LoopStats
 from ipc_control.nodes.controller_sources import ControllerSources
+from ipc_control.nodes.controller_states import StateInput
 from ipc_lmi.contract import (
     COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_COMMAND_READERS, DIAG_INFO_READERS,
     DIAGNOSTICS_TOPIC, GAIN_TOPIC, JOINT_STATES_TOPIC, LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC,
     REARM_SERVICE, STATUS_CONTROL_LOOP, status_name)
 from ipc_lmi.errors import ConfigError, GainRejectedError
 from ipc_lmi.physical import default_config_dir, load_physical_params
-from ipc_lmi.ros.gid_subscription import GidSubscription, PUBLISHER_GID, SEQUENCE_NUMBER
+from ipc_lmi.ros.gid_subscription import GidSubscription, PUBLISHER_GID
 from ipc_lmi.ros.parameter_services import declare_spec, ParameterServices
 from ipc_lmi.ros.runner import run_node, signals_deferred, spin_node
 from ipc_lmi.ros.wire import (
-    COMMAND_QOS, CONTROL_QOS, CONTROLLER_STATE_QOS, DIAGNOSTIC_LEVELS, DIAGNOSTICS_QOS,
-    gain_layout_problem, INFO_QOS, key_values, LATCHED_QOS)
+    COMMAND_QOS, DIAGNOSTIC_LEVELS, DIAGNOSTICS_QOS, gain_layout_problem, INFO_QOS, key_values,
+    LATCHED_QOS)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
@@ -128,13 +129,8 @@ class ControllerNode(Node):
         if value('publish_command_info'):
             self._info_pub = self.create_publisher(Float64MultiArray, COMMAND_INFO_TOPIC, INFO_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
-        state_callback = self._on_state_lockstep if self._lockstep else self._take_state
-        # Best effort and deep for the timed loops (contract.CONTROLLER_STATE_QOS says why).
-        # Lockstep answers every state, so it stays reliable. Both
-        # subscriptions give each message's writer GID, judged against the graph.
-        self._state_sub = GidSubscription(
-            self, JointState, JOINT_STATES_TOPIC, state_callback,
-            CONTROL_QOS if self._lockstep else CONTROLLER_STATE_QOS, raw=True)
+        # Each message's writer GID is judged against the graph (docs/security.md).
+        self._states = StateInput(self, self._core, self._sources, self._mode, self._answer)
         self._gain_sub = GidSubscription(self, Float64MultiArray, GAIN_TOPIC, self._on_gain,
                                          LATCHED_QOS)
         self.create_service(Trigger, REARM_SERVICE, self._on_rearm)
@@ -150,7 +146,7 @@ class ControllerNode(Node):
             self.create_timer(1.0 / self._rate_hz, self._on_timer)
         elif self._mode == 'loop_thread':
             # It wakes for the fail-safe 0 V only when due before its next deadline (docs).
-            self._loop = PeriodicLoop(1.0 / self._rate_hz, self._cycle, self._stats,
+            self._loop = PeriodicLoop(1.0 / self._rate_hz, self._loop_cycle, self._stats,
                                       realtime_priority=value('realtime_priority'),
                                       between=Between(self._core.failsafe_at, self._on_failsafe))
         self.get_logger().info(f'control loop mode: {self._mode}')
@@ -193,7 +189,10 @@ class ControllerNode(Node):
         """Stop the loop thread and free the subscriptions before the node is destroyed."""
         if self._loop is not None:
             self._loop.stop()
-        self._state_sub.destroy()
+        # The loop thread takes from the state subscription: freed only once it has ended (a
+        # thread that did not end within the stop's timeout leaves it to the process's end).
+        if self._loop is None or not self._loop.is_running():
+            self._states.destroy()
         self._gain_sub.destroy()
 
     def _loop_now(self) -> float:
@@ -219,6 +218,11 @@ class ControllerNode(Node):
                                        *out.state, out.stamp]
                 self._info_pub.publish(self._info_msg)
 
+    def _loop_cycle(self, now: float) -> None:
+        """One cycle of the loop thread: take the states that came, then the cycle."""
+        self._states.poll(now)
+        self._cycle(now)
+
     def _on_timer(self) -> None:
         wall = time.monotonic()
         now = self._loop_now()
@@ -229,18 +233,10 @@ class ControllerNode(Node):
         self._stats.record(scheduled, now, time.monotonic() - wall, skipped)
 
     # ---------------------------------------------------------------- callbacks
-    def _take_state(self, data: bytes, info: dict[str, Any]) -> bool:
-        wall = time.monotonic()   # the state's bytes: no rclpy message is built
-        writer = self._sources.state_writer(info[PUBLISHER_GID], wall)
-        return self._core.take_serialized_state(data, info[SEQUENCE_NUMBER], wall, writer)
-
-    def _on_state_lockstep(self, data: bytes, info: dict[str, Any]) -> None:
-        # A dropped message is not answered: the plant then holds its last command and counts
-        # a lockstep miss, which is what it does for any missing answer.
-        wall = time.monotonic()
-        if self._take_state(data, info):
-            self._cycle(wall)
-            self._stats.record(None, wall, time.monotonic() - wall)
+    def _answer(self, wall: float) -> None:
+        """Lockstep: the cycle for the state just taken (at ``wall``)."""
+        self._cycle(wall)
+        self._stats.record(None, wall, time.monotonic() - wall)
 
     def _on_gain(self, msg: Float64MultiArray, info: dict[str, Any]) -> None:
         self._core.offer_gain(msg.data, gain_layout_problem(msg),
@@ -262,6 +258,8 @@ class ControllerNode(Node):
 
     def _on_failsafe(self, wall: float | None = None) -> None:
         """Send 0 V once when states stop on the wall clock, between (or without) cycles."""
+        if wall is not None:   # the loop thread's: a state that came is taken first
+            self._states.poll(wall)
         if self._core.failsafe_due(time.monotonic() if wall is None else wall):
             self._send(self._core.zero_between_cycles())
 

@@ -77,6 +77,7 @@ Callback = Callable[[Any, dict[str, Any]], Any]
 # Keys of the message info a callback gets.
 PUBLISHER_GID = 'publisher_gid'
 SEQUENCE_NUMBER = 'publication_sequence_number'
+RECEIVED_TIMESTAMP = 'received_timestamp'   # ns on the system (real-time) clock, 0 if unknown
 
 
 def graph_writers(node: Node, resolved_topic: str) -> list[tuple[bytes, str, str]]:
@@ -91,11 +92,14 @@ class GidSubscription(Waitable):
 
     ``info`` also has ``publication_sequence_number`` and ``source_timestamp`` as rclpy's own
     message info does. With ``raw`` the callback gets the serialized bytes (CDR) instead of a
-    message, to read what it needs itself. Call :meth:`destroy` before the node is destroyed.
+    message, to read what it needs itself. With ``polled`` no executor waits on it: its owner
+    takes what is waiting with :meth:`poll`, when it needs it (the controller's loop thread, at
+    each deadline), so no thread wakes per message. Call :meth:`destroy` before the node is
+    destroyed.
     """
 
     def __init__(self, node: Node, msg_type: Any, topic: str, callback: Callback,
-                 qos: QoSProfile, raw: bool = False) -> None:
+                 qos: QoSProfile, raw: bool = False, polled: bool = False) -> None:
         super().__init__(node.default_callback_group)
         self._raw = raw   # hand the callback the serialized bytes, not a message
         self._rcl, self._rcutils = _libraries()
@@ -111,7 +115,9 @@ class GidSubscription(Waitable):
         self._info = _MessageInfo()
         self._node = node
         self._destroyed = False
-        node.add_waitable(self)
+        self._polled = polled
+        if not polled:
+            node.add_waitable(self)
 
     def _init_buffer(self) -> None:
         allocator = self._rcutils.rcutils_get_default_allocator()
@@ -141,9 +147,24 @@ class GidSubscription(Waitable):
         if self._destroyed:
             return
         self._destroyed = True
-        self._node.remove_waitable(self)
+        if not self._polled:
+            self._node.remove_waitable(self)
         self._handle.destroy_when_not_in_use()
         self._rcutils.rcutils_uint8_array_fini(ctypes.byref(self._buffer))
+
+    def poll(self, limit: int) -> int:
+        """
+        Take up to ``limit`` waiting messages now, calling the callback on each; return how many.
+
+        For a ``polled`` subscription, from one thread at a time (no executor takes from it).
+        The limit bounds the work of one poll when messages come faster than they are taken.
+        """
+        taken = 0
+        while taken < limit and (message := self.take_data()) is not None:
+            data, info = message
+            self._callback(data if self._raw else deserialize_message(data, self._type), info)
+            taken += 1
+        return taken
 
     # -- Waitable ---------------------------------------------------------------------------
     def __enter__(self) -> None:
@@ -183,7 +204,7 @@ class GidSubscription(Waitable):
         return data, {PUBLISHER_GID: bytes(info.publisher_gid.data),
                       SEQUENCE_NUMBER: int(info.publication_sequence_number),
                       'source_timestamp': int(info.source_timestamp),
-                      'received_timestamp': int(info.received_timestamp)}
+                      RECEIVED_TIMESTAMP: int(info.received_timestamp)}
 
     async def execute(self, taken: tuple[bytes, dict[str, Any]] | None) -> None:
         """Deserialize and call the callback."""

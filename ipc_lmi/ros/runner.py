@@ -7,12 +7,11 @@ the one ``spin_until`` of the tests, tools and benchmarks.
 """
 from __future__ import annotations
 
-import contextlib
 import faulthandler
 import signal
 import threading
 import time
-from typing import Any, Callable, Iterator, Sequence, TypeVar
+from typing import Any, Callable, Sequence, TypeVar
 
 from ipc_lmi.contract import (
     DEFAULT_EXECUTOR, EXECUTOR_EVENTS, EXECUTOR_SINGLE_THREADED, EXECUTORS)
@@ -56,27 +55,34 @@ def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt(name)
 
 
-@contextlib.contextmanager
-def signals_deferred() -> Iterator[None]:
+class signals_deferred:  # noqa: N801 - used as a function: ``with signals_deferred():``
     """
     Hold a SIGINT/SIGTERM's KeyboardInterrupt until the block has run (main thread only).
 
     A Python signal handler runs between any two bytecodes of the main thread: a signal that
     came between a command and its ``command_info`` record would end the node with the command
     sent and its record lost (seen: the demo's last record, under load). Other threads are never
-    interrupted by the handler, so there this does nothing.
+    interrupted by the handler, so there this does nothing. A class, not a generator
+    ``contextmanager``: it is entered for every command and every plant state, and costs a
+    fraction of one.
     """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    _SignalDeferral.depth += 1
-    try:
-        yield
-    finally:
+
+    __slots__ = ('_main',)
+
+    def __enter__(self) -> None:
+        self._main = threading.current_thread() is threading.main_thread()
+        if self._main:
+            _SignalDeferral.depth += 1
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if not self._main:
+            return
         _SignalDeferral.depth -= 1
-    if _SignalDeferral.depth == 0 and _SignalDeferral.pending is not None:
-        name, _SignalDeferral.pending = _SignalDeferral.pending, None
-        raise KeyboardInterrupt(name)
+        # A block that raised ends with its own error; the signal waits for the next block.
+        if exc_type is None and _SignalDeferral.depth == 0 and (
+                _SignalDeferral.pending is not None):
+            name, _SignalDeferral.pending = _SignalDeferral.pending, None
+            raise KeyboardInterrupt(name)
 
 
 def install_shutdown_signals() -> None:

@@ -37,7 +37,8 @@ from ipc_lmi.ros.markers import RobotViewer
 from ipc_lmi.ros.parameter_services import declare_spec, ParameterServices
 from ipc_lmi.ros.runner import make_executor, run_node, signals_deferred
 from ipc_lmi.ros.wire import (
-    DIAGNOSTIC_LEVELS, DIAGNOSTICS_QOS, PLANT_CLOCK_QOS, PLANT_INPUT_QOS, PLANT_STATE_QOS)
+    DIAGNOSTIC_LEVELS, DIAGNOSTICS_QOS, PLANT_CLOCK_QOS, PLANT_COMMAND_QOS, PLANT_INPUT_QOS,
+    PLANT_STATE_QOS)
 from ipc_sim.plant.core import check_settings, PlantCore, PlantSettings
 from ipc_sim.plant.health import mode_name, plant_health
 from ipc_sim.plant.inbox import Kind
@@ -98,8 +99,7 @@ class PlantNode(Node):
         # What a viewer needs: the latched URDF and the robot as markers (docs/plant.md).
         self._viewer = RobotViewer(self, self._robot.urdf, functools.partial(
             robot_markers, SceneGeometry.of(params, value('travel_limit'))), quiet)
-        self._command_sub = self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC,
-                                                     self._on_voltage, PLANT_INPUT_QOS)
+        self._command_sub = self._command_subscription(value('lockstep'))
         self._executor = make_executor(value('executor'))
         self._stepper = Stepper(
             self._core, PlantIo(
@@ -107,7 +107,7 @@ class PlantNode(Node):
                 publish_state=self._publish_state,
                 publish_report=self._publish_diagnostics,
                 state_readers=self._state_pub.get_subscription_count,
-                command_writers=self._command_sub.get_publisher_count,
+                command_writers=lambda: self._command_sub.get_publisher_count(),
                 log=self.get_logger().info),
             real_time_factor=value('real_time_factor'), lockstep=value('lockstep'),
             lockstep_timeout=value('lockstep_timeout'), pause_at=value('pause_at'),
@@ -148,8 +148,19 @@ class PlantNode(Node):
         return SetParametersResult(successful=True)
 
     def _queue_parameters(self, parameters: list[Parameter]) -> None:
-        self._stepper.inbox.put(Kind.PARAMETERS,
-                                {p.name: self._setting(p.name, p.value) for p in parameters})
+        changes = {p.name: self._setting(p.name, p.value) for p in parameters}
+        if 'lockstep' in changes and changes['lockstep'] != self._command_lockstep:
+            # The new reader first, then the old one goes: motor_voltage always has one.
+            old, self._command_sub = self._command_sub, self._command_subscription(
+                changes['lockstep'])
+            self.destroy_subscription(old)
+        self._stepper.inbox.put(Kind.PARAMETERS, changes)
+
+    def _command_subscription(self, lockstep: bool) -> Any:
+        """Subscribe to motor_voltage: reliable in lockstep (each answer counts), else not."""
+        self._command_lockstep = lockstep
+        return self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_voltage,
+                                        PLANT_INPUT_QOS if lockstep else PLANT_COMMAND_QOS)
 
     # -- callbacks (run inside the loop's waits): hand over only ----------------------------
     def _on_voltage(self, msg: Float64) -> None:
