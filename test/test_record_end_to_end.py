@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-import time
 from typing import Any
 
 from ipc_control.analysis import metrics
+from ipc_lmi.contract import RECORD_NODE
 from ipc_lmi.ros.wire import RECORD_STREAM_QOS
 from node_process import run_executable, spin_until, wait_until
 import numpy as np
@@ -72,7 +72,14 @@ def test_settling_time_from_the_bag_matches_the_plant(tmp_path: Path, start_node
                        '-p', f'initial_state:=[0.0, 0.0, {THETA0}, 0.0]')
     assert spin_until(ros_node, lambda: len(observer.states) > 10, START_TIMEOUT_S), \
         plant.output()
-    time.sleep(1.0)  # let the recorder's subscriptions match the plant too
+    # The recorder reads both topics before the controller comes (the plant's own reader puts
+    # motor_voltage in the graph): in lockstep the 8 s run takes well under a second of wall
+    # time, less than the recorder may need to find a new topic (it looks every 0.5 s; under
+    # load it once found motor_voltage after the run had ended).
+    assert spin_until(ros_node, lambda: all(RECORD_NODE in {
+        info.node_name for info in ros_node.get_subscriptions_info_by_topic(topic)}
+        for topic in ('/joint_states', '/motor_voltage')), START_TIMEOUT_S), record.output()
+    spin_until(ros_node, lambda: False, 0.5)   # and its readers match the plant's writer
     controller = start_node('controller', '--ros-args', '-p', 'lockstep:=true')
     assert spin_until(ros_node, lambda: observer.controlled_for() >= CONTROLLED_SIM_S,
                       RUN_TIMEOUT_S), controller.output()
