@@ -124,6 +124,8 @@ DIAG_ERROR = 2
 DIAG_X_REF = 'x_ref'    # the controller's cart set-point (m), read by the bag reader
 DIAG_MODE = 'mode'      # plant and controller: the loop mode, e.g. LOCKSTEP_MODE
 LOCKSTEP_MODE = 'lockstep'
+LOOP_THREAD_MODE = 'loop_thread'   # the controller's timed loops: its own thread, or ...
+ROS_TIMER_MODE = 'ros_timer'       # ... a ROS timer on /clock (use_sim_time)
 DIAG_GAIN_VERSION = 'gain_version'  # the controller: version of the gain in use (0 = file)
 DIAG_PAUSED = 'paused'              # the plant: 'True' while stopped at pause_at
 DIAG_SIM_TIME = 'sim_time_s'        # the plant: plant time of its current state (s)

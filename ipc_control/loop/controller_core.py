@@ -30,7 +30,7 @@ from ipc_lmi.contract import (
     DIAG_COMMAND_READERS, DIAG_ERROR, DIAG_FAULT, DIAG_FAULT_REASON, DIAG_GAIN_VERSION,
     DIAG_GAINS_REFUSED, DIAG_INFO_READERS, DIAG_MISSED_CYCLES, DIAG_MODE, DIAG_OK,
     DIAG_STATES_DROPPED, DIAG_WARN, DIAG_X_REF, GAIN_REFUSAL_CAUSES, GAIN_SIZE, GAIN_TOPIC,
-    JOINT_STATES_TOPIC, LOCKSTEP_MODE, NO_FAULT)
+    JOINT_STATES_TOPIC, LOCKSTEP_MODE, LOOP_THREAD_MODE, NO_FAULT, ROS_TIMER_MODE)
 from ipc_lmi.errors import GainRejectedError, IpcLmiError
 
 LOG_THROTTLE_S = 1.0  # at most one log line a second for repeating warnings
@@ -217,8 +217,8 @@ class ControllerCore:
         self.states_received += 1
         # The loop thread's clock is the wall clock: there a state's arrival is ``wall`` (taken
         # at a deadline, it came earlier); the other loops take each state as it comes.
-        now = wall if self.mode == 'loop_thread' else self._loop_now()
-        if now <= 0.0 and self.mode == 'ros_timer':
+        now = wall if self.mode == LOOP_THREAD_MODE else self._loop_now()
+        if now <= 0.0 and self.mode == ROS_TIMER_MODE:
             # No /clock yet (this state's writer matched first): the state's own plant time
             # stands for its arrival, or the first cycle would find it as old as the plant.
             now = stamp

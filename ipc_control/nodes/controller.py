@@ -35,8 +35,8 @@ from ipc_control.nodes.controller_sources import ControllerSources
 from ipc_control.nodes.controller_states import StateInput
 from ipc_lmi.contract import (
     COMMAND_INFO_TOPIC, CONTROLLER_NODE, DIAG_COMMAND_READERS, DIAG_INFO_READERS,
-    DIAGNOSTICS_TOPIC, GAIN_TOPIC, JOINT_STATES_TOPIC, LOCKSTEP_MODE, MOTOR_VOLTAGE_TOPIC,
-    REARM_SERVICE, STATUS_CONTROL_LOOP, status_name)
+    DIAGNOSTICS_TOPIC, GAIN_TOPIC, JOINT_STATES_TOPIC, LOCKSTEP_MODE, LOOP_THREAD_MODE,
+    MOTOR_VOLTAGE_TOPIC, REARM_SERVICE, ROS_TIMER_MODE, STATUS_CONTROL_LOOP, status_name)
 from ipc_lmi.errors import ConfigError, GainRejectedError
 from ipc_lmi.physical import default_config_dir, load_physical_params
 from ipc_lmi.ros.gid_subscription import GidSubscription, PUBLISHER_GID
@@ -100,13 +100,13 @@ class ControllerNode(Node):
         if self._lockstep:
             self._mode = LOCKSTEP_MODE
         elif value('use_sim_time'):
-            self._mode = 'ros_timer'
+            self._mode = ROS_TIMER_MODE
         else:
-            self._mode = 'loop_thread'
+            self._mode = LOOP_THREAD_MODE
         self._stats = LoopStats(1.0 / self._rate_hz, value('stats_window'))
         # Only a loop on the plant's own clock knows that an old state means the plant ran on.
         self._core = ControllerCore(
-            holder=holder, monitor=SafetyMonitor(limits, latch_stale=self._mode == 'ros_timer'),
+            holder=holder, monitor=SafetyMonitor(limits, latch_stale=self._mode == ROS_TIMER_MODE),
             parser=JointStateParser(derive_state_bounds(physical), 1.0 / self._rate_hz,
                                     value('watchdog_timeout')), check_gain=self._check_gain,
             mode=self._mode, x_ref=value('x_ref'), v_max=v_max,
@@ -140,11 +140,11 @@ class ControllerNode(Node):
         self.create_timer(value('diagnostics_period'), self._publish_diagnostics, clock=steady)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        if self._mode == 'ros_timer':  # the fail-safe polls the wall clock (/clock may stop)
+        if self._mode == ROS_TIMER_MODE:  # the fail-safe polls the wall clock (/clock may stop)
             self.create_timer(stale_timeout / FAILSAFE_CHECKS_PER_TIMEOUT,
                               self._on_failsafe, clock=steady)
             self.create_timer(1.0 / self._rate_hz, self._on_timer)
-        elif self._mode == 'loop_thread':
+        elif self._mode == LOOP_THREAD_MODE:
             # It wakes for the fail-safe 0 V only when due before its next deadline (docs).
             self._loop = PeriodicLoop(1.0 / self._rate_hz, self._loop_cycle, self._stats,
                                       realtime_priority=value('realtime_priority'),
@@ -196,7 +196,7 @@ class ControllerNode(Node):
         self._gain_sub.destroy()
 
     def _loop_now(self) -> float:
-        if self._mode == 'ros_timer':
+        if self._mode == ROS_TIMER_MODE:
             return self.get_clock().now().nanoseconds * 1e-9
         return time.monotonic()
 
@@ -265,7 +265,7 @@ class ControllerNode(Node):
 
     def _on_watchdog(self) -> None:
         self._check_graph()
-        if self._core.trip_on_silence(time.monotonic()) and self._mode == 'ros_timer':
+        if self._core.trip_on_silence(time.monotonic()) and self._mode == ROS_TIMER_MODE:
             # Without states the sim-time timer no longer runs. In lockstep nothing is sent: an
             # unsolicited command would be taken as the answer to the plant's next state; that
             # state is answered with 0 V because the fault is latched.

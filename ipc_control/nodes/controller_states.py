@@ -16,14 +16,13 @@ from typing import Any, Callable
 from ipc_control.loop.arrival import PollWindow
 from ipc_control.loop.controller_core import ControllerCore
 from ipc_control.nodes.controller_sources import ControllerSources
-from ipc_lmi.contract import JOINT_STATES_TOPIC, LOCKSTEP_MODE
+from ipc_lmi.contract import JOINT_STATES_TOPIC, LOCKSTEP_MODE, LOOP_THREAD_MODE
 from ipc_lmi.ros.gid_subscription import (
     GidSubscription, PUBLISHER_GID, RECEIVED_TIMESTAMP, SEQUENCE_NUMBER)
 from ipc_lmi.ros.wire import CONTROL_QOS, CONTROLLER_STATE_QOS
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-POLLED_MODE = 'loop_thread'
 # The most states one poll of the loop thread takes (its queue holds CONTROLLER_STATE_QOS's
 # depth): a flood faster than that per cycle waits for the next poll, the cycle does not.
 POLL_LIMIT = 4 * CONTROLLER_STATE_QOS.depth
@@ -38,7 +37,7 @@ class StateInput:
         self._sources = sources
         self._answer = answer   # lockstep: run the cycle for a state taken at this wall time
         self._polls = PollWindow()
-        polled, lockstep = mode == POLLED_MODE, mode == LOCKSTEP_MODE
+        polled, lockstep = mode == LOOP_THREAD_MODE, mode == LOCKSTEP_MODE
         callback = (self._take_answered if lockstep else
                     self._take_polled if polled else self._take)
         # Best effort and deep for the timed loops (contract.CONTROLLER_STATE_QOS says why).
