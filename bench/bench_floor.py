@@ -25,6 +25,7 @@ import threading
 import time
 
 from bench.common import save_json
+from ipc_lmi.arguments import positive_int
 
 PERIOD_S = 0.005
 STATE_BYTES, COMMAND_BYTES = 120, 16
@@ -92,7 +93,7 @@ def c_loop(cycles: int) -> dict[str, object] | None:
 def main() -> None:
     """Run both loops, print and save the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument('--cycles', type=int, default=2000)
+    parser.add_argument('--cycles', type=positive_int, default=2000)
     cycles = parser.parse_args().cycles
     result = {'cycles': cycles, 'load_average_1min': os.getloadavg()[0],
               'python': python_loop(cycles), 'c': c_loop(cycles)}
