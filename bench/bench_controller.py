@@ -13,7 +13,9 @@ domain of its own, one pair after the other. Figures of each row:
   span): achieved rate, lateness of each cycle's start behind its deadline (p50/p99/max),
   missed cycles (deadlines that passed without a cycle), compute time per cycle;
 - CPU per cycle: the controller process's user + system CPU time (``/proc/<pid>/stat``) over
-  the span, divided by the cycles done (all its threads: executor, loop, DDS);
+  the span, divided by the cycles done (all its threads: executor, loop, DDS); and per
+  thread (``/proc/<pid>/task/*/schedstat``, ``cpu_per_cycle_by_thread_us``: ``main`` is the
+  executor's thread, the loop thread carries the process's name, ``dds.*`` are Fast DDS's);
 - as a subscriber in this process sees it: the rate and interval spread of ``motor_voltage``
   (adds DDS delivery and this process's own scheduling);
 - the load average (1 min) at the row's start and end.
@@ -88,6 +90,18 @@ DIAGNOSTICS_WAIT_S = 5.0
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 FLOOR_SECONDS = 10.0
 FLOOR_PRIORITY = 50  # the controller's default realtime_priority
+
+
+def thread_cpu_ns(pid: int) -> dict[str, int]:
+    """Return the CPU time (ns, schedstat) of each thread of a process, by 'name/tid'."""
+    times = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            name = 'main' if task.name == str(pid) else (task / 'comm').read_text().strip()
+            times[f'{name}/{task.name}'] = int((task / 'schedstat').read_text().split()[0])
+        except (FileNotFoundError, ProcessLookupError):
+            continue   # the thread ended meanwhile
+    return times
 
 
 def cpu_seconds(pid: int) -> float:
@@ -247,9 +261,11 @@ def measure_row(observer: Observer, seconds: float, kind: str, controller_args: 
             raise ProcessError(f'no motor_voltage within {START_TIMEOUT_S} s; logs in {logs}')
         observer.spin_for(SETTLE_S)
         observer.command_times.clear()
+        threads0 = thread_cpu_ns(controller.pid)
         cpu0, t0 = cpu_seconds(controller.pid), time.monotonic()
         observer.spin_for(seconds)
         cpu1, t1 = cpu_seconds(controller.pid), time.monotonic()
+        threads1 = thread_cpu_ns(controller.pid)
         observer.diagnostics.clear()
         observer.spin_for(DIAGNOSTICS_WAIT_S)
         if not observer.diagnostics:
@@ -285,6 +301,10 @@ def measure_row(observer: Observer, seconds: float, kind: str, controller_args: 
             'compute_max_us': float(diag['compute_max_us']),
             'cpu_per_cycle_us': (cpu1 - cpu0) / ((t1 - t0) * RATE_HZ) * 1e6,
             'cpu_fraction': (cpu1 - cpu0) / (t1 - t0),
+            # Where it goes: each thread that ran at least 1 us per cycle over the span.
+            'cpu_per_cycle_by_thread_us': {
+                name: used for name, ns in threads1.items()
+                if (used := (ns - threads0.get(name, 0)) / ((t1 - t0) * RATE_HZ) / 1e3) >= 1.0},
             'fault': diag['fault'],
         },
         'subscriber_view': {

@@ -27,6 +27,7 @@ import struct
 from typing import NamedTuple
 
 HEADER_SIZE = 4
+_STAMP_END = HEADER_SIZE + 8   # the stamp (int32 sec, uint32 nanosec) follows the header
 _LITTLE, _BIG = b'\x00\x01', b'\x00\x00'
 # The most names a state may list: far beyond the two joints, small enough that a forged count
 # cannot make the reader build a huge list.
@@ -141,9 +142,6 @@ def _read(data: bytes) -> tuple[JointStateFields | str, _Layout | None]:
                            _STRUCTS[order][1],
                            _tail_struct(order, names_end, len(position), len(velocity)),
                            len(position), len(velocity))
-
-
-_STAMP_END = HEADER_SIZE + 8
 
 
 def _tail_struct(order: str, at: int, positions: int, velocities: int) -> struct.Struct:
