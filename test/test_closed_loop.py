@@ -182,7 +182,7 @@ def test_balances_from_tilt_and_moves_to_a_new_set_point(start_node, ros_node) -
     probe.run_sim(5.0 - (probe.sim_time() - t0))
     rows = np.array(probe.info)
     state = rows[-1]
-    assert state[STAMP] - t0 >= 5.0
+    assert state[STAMP] >= t0 + 5.0   # as run_sim compares (12.075 - 7.075 < 5.0 in floats)
     assert abs(state[THETA]) < math.radians(0.5), f'theta {math.degrees(state[THETA]):.3f} deg'
     assert abs(state[X] - state[X_REF]) < 0.02, f'x {state[X]:.4f} m'
     # It started tilted and recovered: the first state is the reset tilt itself and the first
