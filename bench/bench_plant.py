@@ -16,7 +16,10 @@ then measures over ``--seconds`` of wall time:
   (``lockstep:=true``) answering, tilted 0.1 rad: the speed of the deterministic mode that
   the tests, the demo and the benchmarks use;
 - ``real_time``: the defaults (``real_time_factor:=1.0``, 1 kHz physics, 200 Hz publish), this
-  process answering every state with 0 V: CPU use at the default rates.
+  process answering every state with 0 V (its reader of ``joint_states`` reliable, so the
+  plant's writer also keeps up the reliable protocol with it, as with a recorder);
+- ``real_time_controller``: the defaults with the real ``controller`` (its defaults: a 200 Hz
+  loop thread reading the states best effort): CPU use as a user runs it.
 
 Each runs with both ends on the default executor (``events``); the cases ending in
 ``_plant_single_threaded`` run the plant with ``executor:=single_threaded``, and
@@ -28,7 +31,8 @@ The achieved real-time factor and publish rate come from the plant's own ``/diag
 the plant process's user + system time from ``/proc/<pid>/stat`` over the span, as a fraction
 of one core (all its threads). Targets: free-running >= 20x real time at 1 kHz physics and
 200 Hz publish (issue 3); lockstep with the real controller >= 12x and the plant at real time
-<= 10 % of a core (issue 24). Saves ``bench/results/plant.json``.
+<= 10 % of a core, with this process answering and with the real controller (issue 24).
+Saves ``bench/results/plant.json``.
 """
 from __future__ import annotations
 
@@ -68,6 +72,7 @@ START_TIMEOUT_S = 60.0
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 QUEUE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
+REAL_TIME_CASES = ('real_time', 'real_time_controller')
 LOCKSTEP = ['lockstep:=true']
 TILTED = ['lockstep:=true', 'initial_state:=[0.0, 0.0, 0.1, 0.0]']
 CONTROLLER = ['--ros-args', '-p', 'lockstep:=true']
@@ -87,6 +92,7 @@ CASES = {
     'lockstep_controller_single_threaded': (TILTED + PLANT_SINGLE, False, False,
                                             CONTROLLER_SINGLE),
     'real_time': (['real_time_factor:=1.0'], True, True, None),
+    'real_time_controller': (['real_time_factor:=1.0'], False, False, []),
     'real_time_plant_single_threaded': (['real_time_factor:=1.0'] + PLANT_SINGLE, True, True,
                                         None),
 }
@@ -211,7 +217,9 @@ def main() -> int:
         claim.release()
     free = results.get('free_running', {}).get('real_time_factor', float('nan'))
     paired = results.get('lockstep_controller', {}).get('real_time_factor', float('nan'))
-    real_time_cpu = results.get('real_time', {}).get('cpu_cores', float('nan'))
+    # The larger of the two real-time cases that ran: the target holds for both.
+    real_time_cpu = max((results[name]['cpu_cores'] for name in REAL_TIME_CASES
+                         if name in results), default=float('nan'))
     summary = {
         'benchmark': 'plant',
         'command': (f'python -m bench.bench_plant --seconds {args.seconds:g} --cases '

@@ -75,11 +75,16 @@ BENCHMARKS = (
             '>= x12', lambda r: r['cases']['lockstep_controller']['real_time_factor'] >= 12.0),
         Row('the same, both on the single-threaded executor (same run)', lambda r: r['cases'][
             'lockstep_controller_single_threaded']['real_time_factor'], 'x{:.1f}'),
-        Row('plant CPU at real time (default rates, events executor)', lambda r: 100 * r[
-            'cases']['real_time']['cpu_cores'], '{:.1f} % of a core', '<= 10 %',
-            lambda r: r['cases']['real_time']['cpu_cores'] <= 0.10),
-        Row('the same, plant on the single-threaded executor (same run)', lambda r: 100 * r[
-            'cases']['real_time_plant_single_threaded']['cpu_cores'], '{:.1f} % of a core'),
+        Row('plant CPU at real time with the real controller (default rates, events executor)',
+            lambda r: 100 * r['cases']['real_time_controller']['cpu_cores'],
+            '{:.1f} % of a core', '<= 10 %',
+            lambda r: r['cases']['real_time_controller']['cpu_cores'] <= 0.10),
+        Row('the same, answered by a trivial responder that reads the states reliably',
+            lambda r: 100 * r['cases']['real_time']['cpu_cores'], '{:.1f} % of a core',
+            '<= 10 %', lambda r: r['cases']['real_time']['cpu_cores'] <= 0.10),
+        Row("the responder's case, plant on the single-threaded executor (same run)",
+            lambda r: 100 * r['cases']['real_time_plant_single_threaded']['cpu_cores'],
+            '{:.1f} % of a core'),
     )),
     Benchmark('bench.bench_controller', (), 'controller.json', (
         Row('controller loop rate, 60 s real time, quiet', lambda r: r['controller']['rate_hz'],

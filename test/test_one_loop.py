@@ -26,24 +26,20 @@ from __future__ import annotations
 
 from typing import Callable
 
-from diagnostic_msgs.msg import DiagnosticArray
 from ipc_control.design.gain_file import read_gain_file
 from ipc_control.loop.control_law import compute_command, GainHolder
 from ipc_control.loop.safety import SafetyLimits, SafetyMonitor
 from ipc_lmi import loop_law
-from ipc_lmi.contract import (
-    DIAG_COMMAND_READERS, DIAG_INFO_READERS, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC)
+from ipc_lmi.contract import DIAG_COMMAND_READERS, DIAG_INFO_READERS, DIAG_STATE_READERS
 from ipc_lmi.physical import default_config_dir, load_physical_params
-from ipc_lmi.ros.wire import DIAGNOSTICS_QOS, RECORD_STREAM_QOS
+from ipc_lmi.ros.wire import RECORD_STREAM_QOS
 from ipc_sim.closed_loop import ClosedLoopSimulator, LoopSettings, Trajectory
 from ipc_sim.plant.core import PlantCore, PlantSettings
 from ipc_sim.robot import Robot
-from node_process import spin_until
+from node_process import ReaderCounts, set_pause_at, spin_until
 import numpy as np
 import pytest
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Float64, Float64MultiArray
 
 CONFIG = default_config_dir()
@@ -182,15 +178,7 @@ def test_nodes_in_lockstep_command_what_the_offline_simulator_commands(
                                  lambda m: info.append(list(m.data)), RECORD_STREAM_QOS)
     ros_node.create_subscription(Float64, 'motor_voltage', lambda m: volts.append(m.data),
                                  RECORD_STREAM_QOS)
-    readers: dict[str, int] = {}
-
-    def on_diagnostics(msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            values = {kv.key: kv.value for kv in status.values}
-            readers.update({key: int(values[key]) for key in MATCH_KEYS if key in values})
-
-    ros_node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_diagnostics,
-                                 DIAGNOSTICS_QOS)
+    readers = ReaderCounts(ros_node, MATCH_KEYS)
     # The plant starts paused before its first state (pause_at 0): the run starts only once
     # every writer has matched its readers, so no state and no answer is lost to discovery.
     plant = start_node('plant', '--ros-args', '-p', 'lockstep:=true',
@@ -200,17 +188,10 @@ def test_nodes_in_lockstep_command_what_the_offline_simulator_commands(
                             '-p', 'publish_command_info:=true', '-p', f'gain_file:={GAIN_FILE}',
                             '-p', 'diagnostics_period:=0.2', *controller_args)
 
-    def matched() -> bool:
-        return all(readers.get(key, 0) >= count for key, count in MATCH_KEYS.items())
-
-    assert spin_until(ros_node, matched, START_TIMEOUT), (
-        f'readers {readers}: ' + controller.output()[-2000:] + plant.output()[-2000:])
+    assert spin_until(ros_node, readers.matched, START_TIMEOUT), (
+        f'readers {readers.counts}: ' + controller.output()[-2000:] + plant.output()[-2000:])
     # Run, and stop again before the state of SECONDS + 1 (a bounded run).
-    client = AsyncParameterClient(ros_node, 'plant')
-    assert client.wait_for_services(timeout_sec=START_TIMEOUT)
-    future = client.set_parameters([Parameter('pause_at', value=SECONDS + 1.0)])
-    assert spin_until(ros_node, future.done, START_TIMEOUT)
-    assert future.result().results[0].successful
+    set_pause_at(ros_node, SECONDS + 1.0, START_TIMEOUT)
     assert spin_until(ros_node, lambda: info, START_TIMEOUT), (
         'no command: ' + controller.output()[-2000:] + plant.output()[-2000:])
     assert info[0][X:THETADOT + 1] == initial, 'the first state answered is not the initial'

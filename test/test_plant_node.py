@@ -29,6 +29,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -67,7 +68,7 @@ class Probe:
         self.diagnostics: list[dict[str, str]] = []
         self.levels: list[int] = []
         self.messages: list[str] = []
-        self.answer: Callable[[Sample], float | None] | None = None
+        self.answer: Callable[[Sample], float | bytes | None] | None = None
         self.answered = 0
         self.voltage = node.create_publisher(Float64, 'motor_voltage', QUEUE)
         self.disturbance = node.create_publisher(Wrench, 'disturbance', 10)
@@ -80,8 +81,8 @@ class Probe:
         self.samples.append(sample)
         if self.answer is not None:
             volts = self.answer(sample)
-            if volts is not None:
-                self.voltage.publish(Float64(data=volts))
+            if volts is not None:   # bytes go out as they are: a malformed Float64
+                self.voltage.publish(volts if isinstance(volts, bytes) else Float64(data=volts))
                 self.answered += 1
 
     def _on_clock(self, msg: Clock) -> None:
@@ -178,7 +179,7 @@ def _moved(probe: Probe, initial: list[float]) -> list[Sample]:
     return [s for s in probe.samples if not np.array_equal(s.state, initial)]
 
 
-def _sequence(values: list[float]) -> Callable[[Sample], float | None]:
+def _sequence(values: list[float | bytes]) -> Callable[[Sample], float | bytes | None]:
     """Answer with ``values`` in turn, then stop answering."""
     remaining = list(values)
     return lambda sample: remaining.pop(0) if remaining else None
@@ -324,12 +325,21 @@ def test_clipped_dropped_and_timed_out_commands(start_node, ros_node) -> None:
     plant = _start_plant(start_node, 'lockstep:=true', 'lockstep_timeout:=5.0',
                          'initial_state:=[0.0, 0.0, 0.01, 0.0]')
     probe = Probe(ros_node)
-    sequence = [20.0] * 3 + [math.nan] * 15 + [0.0] * 5
+    # Bytes on motor_voltage that are no classic-CDR Float64 (the plant takes its commands as
+    # bytes): XCDR2, a parameter list, a header that is none, a header alone, half a value.
+    # Each is an answer, dropped and counted as a NaN is. (Fast DDS sends no Float64 of more
+    # than 12 bytes and none of 0, and pads to a multiple of 4: 11 bytes arrive as a valid 12;
+    # test_cdr.py checks the reader on every size.)
+    good = serialize_message(Float64(data=1.0))
+    malformed = [code + good[2:] for code in (b'\x00\x07', b'\x00\x03', b'\x7f\x01')]
+    malformed += [good[:4], good[:8]]
+    sequence = [20.0] * 3 + [math.nan] * 10 + malformed + [0.0] * 5
     probe.answer = _once_per_state(initial, _sequence(sequence))
     assert probe.spin_until(lambda: len(_moved(probe, initial)) == len(sequence),
                             STARTUP_TIMEOUT), plant.output()
     # State k+1 shows the voltage of the answer to state k. The last good command (the third
-    # 20 V, clipped to 12 V) holds through the NaNs until it is 50 ms old, then 0 V.
+    # 20 V, clipped to 12 V) holds through the NaNs and the malformed bytes until it is 50 ms
+    # old, then 0 V.
     volts = [_voltage_of(s) for s in _moved(probe, initial)]
     expected = [12.0] * 3 + [12.0] * 10 + [0.0] * 5 + [0.0] * 5
     assert volts == pytest.approx(expected, abs=0.5)

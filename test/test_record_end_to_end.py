@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Any
 
 from ipc_control.analysis import metrics
-from ipc_lmi.contract import RECORD_NODE
+from ipc_lmi.contract import DIAG_COMMAND_READERS, DIAG_STATE_READERS
 from ipc_lmi.ros.wire import RECORD_STREAM_QOS
-from node_process import run_executable, spin_until, wait_until
+from node_process import ReaderCounts, run_executable, set_pause_at, spin_until, wait_until
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
@@ -29,6 +29,9 @@ CONTROLLED_SIM_S = 8.0
 START_TIMEOUT_S = 60.0
 RUN_TIMEOUT_S = 90.0
 QOS = RECORD_STREAM_QOS  # a deep reader, like the recorder
+# Readers each writer must have matched before the run: the recorder, this test and the
+# controller read joint_states; the recorder, this test and the plant read motor_voltage.
+MATCH_KEYS = {DIAG_STATE_READERS: 3, DIAG_COMMAND_READERS: 3}
 
 
 class Observer:
@@ -68,19 +71,17 @@ def test_settling_time_from_the_bag_matches_the_plant(tmp_path: Path, start_node
     bag = tmp_path / 'bag'
     record = start_node('record', '--output', str(bag))
     assert record.wait_for_output('record: recording', START_TIMEOUT_S)
-    plant = start_node('plant', '--ros-args', '-p', 'lockstep:=true',
+    # The plant starts paused before its first state, and the run starts only once every
+    # writer has matched its readers: in lockstep the 8 s run takes well under a second of
+    # wall time, less than discovery may take under load (a bag without motor_voltage once).
+    readers = ReaderCounts(ros_node, MATCH_KEYS)
+    plant = start_node('plant', '--ros-args', '-p', 'lockstep:=true', '-p', 'pause_at:=0.0',
                        '-p', f'initial_state:=[0.0, 0.0, {THETA0}, 0.0]')
-    assert spin_until(ros_node, lambda: len(observer.states) > 10, START_TIMEOUT_S), \
-        plant.output()
-    # The recorder reads both topics before the controller comes (the plant's own reader puts
-    # motor_voltage in the graph): in lockstep the 8 s run takes well under a second of wall
-    # time, less than the recorder may need to find a new topic (it looks every 0.5 s; under
-    # load it once found motor_voltage after the run had ended).
-    assert spin_until(ros_node, lambda: all(RECORD_NODE in {
-        info.node_name for info in ros_node.get_subscriptions_info_by_topic(topic)}
-        for topic in ('/joint_states', '/motor_voltage')), START_TIMEOUT_S), record.output()
-    spin_until(ros_node, lambda: False, 0.5)   # and its readers match the plant's writer
-    controller = start_node('controller', '--ros-args', '-p', 'lockstep:=true')
+    controller = start_node('controller', '--ros-args', '-p', 'lockstep:=true',
+                            '-p', 'diagnostics_period:=0.2')
+    assert spin_until(ros_node, readers.matched, START_TIMEOUT_S), (
+        f'readers {readers.counts}: ' + controller.output()[-2000:] + plant.output()[-2000:])
+    set_pause_at(ros_node, -1.0, START_TIMEOUT_S)
     assert spin_until(ros_node, lambda: observer.controlled_for() >= CONTROLLED_SIM_S,
                       RUN_TIMEOUT_S), controller.output()
     # The plant stops first, so no state comes after the last command.

@@ -15,6 +15,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import apsw
 from backports.zstd import ZstdError
+from ipc_lmi.cdr import FLOAT64_SIZE, HEADER_SIZE, LITTLE_ENDIAN
 from ipc_lmi.contract import (
     basename, CART_JOINT, FLOAT64_TYPE, JOINT_STATE_TYPE, JOINT_STATES_TOPIC, PENDULUM_JOINT)
 from ipc_lmi.errors import BagError
@@ -27,9 +28,6 @@ from rosbags.typesys import TypesysError
 # The label of the state stream in messages (the topic's last component).
 JOINT_STATES = basename(JOINT_STATES_TOPIC)
 NS_PER_S = 1.0e9
-CDR_LE = b'\x00\x01'
-CDR_HEADER_BYTES = 4
-FLOAT64_CDR_BYTES = CDR_HEADER_BYTES + 8
 # rosbags parses untrusted files and signals bad content with these (its own errors, plus
 # what its parsers raise on truncated records: struct/EOF/type errors, zstd/lz4/sqlite errors,
 # and assert statements in the MCAP reader).
@@ -77,13 +75,13 @@ class _JointStateLayout:
 
 
 def _align(offset: int, size: int) -> int:
-    body = offset - CDR_HEADER_BYTES
-    return CDR_HEADER_BYTES + (body + size - 1) // size * size
+    body = offset - HEADER_SIZE
+    return HEADER_SIZE + (body + size - 1) // size * size
 
 
 def _joint_state_layout(raw: bytes) -> _JointStateLayout | None:
     """Parse a little-endian JointState CDR message; None if it is not one we can vectorise."""
-    if raw[:2] != CDR_LE:
+    if raw[:2] != LITTLE_ENDIAN:
         return None
     structural = np.zeros(len(raw), dtype=bool)
     structural[:2] = True
@@ -218,8 +216,8 @@ def decode_float64(raws: Sequence[bytes], deserialize: Callable[[bytes, str], An
     for length, idx in _length_groups(raws):
         block = _stack(raws, idx, length)
         fast = np.zeros(idx.size, dtype=bool)
-        if length == FLOAT64_CDR_BYTES:
-            fast = np.all(block[:, :2] == np.frombuffer(CDR_LE, np.uint8), axis=1)
+        if length == FLOAT64_SIZE:
+            fast = np.all(block[:, :2] == np.frombuffer(LITTLE_ENDIAN, np.uint8), axis=1)
             values[idx[fast]] = np.ascontiguousarray(block[fast, 4:12]).view('<f8')[:, 0]
             first = int(np.argmax(fast))
             if fast.any() and deserialize_checked(

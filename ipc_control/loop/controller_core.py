@@ -17,7 +17,6 @@ from typing import Any, Callable, Mapping, Protocol, Sequence
 
 from ipc_control.design.gain_check import GainCheck
 from ipc_control.loop.control_law import compute_command, GainHolder
-from ipc_control.loop.joint_state_cdr import JointStateReader
 from ipc_control.loop.safety import (
     FAULT_WATCHDOG, JointStateParser, SafetyMonitor, State, x_ref_violation)
 from ipc_control.loop.set_point import SampledModel, set_point_problem
@@ -26,6 +25,7 @@ from ipc_control.loop.sources import (
     WRITER_UNIDENTIFIED)
 from ipc_control.loop.stats import LoopSummary
 from ipc_lmi.bounded_log import clip, RateLimitedLog, shape_of
+from ipc_lmi.cdr import JointStateReader
 from ipc_lmi.contract import (
     DIAG_COMMAND_READERS, DIAG_ERROR, DIAG_FAULT, DIAG_FAULT_REASON, DIAG_GAIN_VERSION,
     DIAG_GAINS_REFUSED, DIAG_INFO_READERS, DIAG_MISSED_CYCLES, DIAG_MODE, DIAG_OK,
@@ -200,7 +200,7 @@ class ControllerCore:
         return True
 
     def take_serialized_state(self, data: bytes, number: int, wall: float, writer: str) -> bool:
-        """``take_state`` for a JointState's serialized bytes (``loop/joint_state_cdr.py``)."""
+        """``take_state`` for a JointState's serialized bytes (``ipc_lmi/cdr.py``)."""
         fields = self._state_reader.read(data)
         if isinstance(fields, str):
             return self.take_state((), (), (), 0.0, number, wall, writer, undecodable=fields)

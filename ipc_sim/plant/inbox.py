@@ -16,7 +16,7 @@ from typing import Any, NamedTuple
 class Kind(enum.Enum):
     """What an item carries."""
 
-    COMMAND = 'command'          # float volts
+    COMMAND = 'command'          # float volts; None for bytes that were no Float64
     DISTURBANCE = 'disturbance'  # float newtons
     RESET = 'reset'              # None
     PARAMETERS = 'parameters'    # dict of parameter name -> value

@@ -27,6 +27,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Wrench
+from ipc_lmi.cdr import JointStateWriter, NS_PER_S, read_float64
 from ipc_lmi.contract import (
     CLOCK_TOPIC, DIAG_PAUSED, DIAG_STATE_READERS, DIAGNOSTICS_TOPIC, DISTURBANCE_TOPIC,
     JOINT_NAMES, JOINT_STATES_TOPIC, MOTOR_VOLTAGE_TOPIC, PLANT_NODE, RESET_SERVICE, status_name,
@@ -81,8 +82,9 @@ class PlantNode(Node):
                             value('travel_limit'))
         self._core = PlantCore(self._robot, settings)
         self._reported: dict[str, int] = {}
-        self._state_msg = JointState()
-        self._state_msg.name = list(JOINT_NAMES)
+        # joint_states goes out as bytes (ipc_lmi/cdr.py): cheaper than a JointState message.
+        self._state_writer = JointStateWriter(JOINT_NAMES)
+        self._published_ns = 0   # the stamp of the last state published
         self._clock_msg = Clock()
         # No QoS event handlers on the publishers (a mismatched reader is warned on its own
         # side): each handler is one more entity in every executor wait, which costs the
@@ -157,14 +159,21 @@ class PlantNode(Node):
         self._stepper.inbox.put(Kind.PARAMETERS, changes)
 
     def _command_subscription(self, lockstep: bool) -> Any:
-        """Subscribe to motor_voltage: reliable in lockstep (each answer counts), else not."""
+        """
+        Subscribe to motor_voltage: reliable in lockstep (each answer counts), else not.
+
+        Taken as bytes (``raw``) and read with ``cdr.read_float64``: no Python message is built
+        per command.
+        """
         self._command_lockstep = lockstep
         return self.create_subscription(Float64, MOTOR_VOLTAGE_TOPIC, self._on_voltage,
-                                        PLANT_INPUT_QOS if lockstep else PLANT_COMMAND_QOS)
+                                        PLANT_INPUT_QOS if lockstep else PLANT_COMMAND_QOS,
+                                        raw=True)
 
     # -- callbacks (run inside the loop's waits): hand over only ----------------------------
-    def _on_voltage(self, msg: Float64) -> None:
-        self._stepper.inbox.put(Kind.COMMAND, msg.data)
+    def _on_voltage(self, data: bytes) -> None:
+        # None for bytes that are no Float64: the core drops and counts it as any bad command.
+        self._stepper.inbox.put(Kind.COMMAND, read_float64(data))
 
     def _on_disturbance(self, msg: Wrench) -> None:
         self._stepper.inbox.put(Kind.DISTURBANCE, msg.force.x)
@@ -227,18 +236,15 @@ class PlantNode(Node):
         core = self._core
         nanoseconds = core.sim_time_ns
         x, xdot, theta, thetadot = core.state.tolist()
-        msg = self._state_msg
-        stamp = msg.header.stamp
-        stamp.sec, stamp.nanosec = divmod(nanoseconds, 1_000_000_000)
-        msg.position = [x, theta]
-        msg.velocity = [xdot, thetadot]
-        msg.effort = [core.applied_force, 0.0]
-        self._state_pub.publish(msg)
-        self._clock_msg.clock = stamp
+        self._state_pub.publish(self._state_writer.write(
+            nanoseconds, (x, theta), (xdot, thetadot), (core.applied_force, 0.0)))
+        self._published_ns = nanoseconds
         # /clock is volatile: a reader gets nothing sent before it matched, so nothing is lost
         # by not sending it to nobody (the viewer does the same for its markers).
         clock_pub = self._clock_pub
         if clock_pub is not None and clock_pub.get_subscription_count():
+            clock = self._clock_msg.clock
+            clock.sec, clock.nanosec = divmod(nanoseconds, NS_PER_S)
             clock_pub.publish(self._clock_msg)
         self._viewer.publish(nanoseconds, x, theta, core.push_force)
 
@@ -269,7 +275,8 @@ class PlantNode(Node):
                                   message=health.message, hardware_id=HARDWARE_ID,
                                   values=[KeyValue(key=k, value=v) for k, v in health.values])
         array = DiagnosticArray(status=[status])
-        array.header.stamp = self._state_msg.header.stamp
+        stamp = array.header.stamp
+        stamp.sec, stamp.nanosec = divmod(self._published_ns, NS_PER_S)
         self._diagnostics_pub.publish(array)
 
     def close(self) -> None:

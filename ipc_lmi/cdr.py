@@ -1,12 +1,15 @@
 """
-Read the fields the controller uses straight from a serialized ``sensor_msgs/JointState``.
+The CDR bytes of the live topics, read and written with ``struct`` alone (standard library only).
 
-Pure (standard library only). The controller takes each state as the bytes DDS delivered
-(``ipc_lmi/ros/gid_subscription.py``, for the writer GID); building rclpy's Python message from
-them (``rclpy.serialization.deserialize_message``: a ``JointState``, its ``Header`` and
-``Time``, three arrays, setters that check every element) was the largest single cost of a
-cycle, about 170 us of CPU on this VM (docs/controller.md, "Executors"). This reads the stamp,
-the names, the positions and the velocities with ``struct`` and nothing else.
+- ``JointStateReader`` / ``read_joint_state``: the fields the controller uses of a serialized
+  ``sensor_msgs/JointState``. The controller takes each state as the bytes DDS delivered
+  (``ipc_lmi/ros/gid_subscription.py``, for the writer GID); building rclpy's Python message
+  from them (``rclpy.serialization.deserialize_message``: a ``JointState``, its ``Header`` and
+  ``Time``, three arrays, setters that check every element) was the largest single cost of a
+  cycle, about 170 us of CPU on this VM (docs/controller.md, "Executors").
+- ``JointStateWriter``: the plant's states, serialized once per period from a precompiled
+  ``struct`` and published as bytes (docs/plant.md, "CPU at real time").
+- ``read_float64``: the plant's ``motor_voltage`` commands, taken as bytes.
 
 Why not rosbags' deserializer (``Typestore.deserialize_cdr``, which the bag analysis uses): it
 refuses valid messages that rmw_fastrtps serialized with more than 3 bytes of trailing padding
@@ -17,18 +20,24 @@ The layout is classic CDR (XCDR1, what rmw_fastrtps writes): a 4-byte encapsulat
 (``00 01`` little-endian, ``00 00`` big-endian, then two option bytes), then each field aligned
 to its own size relative to the end of that header: ``stamp.sec`` int32, ``stamp.nanosec``
 uint32, ``frame_id`` (uint32 length with its NUL, bytes), ``name`` (uint32 count, each a
-string as above), ``position`` and ``velocity`` (uint32 count, float64 each, aligned to 8);
-``effort`` is not read. The bytes come from any writer on the topic: every length is checked
-against the buffer, and anything that does not fit is refused with a reason, never raised.
+string as above), ``position``, ``velocity`` and ``effort`` (uint32 count, float64 each,
+aligned to 8); the reader stops before ``effort``. The bytes come from any writer on the
+topic: every length is checked against the buffer, and anything that does not fit is refused
+with a reason, never raised.
 """
 from __future__ import annotations
 
 import struct
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
 HEADER_SIZE = 4
 _STAMP_END = HEADER_SIZE + 8   # the stamp (int32 sec, uint32 nanosec) follows the header
-_LITTLE, _BIG = b'\x00\x01', b'\x00\x00'
+LITTLE_ENDIAN = b'\x00\x01'   # the first two header bytes: classic CDR, little-endian
+BIG_ENDIAN = b'\x00\x00'
+# A Float64: the header, then its 8 bytes; a writer may pad the message to a multiple of 4
+# (XCDR1 says how many bytes in the header's options), which 12 already is.
+FLOAT64_SIZE = HEADER_SIZE + 8
+NS_PER_S = 1_000_000_000
 # The most names a state may list: far beyond the two joints, small enough that a forged count
 # cannot make the reader build a huge list.
 MAX_NAMES = 64
@@ -121,9 +130,9 @@ def _read(data: bytes) -> tuple[JointStateFields | str, _Layout | None]:
     if len(data) < HEADER_SIZE:
         return f'{len(data)} bytes: no CDR header', None
     kind = data[:2]
-    if kind not in (_LITTLE, _BIG):
+    if kind not in (LITTLE_ENDIAN, BIG_ENDIAN):
         return f'not classic CDR (encapsulation {kind.hex()})', None
-    order = '<' if kind == _LITTLE else '>'
+    order = '<' if kind == LITTLE_ENDIAN else '>'
     reader = _Reader(data, order)
     try:
         stamp = reader.stamp()
@@ -165,7 +174,7 @@ class JointStateReader:
     A message whose bytes up to its positions equal the last good message's (same header,
     frame id and names) and whose counts are the same is read with one precompiled ``struct``;
     any other goes through ``read_joint_state``'s checks and, if good, gives the new layout.
-    Both ways give the same result (test_joint_state_cdr.py), at a fraction of the cost.
+    Both ways give the same result (test_cdr.py), at a fraction of the cost.
     """
 
     def __init__(self) -> None:
@@ -190,3 +199,73 @@ class JointStateReader:
         if found is not None:
             self._layout = found   # a bad message leaves the last good layout in use
         return fields
+
+
+class JointStateWriter:
+    """
+    Serialize JointStates of fixed joint names and frame id, as rmw_fastrtps does, from values.
+
+    What the plant publishes each period (``Publisher.publish`` takes serialized bytes). The
+    rclpy way, a ``JointState`` whose three arrays go through setters that check every element
+    and a conversion of the whole message to C before serializing, cost the plant about 50 us
+    of its 0.5 ms per period at real time (docs/plant.md). Everything but the stamp and the
+    values is the same in every message, so a message is one precompiled ``struct``:
+    little-endian classic CDR, padding zeroed. test_cdr.py checks the bytes against rosbags'
+    serializer and rclpy's deserializer.
+    """
+
+    def __init__(self, names: Sequence[str], frame_id: str = '') -> None:
+        body = bytearray(8)            # after the header: the stamp, written per message
+
+        def pad(align: int) -> None:
+            body.extend(bytes(-len(body) % align))
+
+        def string(text: str) -> None:
+            encoded = text.encode('utf-8') + b'\x00'
+            pad(4)
+            body.extend(struct.pack('<I', len(encoded)) + encoded)
+
+        string(frame_id)
+        pad(4)
+        body.extend(struct.pack('<I', len(names)))
+        for name in names:
+            string(name)
+        self._middle = bytes(body[8:])
+        self._count = len(names)
+        layout, offset = f'<4siI{len(self._middle)}s', len(body)
+        for _ in ('position', 'velocity', 'effort'):
+            gap = -offset % 4
+            layout += 'x' * gap + 'I'
+            offset += gap + 4
+            if names:
+                gap = -offset % 8
+                layout += 'x' * gap + f'{len(names)}d'
+                offset += gap + 8 * len(names)
+        self._struct = struct.Struct(layout)
+
+    @property
+    def size(self) -> int:
+        """Bytes per message."""
+        return self._struct.size
+
+    def write(self, stamp_ns: int, position: Sequence[float], velocity: Sequence[float],
+              effort: Sequence[float]) -> bytes:
+        """Return the bytes of one state; each array has one value per joint name."""
+        count = self._count
+        if not len(position) == len(velocity) == len(effort) == count:
+            raise ValueError(f'{count} joints, got {len(position)} positions, '
+                             f'{len(velocity)} velocities and {len(effort)} efforts')
+        sec, nanosec = divmod(stamp_ns, NS_PER_S)
+        return self._struct.pack(LITTLE_ENDIAN + b'\x00\x00', sec, nanosec, self._middle,
+                                 count, *position, count, *velocity, count, *effort)
+
+
+_FLOAT64 = {LITTLE_ENDIAN: struct.Struct('<d'), BIG_ENDIAN: struct.Struct('>d')}
+
+
+def read_float64(data: bytes) -> float | None:
+    """Return the value of a serialized ``std_msgs/Float64``, or None if the bytes are not one."""
+    value = _FLOAT64.get(data[:2])
+    if value is None or not FLOAT64_SIZE <= len(data) <= FLOAT64_SIZE + 3:
+        return None
+    return float(value.unpack_from(data, HEADER_SIZE)[0])

@@ -1,14 +1,20 @@
-"""The controller's JointState reader against rclpy's own serialization (joint_state_cdr.py)."""
+"""The live topics' CDR reader and writer (ipc_lmi/cdr.py) against rclpy's and rosbags' bytes."""
 from __future__ import annotations
 
+import math
 import random
 import struct
 
-from ipc_control.loop import joint_state_cdr
-from ipc_control.loop.joint_state_cdr import (
-    JointStateFields, JointStateReader, MAX_NAMES, read_joint_state)
-from rclpy.serialization import serialize_message
+from ipc_lmi import cdr
+from ipc_lmi.cdr import (
+    FLOAT64_SIZE, JointStateFields, JointStateReader, JointStateWriter, MAX_NAMES,
+    read_float64, read_joint_state)
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 
 
 def message(names: list[str], position: list[float], velocity: list[float],
@@ -60,8 +66,8 @@ def test_bytes_that_are_no_joint_state_are_refused_with_a_reason() -> None:
 def test_the_layout_reader_reads_every_message_as_the_full_reader_does(monkeypatch) -> None:
     """Runs of one layout (its fast path), layout changes, and damaged messages between."""
     full_reads = []
-    full_read = joint_state_cdr._read
-    monkeypatch.setattr(joint_state_cdr, '_read', lambda data: full_reads.append(1) or (
+    full_read = cdr._read
+    monkeypatch.setattr(cdr, '_read', lambda data: full_reads.append(1) or (
         full_read(data)))
     rng = random.Random(11)
     reader = JointStateReader()
@@ -87,3 +93,59 @@ def test_the_layout_reader_reads_every_message_as_the_full_reader_does(monkeypat
     assert checked == 3000 and fast > 2000
     # The full reader ran for the damaged and the first of each run only.
     assert len(full_reads) < 3000 - 2000
+
+
+def test_the_writer_writes_what_rosbags_serializes_and_rclpy_reads_back() -> None:
+    """An independent serializer gives the same bytes; rclpy's deserializer the same values."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = store.types
+    rng = random.Random(17)
+    for case in range(300):
+        # Names and frame ids of every length mod 4 and 8, and none: each alignment is met.
+        names = [''.join(rng.choice('abcdé_') for _ in range(rng.randrange(0, 10)))
+                 for _ in range(rng.randrange(0, 5))]
+        frame = ''.join(rng.choice('fé') for _ in range(rng.randrange(0, 7)))
+        rows = [[rng.uniform(-1e6, 1e6) for _ in names] for _ in range(3)]
+        stamp_ns = rng.randrange(0, 2**31 * 10**9)
+        data = JointStateWriter(names, frame).write(stamp_ns, *rows)
+        sec, nanosec = divmod(stamp_ns, 10**9)
+        expected = store.serialize_cdr(types['sensor_msgs/msg/JointState'](
+            header=types['std_msgs/msg/Header'](
+                stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec),
+                frame_id=frame),
+            name=names, position=np.array(rows[0], float), velocity=np.array(rows[1], float),
+            effort=np.array(rows[2], float)), 'sensor_msgs/msg/JointState')
+        assert data == bytes(expected), case
+        msg = deserialize_message(data, JointState)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id) == (
+            sec, nanosec, frame)
+        assert (list(msg.name), list(msg.position), list(msg.velocity), list(msg.effort)) == (
+            names, *rows), case
+        assert read_joint_state(data) == JointStateFields(
+            sec + nanosec * 1e-9, tuple(names), tuple(rows[0]), tuple(rows[1]))
+
+
+def test_the_writer_refuses_arrays_that_do_not_match_its_names() -> None:
+    writer = JointStateWriter(['cart_joint', 'pendulum_joint'])
+    assert len(writer.write(5, [0.0, 1.0], [2.0, 3.0], [4.0, 0.0])) == writer.size
+    for rows in (([0.0], [2.0, 3.0], [4.0, 0.0]), ([0.0, 1.0], [2.0, 3.0, 1.0], [4.0, 0.0]),
+                 ([0.0, 1.0], [2.0, 3.0], [])):
+        with pytest.raises(ValueError, match='2 joints'):
+            writer.write(5, *rows)
+
+
+def test_float64_is_read_as_rclpy_serialized_it_and_anything_else_is_refused() -> None:
+    rng = random.Random(19)
+    values = [0.0, -0.0, 12.0, -12.0, 1e308, 5e-324, math.inf, -math.inf] + [
+        rng.uniform(-1e3, 1e3) for _ in range(200)]
+    for value in values:
+        data = serialize_message(Float64(data=value))
+        assert len(data) == FLOAT64_SIZE
+        assert read_float64(data) == value
+        assert read_float64(b'\x00\x00' + data[2:4] + struct.pack('>d', value)) == value
+    assert math.isnan(read_float64(serialize_message(Float64(data=math.nan))))
+    good = serialize_message(Float64(data=1.5))
+    assert read_float64(good + b'\x00\x00\x00') == 1.5   # trailing padding that XCDR1 allows
+    for bad in (b'', good[:2], good[:-1], good + bytes(4), b'\x00\x03' + good[2:],
+                b'\x01\x01' + good[2:], bytes(FLOAT64_SIZE * 3)):
+        assert read_float64(bad) is None, bad
