@@ -10,7 +10,10 @@ per cycle, in Python (``socket``) and, where a C compiler is found, in C (``benc
 compiled into a temporary folder). The controller's loop thread does this and also the rcl
 take, its checks, the law and Fast DDS's publish (docs/controller.md, "Where a cycle's CPU
 goes"); the difference is what ROS and Python add on this machine. Saves
-``runs/bench_floor.json`` (ignored by git).
+``runs/bench_floor.json`` (ignored by git), or ``--output``: ``make bench`` runs it next to the
+plant's and the controller's benchmarks and puts its figures in the README table, so the CPU
+figures of a run can be read against this host's floor in the same run (the host's vCPUs run
+up to 2x slower per cycle in some hours than in others).
 """
 from __future__ import annotations
 
@@ -94,12 +97,16 @@ def main() -> None:
     """Run both loops, print and save the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--cycles', type=positive_int, default=2000)
-    cycles = parser.parse_args().cycles
-    result = {'cycles': cycles, 'load_average_1min': os.getloadavg()[0],
+    parser.add_argument('--output', type=Path, default=OUT,
+                        help=f'where the figures go (default {OUT}; make bench: bench/results/)')
+    args = parser.parse_args()
+    cycles = args.cycles
+    result = {'benchmark': 'floor', 'command': f'python -m bench.bench_floor --cycles {cycles}',
+              'cycles': cycles, 'load_average_1min': os.getloadavg()[0],
               'python': python_loop(cycles), 'c': c_loop(cycles)}
     print(f"Python loop: {result['python']['cpu_per_cycle_us']:.1f} us CPU per cycle")
     print(result['c']['printed'] if result['c'] else 'C loop: no C compiler found')
-    save_json(OUT, result)
+    save_json(args.output, result)
 
 
 if __name__ == '__main__':

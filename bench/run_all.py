@@ -62,6 +62,13 @@ BENCHMARKS = (
         Row('re-solve median / Riccati', lambda r: r['figures']['ratio_median_to_riccati'],
             '{:.1f}x', '< 15x', lambda r: r['figures']['ratio_median_to_riccati'] < 15.0),
     )),
+    Benchmark('bench.bench_floor', ('--output', 'bench/results/floor.json'), 'floor.json', (
+        Row('machine floor for CPU: a 200 Hz sleep, take, send loop without ROS, Python',
+            lambda r: r['python']['cpu_per_cycle_us'], '{:.0f} us per cycle'),
+        Row('the same loop in C',
+            lambda r: (r['c'] or {})['cpu_per_cycle_us'],
+            '{:.0f} us per cycle'),
+    )),
     Benchmark('bench.bench_plant', (), 'plant.json', (
         Row('plant free-running real-time factor (1 kHz physics, 200 Hz publish)',
             lambda r: r['cases']['free_running']['real_time_factor'], 'x{:.0f}', '>= x20',
