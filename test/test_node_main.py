@@ -6,14 +6,16 @@ from pathlib import Path
 import signal
 from typing import Iterator
 
+from ipc_lmi.contract import EXECUTORS
 from ipc_lmi.errors import BagError, ConfigError
 from ipc_lmi.exit_status import EXIT_DONE, EXIT_FAILED
 from ipc_lmi.ros import runner
 from ipc_lmi.ros.runner import (
-    install_shutdown_signals, run_node, signals_deferred, spin_until_signal)
+    install_shutdown_signals, make_executor, run_node, signals_deferred, spin_until_signal)
 import pytest
 import rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 
 @pytest.fixture(autouse=True)
@@ -156,3 +158,30 @@ def test_every_node_main_is_run_node() -> None:
         if 'run_node' not in calls or init:
             other_shape.append(path.name)
     assert nodes >= 6 and not other_shape, f'main() not through runner.run_node: {other_shape}'
+
+
+@pytest.mark.parametrize('kind', EXECUTORS)
+def test_a_signal_during_a_callback_lets_it_finish_then_ends_the_spin(kind: str) -> None:
+    """Ctrl-C while a timer's callback runs: the callback completes, no error is logged."""
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)   # as run_node: ours only
+    install_shutdown_signals()
+    node = Node('signal_in_callback')
+    executor = make_executor(kind)
+    executor.add_node(node)
+    done: list[str] = []
+
+    def on_timer() -> None:
+        if not done:
+            signal.raise_signal(signal.SIGINT)   # the handler runs at the next bytecode
+            done.append('the rest of the callback')
+
+    node.create_timer(0.01, on_timer)
+    try:
+        with pytest.raises(KeyboardInterrupt, match='SIGINT'):
+            spin_until_signal(executor)
+        assert done == ['the rest of the callback']
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()

@@ -81,9 +81,11 @@ def test_plant_publishes_the_urdf_and_markers_of_the_robot(start_node, ros_node:
     assert arrow.points[1].x - arrow.points[0].x == pytest.approx(
         10.0 * scene.PUSH_ARROW_M_PER_N)
     # Every array draws one state the plant published, in the fixed frame; one array per
-    # 1 / MARKER_RATE_HZ of plant time.
+    # 1 / MARKER_RATE_HZ of plant time. The plant sends a state, then its markers: the two
+    # topics may arrive here in either order, so the last state may still be on its way.
     stamps = [_stamp(a.markers[0].header) for a in arrays]
-    assert set(stamps) <= set(states)
+    assert spin_until(ros_node, lambda: set(stamps) <= set(states), 10.0), (
+        sorted(set(stamps) - set(states)))
     assert {m.header.frame_id for a in arrays for m in a.markers} == {MARKER_FRAME}
     span = (stamps[-1] - stamps[0]) / NS
     assert abs(len(stamps) - 1 - span * MARKER_RATE_HZ) <= 1.0

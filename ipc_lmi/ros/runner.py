@@ -106,10 +106,17 @@ def spin_until_signal(executor: Executor, until: Callable[[], bool] | None = Non
     in waits of at most ``SIGNAL_POLL_S`` and a signal ends the node within that time.
     ``until``: also stop once it returns True (read after each wait), e.g. a node whose
     callback recorded a failure that the caller raises outside the executor.
+
+    Each ``spin_once`` runs in ``signals_deferred``: a signal that comes while a callback's
+    Python code runs lets the callback finish and ends the spin after it. Raised inside the
+    callback, the KeyboardInterrupt would leave it half done, and the events executor logs it as
+    "[FATAL] Exception in 'timers' callback: SIGINT" with a traceback (seen: a controller
+    stopped with Ctrl-C under load).
     """
     while executor.context.ok() and not (until is not None and until()):
         try:
-            executor.spin_once(timeout_sec=SIGNAL_POLL_S)
+            with signals_deferred():
+                executor.spin_once(timeout_sec=SIGNAL_POLL_S)
         except Exception:  # noqa: B902 - re-raised unless a signal caused it
             # A KeyboardInterrupt raised in Python code that C calls (rclpy converting a
             # message it takes or deserializes) comes out as another error, e.g. pybind11's
