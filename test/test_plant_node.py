@@ -329,7 +329,7 @@ def test_clipped_dropped_and_timed_out_commands(start_node, ros_node) -> None:
     # bytes): XCDR2, a parameter list, a header that is none, a header alone, half a value.
     # Each is an answer, dropped and counted as a NaN is. (Fast DDS sends no Float64 of more
     # than 12 bytes and none of 0, and pads to a multiple of 4: 11 bytes arrive as a valid 12;
-    # test_cdr.py checks the reader on every size.)
+    # test_cdr.py checks the reader on other sizes, 0 to 36 bytes.)
     good = serialize_message(Float64(data=1.0))
     malformed = [code + good[2:] for code in (b'\x00\x07', b'\x00\x03', b'\x7f\x01')]
     malformed += [good[:4], good[:8]]
