@@ -153,10 +153,13 @@ def _read(data: bytes) -> tuple[JointStateFields | str, _Layout | None]:
                            len(position), len(velocity))
 
 
-def _tail_struct(order: str, at: int, positions: int, velocities: int) -> struct.Struct:
-    """Return the struct of the counts and doubles from buffer index ``at`` on (CDR padding)."""
-    layout, offset = order, at - HEADER_SIZE
-    for count in (positions, velocities):
+def _arrays_layout(offset: int, counts: Sequence[int]) -> str:
+    """
+    Return the ``struct`` format of float64 arrays from ``offset`` on (counted from the end of
+    the header): each a uint32 count aligned to 4, then its doubles aligned to 8.
+    """
+    layout = ''
+    for count in counts:
         pad = -offset % 4
         layout += 'x' * pad + 'I'
         offset += pad + 4
@@ -164,7 +167,12 @@ def _tail_struct(order: str, at: int, positions: int, velocities: int) -> struct
             pad = -offset % 8
             layout += 'x' * pad + f'{count}d'
             offset += pad + 8 * count
-    return struct.Struct(layout)
+    return layout
+
+
+def _tail_struct(order: str, at: int, positions: int, velocities: int) -> struct.Struct:
+    """Return the struct of the counts and doubles from buffer index ``at`` on (CDR padding)."""
+    return struct.Struct(order + _arrays_layout(at - HEADER_SIZE, (positions, velocities)))
 
 
 class JointStateReader:
@@ -207,11 +215,11 @@ class JointStateWriter:
 
     What the plant publishes each period (``Publisher.publish`` takes serialized bytes). The
     rclpy way, a ``JointState`` whose three arrays go through setters that check every element
-    and a conversion of the whole message to C before serializing, cost the plant about 50 us
-    of its 0.5 ms per period at real time (docs/plant.md). Everything but the stamp and the
-    values is the same in every message, so a message is one precompiled ``struct``:
-    little-endian classic CDR, padding zeroed. test_cdr.py checks the bytes against rosbags'
-    serializer and rclpy's deserializer.
+    and a conversion of the whole message to C before serializing, cost the plant 80-100 us
+    more per state than these bytes at real time (docs/plant.md, "Performance"). Everything
+    but the stamp and the values is the same in every message, so a message is one
+    precompiled ``struct``: little-endian classic CDR, padding zeroed. test_cdr.py checks the
+    bytes against rosbags' serializer and rclpy's deserializer.
     """
 
     def __init__(self, names: Sequence[str], frame_id: str = '') -> None:
@@ -232,16 +240,9 @@ class JointStateWriter:
             string(name)
         self._middle = bytes(body[8:])
         self._count = len(names)
-        layout, offset = f'<4siI{len(self._middle)}s', len(body)
-        for _ in ('position', 'velocity', 'effort'):
-            gap = -offset % 4
-            layout += 'x' * gap + 'I'
-            offset += gap + 4
-            if names:
-                gap = -offset % 8
-                layout += 'x' * gap + f'{len(names)}d'
-                offset += gap + 8 * len(names)
-        self._struct = struct.Struct(layout)
+        # The header, the stamp, the fixed middle, then position, velocity and effort.
+        self._struct = struct.Struct(f'<4siI{len(self._middle)}s'
+                                     + _arrays_layout(len(body), [len(names)] * 3))
 
     @property
     def size(self) -> int:

@@ -124,6 +124,7 @@ def spin_until_signal(executor: Executor, until: Callable[[], bool] | None = Non
             # SIGINT exited 1, traceback).
             if _SignalDeferral.received is None:
                 raise
+            _SignalDeferral.pending = None   # raised here: not once more at a later block
             raise KeyboardInterrupt(_SignalDeferral.received) from None
         if _SignalDeferral.received is not None and not _SignalDeferral.depth:
             # The C code may also have swallowed it (seen: a controller that went on after
