@@ -155,8 +155,9 @@ def _read(data: bytes) -> tuple[JointStateFields | str, _Layout | None]:
 
 def _arrays_layout(offset: int, counts: Sequence[int]) -> str:
     """
-    Return the ``struct`` format of float64 arrays from ``offset`` on (counted from the end of
-    the header): each a uint32 count aligned to 4, then its doubles aligned to 8.
+    Return the ``struct`` format of float64 arrays from ``offset`` on, past the header.
+
+    Each is a uint32 count aligned to 4, then its doubles aligned to 8.
     """
     layout = ''
     for count in counts:
